@@ -1,0 +1,3 @@
+from benchtool.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Thrust fit, step metrics, trigger counts, identification of J. Works from records alone."""

@@ -1,0 +1,1 @@
+"""Plots, HTML and Markdown reports, campaign tables."""

@@ -1,0 +1,1 @@
+"""The offline simulator: single and batched runs, the thesis scenarios."""
