@@ -1,0 +1,60 @@
+"""The one-way dependencies of docs/architecture.md, checked on the source (ast, no imports run)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "benchtool"
+
+#: layer -> layers it must never import
+FORBIDDEN = {
+    "model": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli"},
+    "protocols": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli"},
+    "sim": {"devices", "plant", "procedures", "records", "analysis", "report", "cli"},
+    "analysis": {"devices", "plant", "procedures", "cli"},
+    "report": {"devices", "plant", "procedures", "cli"},
+    "records": {"devices", "plant", "procedures", "report", "cli"},
+    "plant": {"devices", "procedures", "cli"},
+    "devices": {"plant", "procedures", "cli"},
+    "procedures": {"cli"},
+}
+
+
+def _imported_layers(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    layers = set()
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "benchtool" and len(parts) > 1:
+                layers.add(parts[1])
+    return layers
+
+
+def _sources():
+    for layer in FORBIDDEN:
+        for path in sorted((PKG / layer).rglob("*.py")):
+            yield layer, path
+
+
+@pytest.mark.parametrize("layer,path", list(_sources()), ids=lambda v: str(v).split("benchtool/")[-1])
+def test_dependencies_point_one_way(layer, path):
+    bad = _imported_layers(path) & FORBIDDEN[layer]
+    assert not bad, f"{path.relative_to(PKG)} ({layer}) imports {sorted(bad)}"
+
+
+def test_no_module_past_600_lines():
+    long = [
+        (str(p.relative_to(PKG)), n)
+        for p in PKG.rglob("*.py")
+        if (n := len(p.read_text(encoding="utf-8").splitlines())) > 650
+    ]
+    assert not long, f"modules past ~600 lines: {long}"
