@@ -1,0 +1,146 @@
+"""The whole bench on the replay plant, as a plan of benchtool commands.
+
+The demo is a list of steps, each an ordinary `benchtool` command line, so that `benchtool demo --dry-run`
+shows a new user exactly what to type on a real bench (with the plant's URLs replaced by the hardware's).
+Each step runs as its own process, as a user would run it; the plant is started first and stopped last,
+whatever fails.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+#: Simulated time runs this many times faster than real time in the demo (clients pace by board time).
+DEMO_SPEED = 20.0
+
+
+@dataclass(frozen=True)
+class DemoStep:
+    """One command of the demo; `{board}`, `{scale}` and `{out}` are filled in when it runs."""
+
+    name: str
+    argv: tuple[str, ...]
+    needs_plant: bool = False
+    produces: str = ""  # what a user should look at afterwards (relative to the demo's output folder)
+
+    def command(self, **subst: str) -> list[str]:
+        return [a.format(**subst) for a in self.argv]
+
+
+@dataclass
+class DemoResult:
+    out_dir: Path
+    report_html: Path | None
+    steps: list[dict[str, object]] = field(default_factory=list)
+    ok: bool = True
+
+
+def demo_plan(quick: bool = False, repo_root: Path | None = None) -> list[DemoStep]:
+    """The demo's steps. `quick` is CI's shortened demo: fewer PWM steps and campaign runs."""
+    root = repo_root or Path(__file__).resolve().parents[2]
+    parts = root / "calibrations" / "thesis-quad.toml"
+    pwm = "1100:1700:100" if quick else "1100:1800:50"
+    repeat = "1" if quick else "2"
+    campaign = "table5_2"
+    step_extra: tuple[str, ...] = ("--runs", "periodic,3.18-0.1") if quick else ()
+    return [
+        DemoStep(
+            "simulate",
+            ("simulate", "--scenario", "table3.2", "--rule", "3.12", "--rate", "100", "--table",
+             "--out", "{out}/simulation", "--json"),
+            produces="simulation/",
+        ),
+        DemoStep(
+            "calibrate",
+            ("calibrate", "--board", "{board}", "--scale", "{scale}", "--scale-protocol", "mt-sics",
+             "--motor", "1", "--pwm", pwm, "--sweep", "updown", "--dwell", "1.5s", "--repeat", repeat,
+             "--limit", "thrust_N<=12", "--limit", "current_A<=30", "--yes", "--json",
+             "--out", "{out}/calibration"),
+            needs_plant=True,
+            produces="calibration/raw.csv",
+        ),
+        DemoStep(
+            "fit",
+            ("fit", "{out}/calibration", "--window", "auto", "--battery-bins", "2",
+             "--out", "{out}/calibration", "--json"),
+            produces="calibration/calibration.json",
+        ),
+        DemoStep(
+            "inertia",
+            ("inertia", str(parts), "--out", "{out}/inertia.json", "--json"),
+            produces="inertia.json",
+        ),
+        DemoStep(
+            "step",
+            ("step", "--board", "{board}", "--campaign", campaign, "--out", "{out}/logs",
+             "--calibration", "{out}/calibration/calibration.json", "--inertia", "{out}/inertia.json",
+             "--arm", "--yes", "--json", *step_extra),
+            needs_plant=True,
+            produces="logs/",
+        ),
+        DemoStep(
+            "report",
+            ("report", "{out}/logs", "--out", "{out}/report", "--json"),
+            produces="report/report.html",
+        ),
+    ]
+
+
+def run_demo(
+    out_dir: Path,
+    *,
+    quick: bool = False,
+    speed: float = DEMO_SPEED,
+    echo: Callable[[str], None] = print,
+    plan: Sequence[DemoStep] | None = None,
+) -> DemoResult:
+    """Start the plant, run every step of the plan, stop the plant. Stops at the first failing step."""
+    from benchtool.plant.launcher import start_plant  # the demo is the one procedure that owns a plant
+
+    out_dir = Path(out_dir).resolve()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    steps = list(plan if plan is not None else demo_plan(quick))
+    result = DemoResult(out_dir=out_dir, report_html=None)
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--record",
+                     str(out_dir / "plant-record.jsonl"), speed=speed) as plant:
+        subst = {"board": plant.mavlink_url, "scale": plant.scale_port or "", "out": str(out_dir)}
+        for step in steps:
+            argv = step.command(**subst)
+            echo(f"$ benchtool {' '.join(argv)}")
+            t0 = time.monotonic()
+            proc = subprocess.run([sys.executable, "-m", "benchtool", *argv], capture_output=True, text=True)
+            entry: dict[str, object] = {
+                "step": step.name, "argv": argv, "returncode": proc.returncode,
+                "seconds": round(time.monotonic() - t0, 2),
+            }
+            summary = _last_json_line(proc.stdout)
+            if summary is not None:
+                entry["summary"] = summary
+            result.steps.append(entry)
+            if proc.returncode != 0:
+                tail = (proc.stderr.strip().splitlines() or ["(no message)"])[-1]
+                echo(f"  step {step.name!r} failed (exit {proc.returncode}): {tail}")
+                result.ok = False
+                break
+            echo(f"  ok in {entry['seconds']} s -> {out_dir / step.produces}")
+    report = out_dir / "report" / "report.html"
+    result.report_html = report if report.is_file() else None
+    (out_dir / "demo.json").write_text(json.dumps({"ok": result.ok, "steps": result.steps}, indent=2))
+    return result
+
+
+def _last_json_line(stdout: str) -> object | None:
+    for line in reversed(stdout.strip().splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except json.JSONDecodeError:
+                return None
+    return None
