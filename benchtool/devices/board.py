@@ -151,7 +151,7 @@ class MavlinkBoard:
         self._conn: Any = None
         self._mavlink: Any = None  # the dialect module selected at connect time
         self._cond = threading.Condition()
-        self._send_lock = threading.Lock()
+        self._send_lock = threading.RLock()  # re-entrant: a signal handler may stop motors mid-send
         self._latest: dict[str, Any] = {}
         self._counts: dict[str, int] = {}
         self._params: dict[str, tuple[float, int, int]] = {}  # name -> (value, type, receipt count)
