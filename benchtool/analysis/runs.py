@@ -1,0 +1,209 @@
+"""A run: what a report needs from one log, on one time axis.
+
+From a records.LogData (tlog or DataFlash): time, roll/pitch/yaw and their rates, the reference being tracked,
+the torques (board contract's event message) or PWM (servo outputs), the event messages and the parameters.
+
+Time: t_s = 0 at the log's first message. For tlogs the host receive time is jittery, so a message whose board
+time field (time_boot_ms / time_usec) runs consistently with ATTITUDE's is placed by board time (the offset
+taken from ATTITUDE); otherwise by the receive time. DataFlash timestamps are already board time.
+Angles are in rad in the frames, as MAVLink sends them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from benchtool.analysis.triggers import event_rows, servo_columns
+from benchtool.protocols.board_contract import EVENT_INDEX
+
+AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass
+class Run:
+    path: str
+    duration_s: float
+    time_base: str  # how t_s was made
+    attitude: pd.DataFrame | None  # t_s, roll_rad, pitch_rad, yaw_rad
+    rates: pd.DataFrame | None  # t_s, roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s
+    reference: pd.DataFrame | None  # t_s, roll_rad, pitch_rad, yaw_rad
+    reference_source: str
+    torque: pd.DataFrame | None  # t_s, tau_x_Nm, tau_y_Nm, tau_z_Nm (held torques from the event message)
+    pwm: pd.DataFrame | None  # t_s + servo columns (us)
+    events: pd.DataFrame | None  # event messages + t_s
+    params: dict[str, float] = field(default_factory=dict)
+    message_counts: dict[str, int] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def loop_hz(self) -> float | None:
+        v = self.params.get("ETC_LOOP_HZ")
+        return float(v) if v is not None and np.isfinite(v) and v > 0 else None
+
+
+def quaternion_to_euler(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Scalar-first quaternions -> (n, 3) roll, pitch, yaw (rad), aerospace ZYX as ATTITUDE reports them."""
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
+
+
+def _get(log: Any, name: str) -> pd.DataFrame | None:
+    df = log.get(name) if hasattr(log, "get") else log.messages.get(name)
+    if df is None or len(df) == 0:
+        return None
+    return df
+
+
+def _board_seconds(df: pd.DataFrame) -> np.ndarray | None:
+    for col, scale in (("time_boot_ms", 1e-3), ("time_usec", 1e-6)):
+        if col in df.columns:
+            tb = df[col].to_numpy(float) * scale
+            if len(tb) > 1 and np.all(np.diff(tb) >= 0) and tb[-1] > tb[0]:
+                return tb
+    return None
+
+
+class _Clock:
+    """Puts each message type on the run's time axis (see the module docstring)."""
+
+    def __init__(self, log: Any, is_tlog: bool):
+        starts = [float(df["timestamp"].iloc[0]) for df in log.messages.values()
+                  if df is not None and len(df) and "timestamp" in df.columns]
+        ends = [float(df["timestamp"].iloc[-1]) for df in log.messages.values()
+                if df is not None and len(df) and "timestamp" in df.columns]
+        self.origin = min(starts) if starts else 0.0
+        self.end = max(ends) if ends else 0.0
+        self.offset: float | None = None
+        self.used_board: list[str] = []
+        att = _get(log, "ATTITUDE")
+        if is_tlog and att is not None:
+            tb = _board_seconds(att)
+            host = att["timestamp"].to_numpy(float)
+            if tb is not None and self._consistent(tb, host):
+                self.offset = float(np.median(host - tb))
+
+    @staticmethod
+    def _consistent(tb: np.ndarray, host: np.ndarray) -> bool:
+        span_b, span_h = tb[-1] - tb[0], host[-1] - host[0]
+        return span_h > 0 and abs(span_b - span_h) <= 0.05 * span_h + 0.2
+
+    def times(self, name: str, df: pd.DataFrame) -> np.ndarray:
+        host = df["timestamp"].to_numpy(float)
+        if self.offset is not None:
+            tb = _board_seconds(df)
+            near = tb is not None and abs(np.median(host - tb) - self.offset) < 0.5
+            if tb is not None and near and self._consistent(tb, host):
+                self.used_board.append(name)
+                return tb + self.offset - self.origin
+        return host - self.origin
+
+
+def run_from_log(log: Any, path: str = "") -> Run:
+    """The Run of a LogData (records.read_log or report.logread)."""
+    path = path or str(getattr(log, "path", ""))
+    is_tlog = "ATTITUDE" in log.messages or "HEARTBEAT" in log.messages
+    clock = _Clock(log, is_tlog)
+    notes: list[str] = []
+    counts = {k: int(len(v)) for k, v in log.messages.items() if v is not None}
+
+    attitude = rates = reference = torque = pwm = events = None
+    reference_source = "none"
+    att = _get(log, "ATTITUDE")
+    df_att = _get(log, "ATT")
+    if att is not None:
+        t = clock.times("ATTITUDE", att)
+        attitude = pd.DataFrame({"t_s": t, **{f"{a}_rad": att[a].to_numpy(float) for a in AXES}})
+        if "rollspeed" in att.columns:
+            rates = pd.DataFrame({"t_s": t, "roll_rate_rad_s": att["rollspeed"].to_numpy(float),
+                                  "pitch_rate_rad_s": att["pitchspeed"].to_numpy(float),
+                                  "yaw_rate_rad_s": att["yawspeed"].to_numpy(float)})
+    elif df_att is not None and {"Roll", "Pitch", "Yaw"} <= set(df_att.columns):
+        t = clock.times("ATT", df_att)
+        attitude = pd.DataFrame({"t_s": t, **{f"{a}_rad": np.radians(df_att[a.capitalize()].to_numpy(float))
+                                              for a in AXES}})
+    if rates is None:
+        rate = _get(log, "RATE")
+        imu = _get(log, "IMU")
+        if rate is not None and {"R", "P", "Y"} <= set(rate.columns):
+            rates = pd.DataFrame({"t_s": clock.times("RATE", rate),
+                                  **{f"{a}_rate_rad_s": np.radians(rate[c].to_numpy(float))
+                                     for a, c in zip(AXES, "RPY")}})
+        elif imu is not None and {"GyrX", "GyrY", "GyrZ"} <= set(imu.columns):
+            rates = pd.DataFrame({"t_s": clock.times("IMU", imu),
+                                  **{f"{a}_rate_rad_s": imu[c].to_numpy(float)
+                                     for a, c in zip(AXES, ("GyrX", "GyrY", "GyrZ"))}})
+            notes.append("rates from IMU gyro (body rates)")
+
+    tgt = _get(log, "ATTITUDE_TARGET")
+    if tgt is not None and all(f"q[{i}]" in tgt.columns for i in range(4)):
+        q = [tgt[f"q[{i}]"].to_numpy(float) for i in range(4)]
+        eul = quaternion_to_euler(*q)
+        ok = np.isfinite(eul).all(axis=1) & (np.abs(np.sqrt(sum(c * c for c in q)) - 1.0) < 0.1)
+        if ok.any():
+            t = clock.times("ATTITUDE_TARGET", tgt)[ok]
+            reference = pd.DataFrame({"t_s": t, "roll_rad": eul[ok, 0], "pitch_rad": eul[ok, 1],
+                                      "yaw_rad": eul[ok, 2]})
+            reference_source = "ATTITUDE_TARGET (the board's echo of the tracked reference)"
+    elif df_att is not None and {"DesRoll", "DesPitch", "DesYaw"} <= set(df_att.columns):
+        t = clock.times("ATT", df_att)
+        des = {f"{a}_rad": np.radians(df_att[f"Des{a.capitalize()}"].to_numpy(float)) for a in AXES}
+        reference = pd.DataFrame({"t_s": t, **des})
+        reference_source = "DataFlash ATT DesRoll/DesPitch/DesYaw"
+
+    ev = event_rows(_get(log, "DEBUG_FLOAT_ARRAY"))
+    if ev is not None:
+        ev = ev.copy()
+        ev["t_s"] = clock.times("DEBUG_FLOAT_ARRAY", ev)
+        events = ev
+        tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
+        if all(c in ev.columns for c in tau_cols.values()):
+            torque = pd.DataFrame({"t_s": ev["t_s"].to_numpy(float),
+                                   **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}})
+    servo = _get(log, "SERVO_OUTPUT_RAW")
+    name = "SERVO_OUTPUT_RAW"
+    if servo is None:
+        servo, name = _get(log, "RCOU"), "RCOU"
+    if servo is not None:
+        cols = servo_columns(servo)
+        if cols:
+            pwm = pd.DataFrame({"t_s": clock.times(name, servo),
+                                **{c: servo[c].to_numpy(float) for c in cols}})
+
+    time_base = "log timestamps"
+    if clock.used_board:
+        used = ", ".join(clock.used_board)
+        time_base = f"board time for {used} (offset from ATTITUDE), receive time otherwise"
+    return Run(
+        path=path,
+        duration_s=float(clock.end - clock.origin),
+        time_base=time_base,
+        attitude=attitude,
+        rates=rates,
+        reference=reference,
+        reference_source=reference_source,
+        torque=torque,
+        pwm=pwm,
+        events=events,
+        params=dict(getattr(log, "params", {}) or {}),
+        message_counts=counts,
+        notes=notes,
+    )
+
+
+def step_axis(run: Run, min_step_rad: float) -> str:
+    """The axis whose reference moves most (roll on the one-axis stand); roll when nothing moves."""
+    if run.reference is None or len(run.reference) < 2:
+        return "roll"
+    spreads = {}
+    for a in AXES:
+        r = run.reference[f"{a}_rad"].to_numpy(float)
+        if a == "yaw":
+            r = np.unwrap(r)
+        spreads[a] = float(np.nanmax(r) - np.nanmin(r)) if len(r) else 0.0
+    best = max(AXES, key=lambda a: spreads[a])
+    return best if spreads[best] >= min_step_rad else "roll"
