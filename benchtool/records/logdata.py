@@ -1,0 +1,184 @@
+"""The common shape every log reader returns, and `read_log`, which picks the reader by content.
+
+A `LogData` holds one pandas DataFrame per message type. Every frame starts with a `timestamp` column in
+seconds (a tlog's unix time from its 8-byte prefix; a DataFlash log's boot time TimeUS / 1e6), then the
+fields as pymavlink names them, array fields expanded to `name[0]`, `name[1]`, ...
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO, Literal
+
+import numpy as np
+import pandas as pd
+
+LogKind = Literal["tlog", "dataflash", "csv"]
+Source = str | os.PathLike | BinaryIO | bytes | bytearray | memoryview
+
+
+@dataclass
+class LogStats:
+    """What a reader saw besides the messages it returned.
+
+    packets: messages returned (all types, before any `types` filter)
+    bad_crc: framed MAVLink packets of a known id whose checksum failed (outside good packets)
+    skipped_bytes: bytes that belong to no returned message (and, for tlogs, to no timestamp)
+    truncated: 1 when the log ends part-way through a message
+    unknown_ids: framed packets / DataFlash headers of an id the dialect / the log's FMTs do not define
+    bad_format: DataFlash FMT definitions that could not be used (bad format letters, wrong length)
+    """
+
+    packets: int = 0
+    bad_crc: int = 0
+    skipped_bytes: int = 0
+    truncated: int = 0
+    unknown_ids: int = 0
+    bad_format: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {k: int(v) for k, v in self.__dict__.items()}
+
+
+@dataclass
+class LogData:
+    """Messages of one log: a DataFrame per message type, units per field, parameters, counters."""
+
+    messages: dict[str, pd.DataFrame] = field(default_factory=dict)
+    units: dict[str, dict[str, str]] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
+    stats: LogStats = field(default_factory=LogStats)
+    kind: LogKind = "tlog"
+    source: str = ""
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def get(self, msg_type: str) -> pd.DataFrame:
+        """The frame of `msg_type`, or an empty frame (with a `timestamp` column) when the log has none."""
+        frame = self.messages.get(msg_type)
+        if frame is None:
+            return pd.DataFrame({"timestamp": pd.Series([], dtype=float)})
+        return frame
+
+    @property
+    def types(self) -> list[str]:
+        return sorted(self.messages)
+
+    def counts(self) -> dict[str, int]:
+        return {name: len(frame) for name, frame in sorted(self.messages.items())}
+
+    def __contains__(self, msg_type: object) -> bool:
+        return msg_type in self.messages
+
+
+class LogReadError(ValueError):
+    """The source cannot be read as a log at all (not a file, empty, not a known format)."""
+
+
+def source_name(source: Source) -> str:
+    if isinstance(source, str | os.PathLike):
+        return os.fspath(source)
+    return str(getattr(source, "name", "<bytes>" if isinstance(source, bytes | bytearray) else "<stream>"))
+
+
+def load_bytes(source: Source) -> np.ndarray:
+    """The whole source as a read-only uint8 array (a path, a binary file object or bytes)."""
+    if isinstance(source, bytes | bytearray | memoryview):
+        return np.frombuffer(source, dtype=np.uint8)
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if path.is_dir():
+            raise LogReadError(f"{path} is a directory, not a log")
+        with open(path, "rb") as fh:
+            return np.frombuffer(fh.read(), dtype=np.uint8)
+    if hasattr(source, "read"):
+        data = source.read()
+        if isinstance(data, str):
+            raise LogReadError("file object is in text mode; open the log with 'rb'")
+        return np.frombuffer(bytes(data), dtype=np.uint8)
+    raise LogReadError(f"cannot read a log from a {type(source).__name__}")
+
+
+def sniff_kind(data: np.ndarray, name: str = "") -> LogKind:
+    """Decide between tlog, DataFlash and CSV from the first bytes (the extension only breaks ties)."""
+    ext = os.path.splitext(name)[1].lower()
+    head = bytes(data[:4096])
+    if head[:2] == b"\xa3\x95":
+        return "dataflash"
+    if ext in (".csv", ".txt") or _looks_like_text(head):
+        return "csv"
+    if ext in (".bin", ".log") and b"\xa3\x95" in head:
+        return "dataflash"
+    if ext in (".tlog", ".mavlink"):
+        return "tlog"
+    # a tlog: a timestamp prefix then a MAVLink magic byte at offset 8
+    if len(head) > 8 and head[8] in (0xFE, 0xFD):
+        return "tlog"
+    if b"\xa3\x95\x80" in head:
+        return "dataflash"
+    return "tlog"
+
+
+def _looks_like_text(head: bytes) -> bool:
+    if not head:
+        return False
+    sample = head.lstrip(b"\xef\xbb\xbf")
+    try:
+        sample.decode("utf-8")
+    except UnicodeDecodeError:
+        # a cut multi-byte character at the end of the sample is still text
+        try:
+            sample[:-3].decode("utf-8")
+        except UnicodeDecodeError:
+            return False
+    return all(b >= 9 for b in sample[:512])
+
+
+def read_log(source: Source, types: list[str] | None = None) -> LogData:
+    """Read a tlog, a DataFlash .bin or a benchtool CSV, deciding by content (then extension)."""
+    name = source_name(source)
+    if isinstance(source, str | os.PathLike) and not Path(source).exists():
+        raise FileNotFoundError(2, "no such file", os.fspath(source))
+    data = load_bytes(source)
+    if data.size == 0:
+        raise LogReadError(f"{name} is empty")
+    kind = sniff_kind(data, name)
+    if kind == "dataflash":
+        from benchtool.records.dataflash import read_dataflash
+
+        return read_dataflash(data, types=types, name=name)
+    if kind == "csv":
+        return _read_csv(source, data, types, name)
+    from benchtool.records.tlog import read_tlog
+
+    return read_tlog(data, types=types, name=name)
+
+
+def _read_csv(source: Source, data: np.ndarray, types: list[str] | None, name: str) -> LogData:
+    """benchtool's own CSV (records.rawcsv, another module), wrapped as a LogData."""
+    try:
+        from benchtool.records import rawcsv  # written by the calibration helper; may not exist yet
+    except ImportError as exc:
+        raise LogReadError(f"{name}: reading CSV logs needs benchtool.records.rawcsv ({exc})") from None
+    reader = getattr(rawcsv, "read_log", None) or getattr(rawcsv, "read_raw_csv", None)
+    if reader is None:
+        raise LogReadError(f"{name}: benchtool.records.rawcsv has no CSV reader")
+    arg = source if isinstance(source, str | os.PathLike) else io.BytesIO(bytes(data))
+    result = reader(arg)
+    if isinstance(result, LogData):
+        return result
+    # an adapter for a reader that returns (frame, header) or a frame
+    frame, header = (result if isinstance(result, tuple) else (result, {}))
+    log = LogData(kind="csv", source=name, meta={"header": header})
+    msg_type = "RAW"
+    if "timestamp" not in frame.columns:
+        tcol = next((c for c in frame.columns if c in ("t_s", "time_s")), None)
+        frame = frame.copy()
+        frame.insert(0, "timestamp", frame[tcol] if tcol else np.arange(len(frame), dtype=float))
+    log.messages[msg_type] = frame
+    log.stats.packets = len(frame)
+    if types:
+        log.messages = {k: v for k, v in log.messages.items() if k in types}
+    return log

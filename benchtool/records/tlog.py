@@ -1,0 +1,310 @@
+"""Vectorised reading of MAVLink telemetry logs (.tlog): every packet preceded by 8 bytes of big-endian
+unix microseconds, MAVLink 1 (0xFE) and 2 (0xFD) framing, ardupilotmega dialect as pymavlink has it.
+
+How it works, all with numpy over the whole file:
+1. every 0xFE/0xFD byte is a candidate packet start; its header gives length, flags and message id;
+   candidates of an id the dialect does not define, or longer than the message, are dropped;
+2. the X.25 checksums (with the message's CRC_EXTRA) of all remaining candidates are computed at once
+   (`benchtool.records.x25`); a candidate with a good checksum is a packet;
+3. packets that overlap (a false start inside another packet passes the 16-bit check about once in
+   65536) are resolved by preferring packets that chain (end exactly where the next one's timestamp
+   starts), then by position, as a sequential reader would;
+4. packets are grouped by message id and each group's payloads (zero-extended when MAVLink 2 truncated
+   them) are viewed through a numpy structured dtype built from pymavlink's message class.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache, lru_cache
+
+import numpy as np
+import pandas as pd
+
+from benchtool.records.logdata import LogData, LogStats, Source, load_bytes, source_name
+from benchtool.records.x25 import x25_many
+
+_CTYPES = {
+    "float": "<f4",
+    "double": "<f8",
+    "int8_t": "i1",
+    "uint8_t": "u1",
+    "uint8_t_mavlink_version": "u1",
+    "int16_t": "<i2",
+    "uint16_t": "<u2",
+    "int32_t": "<i4",
+    "uint32_t": "<u4",
+    "int64_t": "<i8",
+    "uint64_t": "<u8",
+}
+_PAD = 300  # > the longest MAVLink 2 packet (10 + 255 + 2 + 13): every gather stays in bounds
+
+
+@dataclass(frozen=True)
+class MessageLayout:
+    """One message of the dialect, as a numpy dtype plus the order pymavlink presents the fields in."""
+
+    msgid: int
+    name: str
+    dtype: np.dtype  # wire order (pymavlink's ordered_fieldnames), packed, little-endian
+    fields: tuple[tuple[str, str, int], ...]  # (name, C type, array length) in pymavlink's fieldnames order
+    units: dict[str, str]
+    crc_extra: int
+    size: int
+
+
+@lru_cache(maxsize=1)
+def dialect():
+    """pymavlink's ardupilotmega (MAVLink 2 module: it parses MAVLink 1 packets too)."""
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    return ardupilotmega
+
+
+def _layout_of(cls) -> MessageLayout:
+    types_by_name = dict(zip(cls.fieldnames, cls.fieldtypes))
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    parts = []
+    for fname in cls.ordered_fieldnames:
+        ctype, n = types_by_name[fname], lengths[fname]
+        if ctype == "char":
+            parts.append((fname, f"S{max(n, 1)}"))
+        elif n:
+            parts.append((fname, _CTYPES[ctype], (n,)))
+        else:
+            parts.append((fname, _CTYPES[ctype]))
+    dtype = np.dtype(parts)
+    if dtype.itemsize != cls.unpacker.size:  # the dialect and our reading of it disagree: refuse
+        raise RuntimeError(f"{cls.msgname}: layout {dtype.itemsize} B != pymavlink's {cls.unpacker.size} B")
+    fields = tuple((f, types_by_name[f], lengths[f]) for f in cls.fieldnames)
+    return MessageLayout(
+        cls.id, cls.msgname, dtype, fields, dict(getattr(cls, "fieldunits_by_name", {}) or {}),
+        int(cls.crc_extra), int(cls.unpacker.size),
+    )
+
+
+@lru_cache(maxsize=1)
+def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, object]]:
+    classes = dialect().mavlink_map
+    ids = np.array(sorted(classes), dtype=np.int64)
+    extra = np.array([classes[i].crc_extra for i in ids], dtype=np.uint16)
+    size = np.array([classes[i].unpacker.size for i in ids], dtype=np.int64)
+    return ids, extra, size, dict(classes)
+
+
+@cache
+def layout(msgid: int) -> MessageLayout:
+    return _layout_of(_tables()[3][msgid])
+
+
+def message_names() -> dict[str, int]:
+    """Every message type the dialect defines -> its id."""
+    return {cls.msgname: i for i, cls in _tables()[3].items()}
+
+
+def read_tlog(source: Source, types: list[str] | None = None, *, name: str | None = None) -> LogData:
+    """Read a tlog (path, binary file object, bytes or uint8 array) into a `LogData`.
+
+    `types` limits the DataFrames built (all packets are still located and checked, so `stats` and
+    `params` describe the whole log).
+    """
+    data = source if isinstance(source, np.ndarray) else load_bytes(source)
+    name = name if name is not None else source_name(source)
+    packets, stats = locate_packets(data)
+    log = LogData(kind="tlog", source=name, stats=stats)
+    dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
+    wanted = None if types is None else set(types)
+    names = {i: cls.msgname for i, cls in _tables()[3].items()}
+    order = np.argsort(packets["msgid"], kind="stable")
+    ids_sorted = packets["msgid"][order]
+    uniq, first = np.unique(ids_sorted, return_index=True)
+    bounds = list(first) + [ids_sorted.size]
+    for k, msgid in enumerate(uniq):
+        mname = names[int(msgid)]
+        need_params = mname == "PARAM_VALUE"
+        if wanted is not None and mname not in wanted and not need_params:
+            continue
+        rows = order[bounds[k] : bounds[k + 1]]
+        frame = decode_group(dp, {key: arr[rows] for key, arr in packets.items()}, layout(int(msgid)))
+        if need_params:
+            log.params = _params(frame)
+            if wanted is not None and mname not in wanted:
+                continue
+        log.messages[mname] = frame
+        units = layout(int(msgid)).units
+        log.units[mname] = {"timestamp": "s", **{column_name(k): u for k, u in units.items()}}
+    return log
+
+
+def locate_packets(data: np.ndarray) -> tuple[dict[str, np.ndarray], LogStats]:
+    """Find the good packets: a dict of equal-length arrays (pos, hdr, plen, msgid, sys, comp), in file
+    order, and the counters."""
+    n = data.size
+    stats = LogStats()
+    dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
+    cand = np.flatnonzero((data == 0xFE) | (data == 0xFD))
+    cand = cand[cand >= 8]
+    is2 = dp[cand] == 0xFD
+    plen = dp[cand + 1].astype(np.int64)
+    flags = np.where(is2, dp[cand + 2], 0).astype(np.int64)
+    hdr = np.where(is2, 10, 6)
+    sig = np.where(flags & 1, 13, 0)
+    b7, b8, b9 = (dp[cand + k].astype(np.int64) for k in (7, 8, 9))
+    id2 = b7 | (b8 << 8) | (b9 << 16)
+    msgid = np.where(is2, id2, dp[cand + 5].astype(np.int64))
+    total = hdr + plen + 2 + sig
+    ids, extras, sizes, _ = _tables()
+    slot = np.clip(np.searchsorted(ids, msgid), 0, ids.size - 1)
+    known = ids[slot] == msgid
+    framed = (flags & ~1) == 0  # pymavlink rejects any incompat flag but signing
+    fits = cand + total <= n
+    plausible = framed & known & (plen <= sizes[slot])
+    check = np.flatnonzero(plausible & fits)
+    crc = x25_many(dp, cand[check] + 1, hdr[check] - 1 + plen[check], extras[slot[check]])
+    at = cand[check] + hdr[check] + plen[check]
+    got = dp[at].astype(np.uint16) | (dp[at + 1].astype(np.uint16) << 8)
+    good = check[crc == got]
+
+    keep = _select(cand[good] - 8, cand[good] + total[good], n)
+    good = good[keep]
+    start, end = cand[good] - 8, cand[good] + total[good]
+    covered = int((end - start).sum())
+    # counters describe what lies outside the good packets
+    outside = _outside(start, end, cand)
+    bad = check[crc != got]
+    stats.bad_crc = int(outside[np.searchsorted(cand, cand[bad])].sum()) if bad.size else 0
+    unk = np.flatnonzero(framed & ~known & fits & outside)
+    # an unknown id counts when it frames correctly: the next good packet's timestamp starts at its end
+    if unk.size and start.size:
+        nxt = np.searchsorted(start, cand[unk] + total[unk])
+        hit = (nxt < start.size) & (start[np.clip(nxt, 0, start.size - 1)] == cand[unk] + total[unk])
+        hit |= cand[unk] + total[unk] == n
+        stats.unknown_ids = int(hit.sum())
+    tail = end[-1] if end.size else 0
+    trunc = np.flatnonzero(plausible & ~fits & (cand >= tail + 8))
+    stats.truncated = int(trunc.size > 0)
+    stats.packets = int(good.size)
+    stats.skipped_bytes = int(n - covered)
+    packets = {
+        "pos": cand[good],
+        "hdr": hdr[good],
+        "plen": plen[good],
+        "msgid": msgid[good],
+        "sys": np.where(is2[good], dp[cand[good] + 5], dp[cand[good] + 3]),
+        "comp": np.where(is2[good], dp[cand[good] + 6], dp[cand[good] + 4]),
+    }
+    return packets, stats
+
+
+def _outside(start: np.ndarray, end: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """For each position in `pos`: True when no accepted interval [start, end) contains it."""
+    if start.size == 0:
+        return np.ones(pos.size, dtype=bool)
+    k = np.searchsorted(start, pos, side="right") - 1
+    return ~((k >= 0) & (pos < end[np.clip(k, 0, None)]))
+
+
+def _select(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
+    """Indices (sorted) of a non-overlapping subset of checksum-good packets [start, end).
+
+    Packets that chain (their end is another good packet's start, or the end of the file, or their start
+    is another's end) are taken first, greedily by position; the isolated ones fill the gaps.
+    """
+    if start.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    starts = np.unique(start)
+    ends = np.unique(end)
+    succ = np.isin(end, starts) | (end == n)
+    pred = np.isin(start, ends)
+    strong = np.flatnonzero(succ | pred)
+    weak = np.flatnonzero(~(succ | pred))
+    chosen = strong[greedy(start[strong], end[strong])]
+    if weak.size:
+        free = _outside(start[chosen], end[chosen], start[weak])
+        # a weak packet must not run into a chosen one either
+        nxt = np.searchsorted(start[chosen], start[weak], side="right")
+        room = np.where(nxt < chosen.size, start[chosen][np.clip(nxt, 0, max(chosen.size - 1, 0))], n) \
+            if chosen.size else np.full(weak.size, n)
+        weak = weak[free & (end[weak] <= room)]
+        weak = weak[greedy(start[weak], end[weak])]
+        chosen = np.sort(np.concatenate([chosen, weak]))
+    return chosen
+
+
+def greedy(start: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Indices of the intervals a sequential reader keeps: sorted by start, take each one that begins at
+    or after the end of the last one taken. Vectorised except over the (rare) overlapping ones."""
+    m = start.size
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(start, kind="stable")
+    s, e = start[order], end[order]
+    reach = np.maximum.accumulate(e)
+    sure = np.ones(m, dtype=bool)
+    sure[1:] = s[1:] >= reach[:-1]  # starts after everything before it ends: kept whatever happens
+    if sure.all():
+        return order
+    sure_idx = np.flatnonzero(sure)
+    unsure = np.flatnonzero(~sure)
+    prev_sure = sure_idx[np.searchsorted(sure_idx, unsure) - 1]  # index 0 is always sure
+    keep = sure.copy()
+    last_unsure = -1
+    for i, j in zip(unsure.tolist(), prev_sure.tolist()):
+        last = last_unsure if last_unsure > j else j
+        if s[i] >= e[last]:
+            keep[i] = True
+            last_unsure = i
+    return order[keep]
+
+
+def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) -> pd.DataFrame:
+    """DataFrame of one message id's packets (columns: timestamp, fields, srcSystem, srcComponent)."""
+    pos, hdr, plen = pk["pos"], pk["hdr"], pk["plen"]
+    size = lay.size
+    windows = np.lib.stride_tricks.sliding_window_view(dp, size)
+    buf = windows[pos + hdr]  # a copy, (count, size)
+    short = plen < size
+    if short.any():  # MAVLink 2 dropped trailing zeros: put them back
+        buf[short] = np.where(np.arange(size)[None, :] < plen[short][:, None], buf[short], 0)
+    rec = np.ascontiguousarray(buf).view(lay.dtype).reshape(-1)
+    stamps = np.lib.stride_tricks.sliding_window_view(dp, 8)[pos - 8]
+    tusec = stamps.view(">u8").reshape(-1)
+    cols: dict[str, object] = {"timestamp": tusec * 1.0e-6}
+    for wire_name, ctype, n in lay.fields:
+        col = rec[wire_name]
+        fname = column_name(wire_name)
+        if ctype == "char":
+            cols[fname] = _strings(col)
+        elif n:
+            values = col.astype(np.float64) if col.dtype.kind == "f" else col
+            for i in range(n):
+                cols[f"{fname}[{i}]"] = values[:, i]
+        else:
+            cols[fname] = col.astype(np.float64) if col.dtype.kind == "f" else col
+    cols["srcSystem"] = pk["sys"].astype(np.uint8)
+    cols["srcComponent"] = pk["comp"].astype(np.uint8)
+    return pd.DataFrame(cols, copy=False)
+
+
+#: our own columns; a message field of the same name (ISBD_LINK_STATUS.timestamp...) gets a `msg_` prefix
+RESERVED = ("timestamp", "srcSystem", "srcComponent")
+
+
+def column_name(field_name: str) -> str:
+    return f"msg_{field_name}" if field_name in RESERVED else field_name
+
+
+def _strings(col: np.ndarray) -> np.ndarray:
+    """char[n] -> str as pymavlink does: cut at the first NUL, ASCII with replacement characters."""
+    uniq, inverse = np.unique(col, return_inverse=True)
+    decoded = np.array(
+        [bytes(u).split(b"\x00", 1)[0].decode("ascii", errors="replace") for u in uniq], dtype=object
+    )
+    return decoded[inverse.reshape(-1)]
+
+
+def _params(frame: pd.DataFrame) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for pid, value in zip(frame["param_id"].tolist(), frame["param_value"].tolist()):
+        out[pid] = float(value)
+    return out

@@ -1,0 +1,95 @@
+"""MAVLink's X.25 checksum (CRC-16/MCRF4XX) over many packets at once, with numpy.
+
+The CRC of one packet is a serial recurrence, so the parallelism is across packets: all packets advance
+one step together. Two ideas keep it cheap:
+
+- a 16-bit CRC fed 16 bits at a time needs no shift-out: after two bytes the state is a function of
+  (state XOR the two bytes as a little-endian word) alone, so one lookup in a 65536-entry table
+  (`_T2`) consumes two bytes;
+- packets are sorted by length, longest first, so the packets still running at step j are a prefix of
+  the arrays and each step is a few slices, with no masks.
+
+Words are read through uint16 views of the buffer, one for packets starting at even offsets and one for
+odd offsets, so nothing the size of the log is copied.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+
+@lru_cache(maxsize=1)
+def _tables() -> tuple[np.ndarray, np.ndarray]:
+    t1 = np.arange(256, dtype=np.uint32)
+    for _ in range(8):
+        t1 = np.where(t1 & 1, (t1 >> 1) ^ 0x8408, t1 >> 1)
+    t1 = t1.astype(np.uint16)
+    v = np.arange(65536, dtype=np.uint32)
+    v = (v >> 8) ^ t1[v & 0xFF]
+    v = (v >> 8) ^ t1[v & 0xFF]
+    return t1, v.astype(np.uint16)
+
+
+def x25_bytes(data: bytes, crc: int = 0xFFFF) -> int:
+    """The checksum of one byte string (reference implementation, used by the tests)."""
+    for b in data:
+        tmp = b ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """CRC of `buf[start[i] : start[i] + length[i]]` followed by the one byte `extra[i]`, for every i.
+
+    `buf` is a uint8 array with at least one byte beyond every `start + length` (callers pad it).
+    Returns uint16 checksums in the order of `start`.
+    """
+    start = np.asarray(start, dtype=np.int64)
+    length = np.asarray(length, dtype=np.int64)
+    extra = np.asarray(extra, dtype=np.uint16)
+    out = np.empty(start.size, dtype=np.uint16)
+    if start.size == 0:
+        return out
+    if buf.size % 2 == 0:  # both views below need an even number of bytes
+        buf = np.concatenate([buf, np.zeros(1, np.uint8)])
+    views = (buf[: buf.size - 1].view("<u2"), buf[1:].view("<u2"))
+    for parity in (0, 1):
+        sel = np.flatnonzero((start & 1) == parity)
+        if sel.size:
+            out[sel] = _run(views[parity], start[sel] >> 1, length[sel], extra[sel])
+    return out
+
+
+def _run(words: np.ndarray, word_start: np.ndarray, length: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    t1, t2 = _tables()
+    order = np.argsort(-length, kind="stable")
+    ws = word_start[order]
+    n_len = length[order]
+    ext = extra[order]
+    crc = np.full(ws.size, 0xFFFF, dtype=np.uint16)
+    neg = -n_len  # ascending, for searchsorted
+
+    def count_at_least(k: int) -> int:
+        return int(np.searchsorted(neg, -k, side="right"))
+
+    max_len = int(n_len[0])
+    for j in range(max_len // 2 + 1):
+        c_full = count_at_least(2 * j + 2)  # two data bytes this step
+        c_odd = count_at_least(2 * j + 1)  # one data byte then the extra byte
+        c_even = count_at_least(2 * j)  # only the extra byte is left
+        if c_full:
+            crc[:c_full] = t2[crc[:c_full] ^ words[ws[:c_full] + j]]
+        if c_odd > c_full:
+            sl = slice(c_full, c_odd)
+            w = (words[ws[sl] + j] & 0x00FF) | (ext[sl] << 8)
+            crc[sl] = t2[crc[sl] ^ w]
+        if c_even > c_odd:
+            sl = slice(c_odd, c_even)
+            c = crc[sl]
+            crc[sl] = (c >> 8) ^ t1[(c ^ ext[sl]) & 0xFF]
+    out = np.empty_like(crc)
+    out[order] = crc
+    return out
