@@ -151,7 +151,9 @@ class Step:
             return (f"reference roll {a['roll_deg']:+.1f} pitch {a['pitch_deg']:+.1f} "
                     f"yaw {a['yaw_deg']:+.1f} deg from t = {a['start_s']:.2f} s for {a['hold_s']:.2f} s")
         if self.action == "level":
-            return "reference back to level, motors to minimum"
+            return "reference back to level"
+        if self.action == "disarm":
+            return "disarm (motors to minimum)"
         return self.action
 
 

@@ -1,0 +1,589 @@
+"""Running a step campaign's plan against a board: preflight, references paced by board time, safety, records.
+
+`run_campaign(board_url, campaign, out_dir)` is the whole of `benchtool step` without the argument parsing:
+
+1. the plan (`campaign.build_plan`) and the output folder `out_dir/<UTC date>/<campaign>/`; with `resume`, the
+   latest existing date folder of that campaign, and runs whose sidecar says "completed" are skipped;
+2. connect; preflight: heartbeat, every board-contract ETC_ parameter offered, the attitude stream rate
+   achieved (board-time Hz), battery above the campaign's threshold;
+3. per run: its own tlog (everything received), every run parameter set and read back and compared; a
+   sidecar (outcome "running"); arm if asked; each reference step sent (SET_ATTITUDE_TARGET, or RC override)
+   at `rate_hz` of board time until its hold ends; level; disarm if it armed; the sidecar rewritten;
+4. under a `SafetyGuard`: heartbeat lost (board time), link silent (wall time), |roll| or |pitch| beyond the
+   limit, battery below the threshold, Ctrl-C, SIGTERM -> reference level and motors to minimum (disarm) at
+   once from whichever thread noticed; the cause goes into the sidecar and the campaign stops there.
+
+It returns a summary dict (see `run_campaign`). A failed preflight raises `PreflightError` naming what is off.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import shutil
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
+from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
+from benchtool.procedures.safety import SafetyGuard, SafetyStop
+from benchtool.protocols.board_contract import ETC_PARAMS, PARAMS_BY_NAME, STOCK_PARAMS
+from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
+
+#: ATTITUDE is asked for at this rate (the contract's default); the preflight measures what arrives.
+ATTITUDE_RATE_HZ = 50.0
+#: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
+RC_ANGLE_MAX_DEG = 45.0
+
+
+class PreflightError(Exception):
+    """The board is not fit for the campaign; the message says what is off."""
+
+
+class CampaignExists(ValueError):
+    """The output folder already holds runs of this campaign and --resume was not given."""
+
+
+# --- tlog per run on one connection ------------------------------------------------------------------------
+
+class SwitchableLog:
+    """A file-like object for pymavlink's `logfile`: writes go to the current run's tlog, switched atomically.
+
+    pymavlink writes each received message's 8-byte timestamp + frame from the driver's receive thread; the
+    lock makes a switch land between two messages, never inside one.
+    """
+
+    def __init__(self, fh: BinaryIO | None = None) -> None:
+        self._fh = fh
+        self._lock = threading.Lock()
+
+    def write(self, data: bytes) -> int:
+        with self._lock:
+            if self._fh is None:
+                return len(data)
+            return self._fh.write(data)
+
+    def switch(self, path: Path | None) -> None:
+        new = open(path, "wb") if path is not None else None  # noqa: SIM115 - owned until the next switch
+        with self._lock:
+            old, self._fh = self._fh, new
+        if old is not None:
+            old.close()
+
+    def flush(self) -> None:
+        with self._lock:
+            if self._fh is not None:
+                self._fh.flush()
+
+    def close(self) -> None:
+        self.switch(None)
+
+
+def attach_switchable_log(board: MavlinkBoard) -> SwitchableLog:
+    """Put a SwitchableLog in place of the driver's tlog (a helper over the driver's pymavlink connection)."""
+    conn = board._conn  # noqa: SLF001 - the driver opens one tlog per connection; runs need one each
+    log = SwitchableLog(conn.logfile)
+    conn.logfile = log
+    return log
+
+
+# --- output folders ---------------------------------------------------------------------------------------
+
+def campaign_dir(out_dir: Path, name: str, *, resume: bool, today: str | None = None) -> Path:
+    """out_dir/<date>/<name>: today's, or with `resume` the latest date folder that holds this campaign."""
+    today = today or _dt.datetime.now(_dt.UTC).date().isoformat()
+    if resume:
+        existing = sorted(p.parent for p in Path(out_dir).glob(f"*/{name}") if p.is_dir())
+        if existing:
+            return existing[-1] / name
+    return Path(out_dir) / today / name
+
+
+def _archive_attempt(folder: Path, run_id: str) -> None:
+    """Move an unfinished run's files to attempts/ before redoing it: the record of an abort is kept."""
+    old = [p for p in (folder / f"{run_id}.tlog", folder / f"{run_id}.json") if p.exists()]
+    if not old:
+        return
+    attempts = folder / "attempts"
+    attempts.mkdir(exist_ok=True)
+    n = 1
+    while any((attempts / f"{run_id}.{n}{p.suffix}").exists() for p in old):
+        n += 1
+    for p in old:
+        shutil.move(str(p), attempts / f"{run_id}.{n}{p.suffix}")
+
+
+# --- preflight --------------------------------------------------------------------------------------------
+
+def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str], None]) -> dict[str, Any]:
+    """Board-level checks (once per campaign): what was measured, or PreflightError naming what is off."""
+    out: dict[str, Any] = {"heartbeat_age_s": board.heartbeat_age_s}
+    limits = campaign.safety
+    try:
+        offered = board.fetch_all_params(timeout_s=10.0)
+    except BoardError as exc:
+        raise PreflightError(f"cannot read the board's parameter list: {exc}") from exc
+    missing = [p.name for p in ETC_PARAMS if p.name not in offered]
+    if missing:
+        raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
+                             f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
+    out["params_offered"] = len(offered)
+    out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
+
+    streams: dict[str, str] = {}
+    for message in ("ATTITUDE", "ATTITUDE_TARGET", "SYS_STATUS"):
+        rate = ATTITUDE_RATE_HZ if message.startswith("ATTITUDE") else 2.0
+        try:
+            streams[message] = board.set_message_interval(message, rate)
+        except BoardError as exc:  # the measured rate below decides whether that matters
+            streams[message] = f"not set: {exc}"
+    out["streams"] = streams
+
+    out["attitude_rate_hz"] = rate_hz = measure_rate(board, "ATTITUDE", window_s=1.0,
+                                                     stall_s=limits.link_timeout_s * 2)
+    if not rate_hz >= limits.min_attitude_rate_hz:
+        raise PreflightError(f"ATTITUDE arrives at {rate_hz:.1f} Hz (board time), below the "
+                             f"{limits.min_attitude_rate_hz:g} Hz the campaign needs")
+    volts = _wait_battery(board, timeout_s=max(2.0, limits.link_timeout_s * 2))
+    out["battery_V"] = volts
+    if not volts >= limits.min_battery_V:
+        raise PreflightError(f"battery at {volts:.2f} V, below the {limits.min_battery_V:g} V threshold")
+    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, battery {volts:.2f} V")
+    return out
+
+
+def measure_rate(board: MavlinkBoard, message: str, *, window_s: float, stall_s: float) -> float:
+    """Messages of `message` per second of board time over `window_s` of board time."""
+    try:
+        board.wait_message(message, timeout_s=stall_s)
+        n0, t0 = board.message_count(message), board.board_time_s
+        t1 = board.wait_board_time(t0 + window_s, stall_timeout_s=stall_s)
+    except BoardError as exc:
+        raise PreflightError(f"no {message} stream: {exc}") from exc
+    return (board.message_count(message) - n0) / max(t1 - t0, 1e-9)
+
+
+def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        volts, _ = board.battery()
+        if not math.isnan(volts):
+            return volts
+        time.sleep(0.02)
+    raise PreflightError(f"no battery voltage (SYS_STATUS/BATTERY_STATUS) within {timeout_s:g} s")
+
+
+def set_and_verify(board: MavlinkBoard, parameters: dict[str, float]) -> dict[str, float]:
+    """Set every parameter, then read each back afresh and compare at REAL32 precision.
+
+    PreflightError names the first parameter the board refused or reads back differently."""
+    for name, value in parameters.items():
+        try:
+            board.set_param(name, value)
+        except ParamError as exc:
+            spec = PARAMS_BY_NAME.get(name)
+            rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec else ""
+            raise PreflightError(f"board refused {name} = {value:g}: {exc}{rng}") from exc
+    read_back: dict[str, float] = {}
+    for name, value in parameters.items():
+        try:
+            got = board.get_param(name)
+        except ParamError as exc:
+            raise PreflightError(f"cannot read back {name}: {exc}") from exc
+        read_back[name] = got
+        if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-9):
+            raise PreflightError(f"parameter {name}: set {value:g}, board reads back {got:g}")
+    return read_back
+
+
+# --- references -------------------------------------------------------------------------------------------
+
+def rc_pwm(angle_deg: float, angle_max_deg: float = RC_ANGLE_MAX_DEG) -> int:
+    """RC stick PWM for an angle: 1500 us level, +-500 us at +-angle_max_deg (board's ANGLE_MAX), clamped."""
+    return int(round(1500 + 500 * max(-1.0, min(1.0, angle_deg / angle_max_deg))))
+
+
+class ReferenceSender:
+    """Sends one attitude reference: SET_ATTITUDE_TARGET, or RC_CHANNELS_OVERRIDE sticks 1 (roll), 2 (pitch)
+    scaled by the board's ANGLE_MAX (yaw is a rate stick in ArduPilot, so RC references carry no yaw)."""
+
+    def __init__(self, board: MavlinkBoard, via: str, rc_angle_max_deg: float = RC_ANGLE_MAX_DEG) -> None:
+        self.board = board
+        self.via = via
+        self.rc_angle_max_deg = rc_angle_max_deg
+
+    def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
+        if self.via == "rc":
+            self.board.rc_override({1: rc_pwm(roll_deg, self.rc_angle_max_deg),
+                                    2: rc_pwm(pitch_deg, self.rc_angle_max_deg)})
+        else:
+            self.board.send_attitude_target(roll=math.radians(roll_deg), pitch=math.radians(pitch_deg),
+                                            yaw=math.radians(yaw_deg))
+
+
+def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:
+    """ANGLE_MAX of the board in degrees; PreflightError if a reference cannot be sent as RC sticks."""
+    try:
+        angle_max = board.get_param("ANGLE_MAX") / 100.0
+    except BoardError:
+        angle_max = RC_ANGLE_MAX_DEG  # ArduPilot boards all have it; assume the thesis's 45 deg otherwise
+    for run in plan.runs:
+        for s in run.reference:
+            if max(abs(s.roll_deg), abs(s.pitch_deg)) > angle_max + 1e-9:
+                raise PreflightError(f"run {run.id}: reference {s.roll_deg:g}/{s.pitch_deg:g} deg is beyond "
+                                     f"the board's ANGLE_MAX ({angle_max:g} deg), the RC stick's full travel")
+            if s.yaw_deg != 0:
+                raise PreflightError(f"run {run.id}: yaw reference {s.yaw_deg:g} deg cannot be sent by RC "
+                                     "override (a yaw stick commands a rate); use --reference-via "
+                                     "attitude_target")
+    return angle_max
+
+
+class _LinkWatch:
+    """Wall time since the last ATTITUDE arrived (the 50 Hz stream is the link's pulse)."""
+
+    def __init__(self, board: MavlinkBoard) -> None:
+        self.board = board
+        self.count = board.message_count("ATTITUDE")
+        self.when = time.monotonic()
+
+    def age_s(self) -> float:
+        n = self.board.message_count("ATTITUDE")
+        now = time.monotonic()
+        if n != self.count:
+            self.count, self.when = n, now
+        return now - self.when
+
+
+def _wall_utc() -> str:
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="milliseconds")
+
+
+class _Progress:
+    """tqdm on stderr: run k of N, board seconds through the run, roll against its reference."""
+
+    def __init__(self, enabled: bool, total_runs: int) -> None:
+        self.bar = None
+        self.total_runs = total_runs
+        self.last = 0.0
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=1.0, file=sys.stderr, unit="s", bar_format="{desc} {bar} {postfix}",
+                            dynamic_ncols=True, leave=False)
+
+    def start(self, run: PlannedRun, k: int, duration_s: float) -> None:
+        if self.bar is not None:
+            self.bar.reset(total=round(duration_s, 2))
+            self.bar.set_description_str(f"run {k} of {self.total_runs} {run.id}")
+
+    def update(self, t_s: float, roll_deg: float, ref_deg: float) -> None:
+        now = time.monotonic()
+        if self.bar is None or now - self.last < 0.2:
+            return
+        self.last = now
+        self.bar.n = round(t_s, 2)
+        self.bar.set_postfix_str(f"roll {roll_deg:+6.1f} deg, reference {ref_deg:+6.1f} deg", refresh=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# --- one run ----------------------------------------------------------------------------------------------
+
+def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send: ReferenceSender,
+                 guard: SafetyGuard,
+                 sidecar: dict[str, Any], write: Callable[[], None], progress: _Progress) -> None:
+    rate = campaign.reference.rate_hz
+    stall = campaign.safety.link_timeout_s
+    t0: float | None = None
+    for step in run.steps:
+        guard.check()
+        if step.action == "set_params":
+            continue  # done before the guard: a refused parameter is a preflight failure, not a stop
+        if step.action == "arm":
+            guard.command(board.arm)
+            sidecar["armed_by_runner"] = True
+            write()
+        elif step.action == "hold_reference":
+            t0 = board.board_time_s if t0 is None else t0
+            _hold(board, step, t0, send, rate, stall, guard, sidecar, progress)
+        elif step.action == "level":
+            guard.command(send, 0.0, 0.0, 0.0)
+        elif step.action == "disarm":
+            guard.command(board.disarm)
+
+
+def _hold(board: MavlinkBoard, step: Step, t0: float, send: ReferenceSender, rate_hz: float, stall_s: float,
+          guard: SafetyGuard, sidecar: dict[str, Any], progress: _Progress) -> None:
+    a = step.args
+    start, end = t0 + a["start_s"], t0 + a["start_s"] + a["hold_s"]
+    entry = {k: a[k] for k in ("roll_deg", "pitch_deg", "yaw_deg", "hold_s", "start_s")}
+    entry["board_start_s"] = board.board_time_s
+    sidecar["reference"]["steps"].append(entry)
+    period = 1.0 / rate_hz
+    next_send = max(start, board.board_time_s)
+    while True:
+        now = board.board_time_s
+        if now >= end:
+            break
+        if now >= next_send:
+            guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"])
+            sidecar["references_sent"] += 1
+            next_send += period
+            if next_send < now:  # fell behind (a slow host): resume the rate from now, no burst
+                next_send = now + period
+        att = board.attitude()
+        volts, _ = board.battery()
+        if att is not None:
+            guard.update(roll_deg=math.degrees(att.roll_rad), pitch_deg=math.degrees(att.pitch_rad),
+                         voltage_V=volts)
+            progress.update(now - t0, math.degrees(att.roll_rad), a["roll_deg"])
+        else:
+            guard.update(voltage_V=volts)
+        try:
+            # short stalls: the loop comes back to guard.check() while the link watch decides
+            board.wait_board_time(min(next_send, end), stall_timeout_s=min(0.2, stall_s))
+        except BoardError:
+            guard.check()
+
+
+def _stop_callback(board: MavlinkBoard, send: ReferenceSender, guard_box: list[SafetyGuard], armed: list[bool]
+                   ) -> Callable[[], list[str]]:
+    """What every exit does: reference to level at once; motors to minimum and disarm on any stop other than a
+    normal completion, and on completion too when benchtool armed the board."""
+
+    def stop() -> list[str]:
+        problems: list[str] = []
+        try:
+            send(0.0, 0.0, 0.0)
+        except Exception as exc:  # the link may be gone: keep going to the motor stop
+            problems.append(f"level reference: {exc}")
+        reason = guard_box[0].reason if guard_box else None
+        if reason != "completed" or armed[0]:
+            problems.extend(board.stop_motors())
+        return problems
+
+    return stop
+
+
+# --- the campaign -----------------------------------------------------------------------------------------
+
+def run_campaign(
+    board_url: str,
+    campaign: str | Path | Campaign | Plan,
+    out_dir: str | Path,
+    *,
+    arm: bool = False,
+    resume: bool = False,
+    notes: str = "",
+    only: list[str] | None = None,
+    reference_via: str | None = None,
+    calibration: str | Path | None = None,
+    inertia: str | Path | None = None,
+    progress: bool = False,
+    echo: Callable[[str], None] | None = None,
+    signing_key: bytes | None = None,
+    heartbeat_timeout_s: float = 5.0,
+) -> dict[str, Any]:
+    """Run a campaign (a built-in name, a path, a loaded Campaign or a Plan) against the board at `board_url`.
+
+    Returns {"campaign", "source", "dir", "ok", "cause", "runs": [{index, id, rule, outcome, cause, tlog,
+    sidecar}], "completed", "skipped", "aborted", "failed"}; `ok` is true when every selected run completed.
+    Raises CampaignError (bad file), CampaignExists (runs exist, no `resume`), BoardError (no link).
+    """
+    echo = echo or (lambda _msg: None)
+    plan = _as_plan(campaign, arm=arm, calibration=calibration, inertia=inertia)
+    camp = plan.campaign
+    runs = list(plan.runs)
+    if only:
+        unknown = [r for r in only if r not in {p.id for p in runs}]
+        if unknown:
+            raise ValueError(f"--runs: no run named {unknown[0]!r} in {camp.name} "
+                             f"(runs: {', '.join(p.id for p in runs)})")
+        runs = [r for r in runs if r.id in only]
+    via = reference_via or camp.reference.via
+    folder = campaign_dir(Path(out_dir), camp.name, resume=resume)
+    if not resume:
+        clash = [r.id for r in runs if sidecar_path(folder / f"{r.id}.tlog").exists()]
+        if clash:
+            raise CampaignExists(f"{folder} already holds run {clash[0]}: pass --resume to skip finished "
+                                 "runs, or choose another --out")
+    summary: dict[str, Any] = {"campaign": camp.name, "source": camp.source, "dir": str(folder), "ok": True,
+                               "cause": None, "runs": []}
+    todo = []
+    for r in runs:
+        sc = sidecar_path(folder / f"{r.id}.tlog")
+        if resume and is_finished(sc):
+            summary["runs"].append(_run_entry(r, "skipped", None, folder))
+        else:
+            todo.append(r)
+    if todo:
+        folder.mkdir(parents=True, exist_ok=True)
+        _run_all(board_url, plan, todo, folder, via, summary, arm=arm, notes=notes, progress=progress,
+                 echo=echo, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s)
+    summary["runs"].sort(key=lambda e: e["index"])
+    for outcome in ("completed", "skipped", "aborted", "failed"):
+        summary[outcome] = sum(1 for e in summary["runs"] if e["outcome"] == outcome)
+    summary["ok"] = summary["completed"] + summary["skipped"] == len(runs)
+    return summary
+
+
+def _as_plan(campaign: str | Path | Campaign | Plan, *, arm: bool, calibration: str | Path | None,
+             inertia: str | Path | None) -> Plan:
+    if isinstance(campaign, Plan):
+        return campaign
+    if not isinstance(campaign, Campaign):
+        campaign = load_campaign(campaign, calibration=calibration, inertia=inertia)
+    return build_plan(campaign, arm=arm)
+
+
+def _run_entry(run: PlannedRun, outcome: str, cause: str | None, folder: Path) -> dict[str, Any]:
+    return {"index": run.index, "id": run.id, "rule": run.rule, "outcome": outcome, "cause": cause,
+            "tlog": str(folder / f"{run.id}.tlog"), "sidecar": str(folder / f"{run.id}.json")}
+
+
+def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, via: str,
+             summary: dict[str, Any], *, arm: bool, notes: str, progress: bool, echo: Callable[[str], None],
+             signing_key: bytes | None, heartbeat_timeout_s: float) -> None:
+    camp = plan.campaign
+    first = folder / f"{todo[0].id}.tlog"
+    _archive_attempt(folder, todo[0].id)
+    board = MavlinkBoard(board_url, signing_key=signing_key, tlog_path=first)
+    board.connect(heartbeat_timeout_s=heartbeat_timeout_s)
+    log = attach_switchable_log(board)
+    bar = _Progress(progress, len(plan.runs))
+    try:
+        try:
+            board_checks = preflight_board(board, camp, echo)
+            send = ReferenceSender(board, via)
+            if via == "rc":
+                send.rc_angle_max_deg = board_checks["rc_angle_max_deg"] = rc_reference_check(board, plan)
+        except PreflightError as exc:
+            _record_failure(todo[0], plan, folder, board_url, via, notes, str(exc), summary, board)
+            echo(f"preflight failed: {exc}")
+            return
+        for k, run in enumerate(todo):
+            if k > 0:
+                _archive_attempt(folder, run.id)
+                log.switch(folder / f"{run.id}.tlog")
+            entry = _one_run(board, run, plan, folder, send, notes, board_checks, bar, echo)
+            summary["runs"].append(entry)
+            if entry["outcome"] != "completed":
+                summary["cause"] = f"run {run.id}: {entry['cause']}"
+                break
+    finally:
+        bar.close()
+        try:
+            if board.armed:  # never leave a board armed behind
+                board.stop_motors()
+        finally:
+            board.close()
+
+
+def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str
+                  ) -> dict[str, Any]:
+    camp = plan.campaign
+    return new_sidecar(
+        campaign={"name": camp.name, "description": camp.description, "source": camp.source,
+                  "sha256": camp.sha256, "dir": str(folder)},
+        run={"index": run.index, "of": len(plan.runs), "id": run.id, "rule": run.rule,
+             "rule_code": run.rule_code, "repeat": run.repeat, "notes": run.notes},
+        board={"url": board_url},
+        parameters_requested=dict(run.parameters),
+        parameters_read_back={},
+        reference={"via": via, "rate_hz": camp.reference.rate_hz, "steps": []},
+        references_sent=0,
+        files=[{"role": f.role, "path": f.path, "sha256": f.sha256, "values": f.values}
+               for f in camp.controller.files],
+        safety={"angle_limit_deg": camp.safety.angle_limit_deg, "min_battery_V": camp.safety.min_battery_V,
+                "heartbeat_timeout_s": camp.safety.heartbeat_timeout_s,
+                "link_timeout_s": camp.safety.link_timeout_s,
+                "min_attitude_rate_hz": camp.safety.min_attitude_rate_hz},
+        preflight={},
+        start=None,
+        stop=None,
+        armed_by_runner=False,
+        tlog=f"{run.id}.tlog",
+        notes=notes,
+    )
+
+
+def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str,
+                    cause: str, summary: dict[str, Any], board: MavlinkBoard | None) -> None:
+    data = _base_sidecar(run, plan, folder, board_url, via, notes)
+    data["outcome"], data["cause"] = "failed", f"preflight: {cause}"
+    now = {"board_time_s": board.board_time_s if board else None, "wall_utc": _wall_utc()}
+    data["start"] = data["stop"] = now
+    write_sidecar(folder / f"{run.id}.json", data)
+    summary["runs"].append(_run_entry(run, "failed", data["cause"], folder))
+    summary["cause"] = f"run {run.id}: {data['cause']}"
+
+
+def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
+             notes: str, board_checks: dict[str, Any], bar: _Progress,
+             echo: Callable[[str], None]) -> dict[str, Any]:
+    camp = plan.campaign
+    path = folder / f"{run.id}.json"
+    data = _base_sidecar(run, plan, folder, board_url=board.url, via=send.via, notes=notes)
+    data["board"].update({"system": board.target_system, "component": board.target_component})
+    data["preflight"] = dict(board_checks)
+    data["start"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}
+    echo(f"run {run.index} of {len(plan.runs)}: {run.id} (rule {run.rule})")
+    try:
+        data["parameters_read_back"] = set_and_verify(board, run.steps[0].args["parameters"])
+    except PreflightError as exc:
+        data["outcome"], data["cause"] = "failed", f"preflight: {exc}"
+        data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}
+        write_sidecar(path, data)
+        echo(f"  failed: {data['cause']}")
+        return _run_entry(run, "failed", data["cause"], folder)
+    write_sidecar(path, data)
+
+    armed = [False]
+    box: list[SafetyGuard] = []
+    guard = SafetyGuard(stops=[_stop_callback(board, send, box, armed)], clock=lambda: board.board_time_s)
+    box.append(guard)
+    link = _LinkWatch(board)
+    guard.watch("heartbeat", lambda: board.heartbeat_age_s, camp.safety.heartbeat_timeout_s)
+    guard.watch("link", link.age_s, camp.safety.link_timeout_s)
+    lim = camp.safety.angle_limit_deg
+    guard.add_limits([f"|roll_deg|<={lim:g}", f"|pitch_deg|<={lim:g}",
+                      f"voltage_V>={camp.safety.min_battery_V:g}"])
+    bar.start(run, run.index, sum(s.hold_s for s in run.reference))
+
+    def write() -> None:
+        armed[0] = bool(data["armed_by_runner"])
+        write_sidecar(path, data)
+
+    interrupted: BaseException | None = None
+    try:
+        with guard:
+            _execute_run(board, run, camp, send, guard, data, write, bar)
+    except SafetyStop:
+        pass
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+    except BoardError as exc:  # arm refused, and the like: the guard has stopped everything already
+        data["cause_detail"] = str(exc)
+    reason = guard.reason or "stopped"
+    data["outcome"] = "completed" if reason == "completed" else "aborted"
+    data["cause"] = None if reason == "completed" else reason
+    data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc(),
+                    "tripped_board_time_s": guard.tripped_at_s, "stop_board_times_s": guard.stop_times_s,
+                    "stop_errors": guard.stop_errors}
+    write_sidecar(path, data)
+    echo(f"  {data['outcome']}" + (f": {data['cause']}" if data["cause"] else ""))
+    if interrupted is not None:
+        raise interrupted
+    return _run_entry(run, data["outcome"], data["cause"], folder)
+
+
+def load_run(sidecar: str | Path) -> dict[str, Any]:
+    """A run's sidecar (for callers that only hold the tlog path, use records.sidecar.sidecar_path)."""
+    return read_sidecar(sidecar)
