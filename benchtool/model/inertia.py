@@ -193,6 +193,10 @@ class MassProperties:
     principal_axes: np.ndarray  # columns are the unit axes of principal_kg_m2
     contributions: list[Contribution]
 
+    def about(self, point_m: Sequence[float]) -> np.ndarray:
+        """The tensor about another point (e.g. a test stand's pivot), body axes: J_cm + M(|d|² I - d d')."""
+        return parallel_axis(self.inertia_kg_m2, self.mass_kg, self.com_m - np.asarray(point_m, dtype=float))
+
     def to_dict(self) -> dict[str, object]:
         return {"mass_kg": self.mass_kg, "com_m": self.com_m.tolist(),
                 "inertia_kg_m2": self.inertia_kg_m2.tolist(),

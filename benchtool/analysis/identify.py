@@ -1,0 +1,268 @@
+"""Roll inertia J and bearing friction of the one-axis stand, identified from a step log by least squares.
+
+The model (one axis, roll angle th, rate w, applied torque tau):
+
+    J w' = tau - b w - c sgn(w) - k sin(th) + tau_0
+
+b viscous (N m s/rad), optionally c Coulomb (N m), k a centre-of-mass (gravity) term m g l (N m), tau_0 a
+constant torque offset (N m; unequal motors at the hover pulse width make one). Rather than differentiate a
+noisy rate, the equation is integrated over consecutive non-overlapping windows [a, b]:
+
+    int_a^b tau dt = J (w_b - w_a) + b (th_b - th_a) + c int sgn(w) dt + k int sin(th) dt - tau_0 (b - a)
+
+which is linear in the parameters, needs w only at window ends, and uses th for the viscous term (int w = dth
+exactly). Each equation is divided by its window length so residuals are mean torques (N m). Non-overlapping
+windows keep the residuals close to independent, so the ordinary least-squares covariance gives honest 95 %
+intervals (Student t). The torque may pass through a first-order motor lag (`lag_s`, or estimated by the
+smallest residual when `lag_s=None`); the lag is then integrated exactly for a torque held between samples.
+
+J is identifiable only relative to the torque's scale: a torque computed from PWM with a c_T that is 5 % high
+gives a J 5 % high. Use a calibrated c_T (at the log's battery voltage, see `torque_from_pwm`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import signal, stats
+
+MODEL = "J w' = tau - b w - c sgn(w) - k sin(roll) + tau_0 (windowed integral least squares)"
+PARAM_NAMES = ("J_kg_m2", "viscous_Nm_s_rad", "coulomb_Nm", "gravity_Nm", "bias_Nm")
+
+
+@dataclass(frozen=True)
+class IdentificationResult:
+    J_kg_m2: float
+    viscous_Nm_s_rad: float
+    coulomb_Nm: float | None  # None when not fitted
+    gravity_Nm: float | None  # k of k sin(roll): m g l, > 0 for a centre of mass below the axis
+    bias_Nm: float | None  # tau_0, a constant torque added to the measured one
+    ci95: dict[str, tuple[float, float]]  # per fitted parameter
+    residual_rms_Nm: float  # RMS of the window-mean torque residuals
+    n: int  # attitude samples used
+    n_windows: int  # equations
+    window_s: float
+    lag_s: float  # first-order lag applied to the torque (fixed or estimated)
+    lag_estimated: bool
+    t_range_s: tuple[float, float]
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def params(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in PARAM_NAMES if getattr(self, k) is not None}
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"J_kg_m2": self.J_kg_m2, "viscous_Nm_s_rad": self.viscous_Nm_s_rad,
+                "coulomb_Nm": self.coulomb_Nm, "gravity_Nm": self.gravity_Nm, "bias_Nm": self.bias_Nm,
+                "ci95": {k: list(v) for k, v in self.ci95.items()}, "residual_rms_Nm": self.residual_rms_Nm,
+                "n": self.n, "n_windows": self.n_windows, "window_s": self.window_s, "lag_s": self.lag_s,
+                "lag_estimated": self.lag_estimated, "t_range_s": list(self.t_range_s), "notes": self.notes,
+                "model": MODEL}
+
+
+# --- torque ------------------------------------------------------------------------------------------------
+def torque_from_pwm(pwm_plus_us: Sequence[float], pwm_minus_us: Sequence[float],
+                    c_T_N_per_us: float | np.ndarray, arm_d_m: float) -> np.ndarray:
+    """Roll torque of the stand's two motors, tau = d c_T (u_plus - u_minus) (the mixer (2.11): motor 3 is
+    u_plus, motor 4 u_minus). The 1000 us offset cancels. `c_T_N_per_us` may be an array (per sample, e.g.
+    at each sample's battery voltage)."""
+    a = np.asarray(pwm_plus_us, dtype=float)
+    b = np.asarray(pwm_minus_us, dtype=float)
+    return arm_d_m * np.asarray(c_T_N_per_us, dtype=float) * (a - b)
+
+
+def lagged_torque_integral(tau_t_s: np.ndarray, tau_Nm: np.ndarray, query_t_s: np.ndarray,
+                           lag_s: float) -> np.ndarray:
+    """int_{t0}^{t} y dt at each query time, where y is tau held between its samples (zero-order hold)
+    passed through a first-order lag y' = (tau - y)/lag starting at y(t0) = tau_0. lag 0 = no lag."""
+    t = np.asarray(tau_t_s, dtype=float)
+    u = np.asarray(tau_Nm, dtype=float)
+    dt = np.diff(t)
+    y = np.empty_like(u)  # lag output at each sample time
+    y[0] = u[0]
+    if lag_s > 0:
+        decay = np.exp(-dt / lag_s)
+        for k in range(len(dt)):  # a short recursion; logs have thousands of samples, not millions
+            y[k + 1] = u[k] + (y[k] - u[k]) * decay[k]
+        seg = u[:-1] * dt + (y[:-1] - u[:-1]) * lag_s * (1.0 - decay)
+    else:
+        y[:] = u
+        seg = u[:-1] * dt
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    q = np.asarray(query_t_s, dtype=float)
+    k = np.clip(np.searchsorted(t, q, side="right") - 1, 0, len(t) - 1)
+    s = np.clip(q - t[k], 0.0, None)
+    part = u[k] * s
+    if lag_s > 0:
+        part = part + (y[k] - u[k]) * lag_s * (1.0 - np.exp(-s / lag_s))
+    return cum[k] + part
+
+
+def _cumtrapz(t: np.ndarray, f: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(t))])
+
+
+def rate_from_roll(t_s: np.ndarray, roll_rad: np.ndarray, window: int = 7) -> np.ndarray:
+    """Roll rate from roll by a Savitzky-Golay derivative (quadratic, `window` samples) on the mean step."""
+    dt = float(np.median(np.diff(t_s)))
+    window = max(5, window | 1)
+    if len(t_s) < window:
+        return np.gradient(roll_rad, t_s)
+    return signal.savgol_filter(roll_rad, window, 2, deriv=1, delta=dt)
+
+
+# --- the fit -----------------------------------------------------------------------------------------------
+def _windows(t: np.ndarray, window_s: float) -> np.ndarray:
+    """Indices of window boundaries: consecutive samples about window_s apart."""
+    edges = [0]
+    for i in range(1, len(t)):
+        if t[i] - t[edges[-1]] >= window_s - 1e-9:
+            edges.append(i)
+    return np.asarray(edges)
+
+
+def _design(t, roll, rate, tau_t, tau, lag_s, window_s, coulomb, gravity, bias, deadband):
+    edges = _windows(t, window_s)
+    if len(edges) < 2:
+        raise ValueError("log too short for one identification window")
+    a, b = edges[:-1], edges[1:]
+    length = t[b] - t[a]
+    tau_int = lagged_torque_integral(tau_t, tau, t[edges], lag_s)
+    y = np.diff(tau_int) / length
+    cols = [(rate[b] - rate[a]) / length, (roll[b] - roll[a]) / length]
+    names = ["J_kg_m2", "viscous_Nm_s_rad"]
+    if coulomb:
+        # sgn of a smoothed rate with a dead band: a stand held by stiction has zero rate, and measurement
+        # noise would otherwise draw its sign at random there (and bias c low)
+        smooth = signal.savgol_filter(rate, 7, 2) if len(rate) >= 7 else rate
+        sgn = _cumtrapz(t, np.where(np.abs(smooth) > deadband, np.sign(smooth), 0.0))
+        cols.append((sgn[b] - sgn[a]) / length)
+        names.append("coulomb_Nm")
+    if gravity:
+        sin_int = _cumtrapz(t, np.sin(roll))
+        cols.append((sin_int[b] - sin_int[a]) / length)
+        names.append("gravity_Nm")
+    if bias:
+        cols.append(-np.ones_like(length))
+        names.append("bias_Nm")
+    return np.column_stack(cols), y, names
+
+
+def _solve(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int, int]:
+    scale = np.sqrt((X**2).sum(axis=0))
+    if np.any(scale == 0):
+        raise ValueError("a regressor is identically zero: no excitation for it in the selected data")
+    Xs = X / scale
+    coef_s, _, rank, _ = np.linalg.lstsq(Xs, y, rcond=None)
+    if rank < X.shape[1]:
+        raise ValueError("the data do not separate the parameters (rank deficient): more excitation needed")
+    coef = coef_s / scale
+    resid = y - X @ coef
+    dof = max(len(y) - X.shape[1], 1)
+    s2 = float(resid @ resid) / dof
+    cov = s2 * np.linalg.inv(Xs.T @ Xs) / np.outer(scale, scale)
+    return coef, cov, float(np.sqrt(np.mean(resid**2))), dof, len(y)
+
+
+def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: Sequence[float], *,
+                      rate_rad_s: Sequence[float] | None = None, tau_t_s: Sequence[float] | None = None,
+                      coulomb: bool = False, gravity: bool = False, bias: bool = False,
+                      window_s: float = 0.2, lag_s: float | None = 0.0, max_lag_s: float = 0.15,
+                      t_range_s: tuple[float, float] | None = None,
+                      rate_deadband_rad_s: float = 0.05,
+                      smooth_rate_samples: int = 7) -> IdentificationResult:
+    """Fit J and friction to one axis of attitude and torque.
+
+    t_s, roll_rad (and rate_rad_s if measured, else differentiated from roll) are the attitude samples;
+    tau_Nm is the torque, held from each of its samples to the next, at tau_t_s (default t_s). lag_s=None
+    estimates a first-order lag from torque to motion by the smallest residual over [0, max_lag_s].
+    t_range_s limits the attitude samples used (the torque before it still feeds the lag). A measured rate is
+    smoothed over `smooth_rate_samples` (Savitzky-Golay, 0 = off); Coulomb friction uses sgn(rate) with a
+    dead band of `rate_deadband_rad_s` (stiction holds a stand at exactly zero rate)."""
+    t = np.asarray(t_s, dtype=float)
+    roll = np.unwrap(np.asarray(roll_rad, dtype=float))
+    tau = np.asarray(tau_Nm, dtype=float)
+    tau_t = t if tau_t_s is None else np.asarray(tau_t_s, dtype=float)
+    if t.ndim != 1 or roll.shape != t.shape:
+        raise ValueError("t_s and roll_rad must be 1-D and the same length")
+    if tau.shape != tau_t.shape:
+        raise ValueError("tau_Nm and its times must be the same length")
+    if len(t) < 10 or len(tau) < 2:
+        raise ValueError(f"too few samples ({len(t)} attitude, {len(tau)} torque)")
+    if np.any(np.diff(t) <= 0) or np.any(np.diff(tau_t) < 0):
+        raise ValueError("times must increase")
+    for name, arr in (("roll", roll), ("torque", tau)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} has non-finite values")
+    if rate_rad_s is None:
+        rate = rate_from_roll(t, roll)
+        notes = ["rate differentiated from roll (Savitzky-Golay)"]
+    else:
+        rate = np.asarray(rate_rad_s, dtype=float)
+        if rate.shape != t.shape or not np.all(np.isfinite(rate)):
+            raise ValueError("rate_rad_s must be finite and as long as t_s")
+        notes = []
+        if smooth_rate_samples >= 5 and len(rate) >= smooth_rate_samples:
+            # a symmetric (phase-free) smoothing of the measured rate: its noise at the window ends is an
+            # error in a regressor, which biases J low by (noise variance / signal variance)
+            rate = signal.savgol_filter(rate, smooth_rate_samples | 1, 2)
+    if t_range_s is not None:
+        keep = (t >= t_range_s[0]) & (t <= t_range_s[1])
+        t, roll, rate = t[keep], roll[keep], rate[keep]
+        if len(t) < 10:
+            raise ValueError(f"only {len(t)} samples in the selected time range")
+    # the torque must cover the attitude span, and the lag's unknown initial state must have died out
+    # (5 time constants) before the first window
+    settle = 5.0 * (max_lag_s if lag_s is None else lag_s)
+    inside = (t >= tau_t[0] + settle) & (t <= tau_t[-1] + 1.0)
+    t, roll, rate = t[inside], roll[inside], rate[inside]
+    if len(t) < 10:
+        raise ValueError("the torque and attitude samples hardly overlap in time")
+    opts = (window_s, coulomb, gravity, bias, rate_deadband_rad_s)
+
+    def fit(lag: float):
+        X, y, names = _design(t, roll, rate, tau_t, tau, lag, *opts)
+        return (*_solve(X, y), names)
+
+    estimated = lag_s is None
+    if estimated:
+        grid = np.linspace(0.0, max_lag_s, 31)
+        rms = np.array([fit(float(g))[2] for g in grid])
+        i = int(np.argmin(rms))
+        lag = float(grid[i])
+        if 0 < i < len(grid) - 1:  # parabola through the three best points
+            r0, r1, r2 = rms[i - 1], rms[i], rms[i + 1]
+            den = r0 - 2 * r1 + r2
+            if den > 0:
+                lag = float(grid[i] + 0.5 * (r0 - r2) / den * (grid[1] - grid[0]))
+        elif i == len(grid) - 1:
+            notes.append(f"estimated lag at the search limit {max_lag_s} s")
+    else:
+        lag = float(lag_s)
+    coef, cov, rms_final, dof, n_eq, names = fit(lag)
+    tq = float(stats.t.ppf(0.975, dof))
+    half = tq * np.sqrt(np.diag(cov))
+    values = dict(zip(names, coef))
+    ci = {n: (float(v - h), float(v + h)) for n, v, h in zip(names, coef, half)}
+    if values["J_kg_m2"] <= 0:
+        notes.append("J came out non-positive: the torque sign or the axis is probably wrong")
+    if estimated:
+        notes.append("the intervals do not include the uncertainty of the estimated lag")
+    return IdentificationResult(
+        J_kg_m2=float(values["J_kg_m2"]), viscous_Nm_s_rad=float(values["viscous_Nm_s_rad"]),
+        coulomb_Nm=_opt(values, "coulomb_Nm"), gravity_Nm=_opt(values, "gravity_Nm"),
+        bias_Nm=_opt(values, "bias_Nm"), ci95=ci, residual_rms_Nm=rms_final, n=len(t),
+        n_windows=n_eq, window_s=window_s, lag_s=lag,
+        lag_estimated=estimated, t_range_s=(float(t[0]), float(t[-1])), notes=notes)
+
+
+def _opt(values: dict[str, float], key: str) -> float | None:
+    return float(values[key]) if key in values else None
+
+
+def relative_error(estimate: float, truth: float) -> float:
+    return abs(estimate - truth) / abs(truth) if truth else math.inf
