@@ -72,10 +72,16 @@ class _Clock:
     """Puts each message type on the run's time axis (see the module docstring)."""
 
     def __init__(self, log: Any, is_tlog: bool):
-        starts = [float(df["timestamp"].iloc[0]) for df in log.messages.values()
-                  if df is not None and len(df) and "timestamp" in df.columns]
-        ends = [float(df["timestamp"].iloc[-1]) for df in log.messages.values()
-                if df is not None and len(df) and "timestamp" in df.columns]
+        starts = [
+            float(df["timestamp"].iloc[0])
+            for df in log.messages.values()
+            if df is not None and len(df) and "timestamp" in df.columns
+        ]
+        ends = [
+            float(df["timestamp"].iloc[-1])
+            for df in log.messages.values()
+            if df is not None and len(df) and "timestamp" in df.columns
+        ]
         self.origin = min(starts) if starts else 0.0
         self.end = max(ends) if ends else 0.0
         self.offset: float | None = None
@@ -119,24 +125,39 @@ def run_from_log(log: Any, path: str = "") -> Run:
         t = clock.times("ATTITUDE", att)
         attitude = pd.DataFrame({"t_s": t, **{f"{a}_rad": att[a].to_numpy(float) for a in AXES}})
         if "rollspeed" in att.columns:
-            rates = pd.DataFrame({"t_s": t, "roll_rate_rad_s": att["rollspeed"].to_numpy(float),
-                                  "pitch_rate_rad_s": att["pitchspeed"].to_numpy(float),
-                                  "yaw_rate_rad_s": att["yawspeed"].to_numpy(float)})
+            rates = pd.DataFrame(
+                {
+                    "t_s": t,
+                    "roll_rate_rad_s": att["rollspeed"].to_numpy(float),
+                    "pitch_rate_rad_s": att["pitchspeed"].to_numpy(float),
+                    "yaw_rate_rad_s": att["yawspeed"].to_numpy(float),
+                }
+            )
     elif df_att is not None and {"Roll", "Pitch", "Yaw"} <= set(df_att.columns):
         t = clock.times("ATT", df_att)
-        attitude = pd.DataFrame({"t_s": t, **{f"{a}_rad": np.radians(df_att[a.capitalize()].to_numpy(float))
-                                              for a in AXES}})
+        attitude = pd.DataFrame(
+            {"t_s": t, **{f"{a}_rad": np.radians(df_att[a.capitalize()].to_numpy(float)) for a in AXES}}
+        )
     if rates is None:
         rate = _get(log, "RATE")
         imu = _get(log, "IMU")
         if rate is not None and {"R", "P", "Y"} <= set(rate.columns):
-            rates = pd.DataFrame({"t_s": clock.times("RATE", rate),
-                                  **{f"{a}_rate_rad_s": np.radians(rate[c].to_numpy(float))
-                                     for a, c in zip(AXES, "RPY")}})
+            rates = pd.DataFrame(
+                {
+                    "t_s": clock.times("RATE", rate),
+                    **{f"{a}_rate_rad_s": np.radians(rate[c].to_numpy(float)) for a, c in zip(AXES, "RPY")},
+                }
+            )
         elif imu is not None and {"GyrX", "GyrY", "GyrZ"} <= set(imu.columns):
-            rates = pd.DataFrame({"t_s": clock.times("IMU", imu),
-                                  **{f"{a}_rate_rad_s": imu[c].to_numpy(float)
-                                     for a, c in zip(AXES, ("GyrX", "GyrY", "GyrZ"))}})
+            rates = pd.DataFrame(
+                {
+                    "t_s": clock.times("IMU", imu),
+                    **{
+                        f"{a}_rate_rad_s": imu[c].to_numpy(float)
+                        for a, c in zip(AXES, ("GyrX", "GyrY", "GyrZ"))
+                    },
+                }
+            )
             notes.append("rates from IMU gyro (body rates)")
 
     tgt = _get(log, "ATTITUDE_TARGET")
@@ -146,8 +167,9 @@ def run_from_log(log: Any, path: str = "") -> Run:
         ok = np.isfinite(eul).all(axis=1) & (np.abs(np.sqrt(sum(c * c for c in q)) - 1.0) < 0.1)
         if ok.any():
             t = clock.times("ATTITUDE_TARGET", tgt)[ok]
-            reference = pd.DataFrame({"t_s": t, "roll_rad": eul[ok, 0], "pitch_rad": eul[ok, 1],
-                                      "yaw_rad": eul[ok, 2]})
+            reference = pd.DataFrame(
+                {"t_s": t, "roll_rad": eul[ok, 0], "pitch_rad": eul[ok, 1], "yaw_rad": eul[ok, 2]}
+            )
             reference_source = "ATTITUDE_TARGET (the board's echo of the tracked reference)"
     elif df_att is not None and {"DesRoll", "DesPitch", "DesYaw"} <= set(df_att.columns):
         t = clock.times("ATT", df_att)
@@ -162,8 +184,9 @@ def run_from_log(log: Any, path: str = "") -> Run:
         events = ev
         tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
         if all(c in ev.columns for c in tau_cols.values()):
-            torque = pd.DataFrame({"t_s": ev["t_s"].to_numpy(float),
-                                   **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}})
+            torque = pd.DataFrame(
+                {"t_s": ev["t_s"].to_numpy(float), **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}}
+            )
     servo = _get(log, "SERVO_OUTPUT_RAW")
     name = "SERVO_OUTPUT_RAW"
     if servo is None:
@@ -171,8 +194,9 @@ def run_from_log(log: Any, path: str = "") -> Run:
     if servo is not None:
         cols = servo_columns(servo)
         if cols:
-            pwm = pd.DataFrame({"t_s": clock.times(name, servo),
-                                **{c: servo[c].to_numpy(float) for c in cols}})
+            pwm = pd.DataFrame(
+                {"t_s": clock.times(name, servo), **{c: servo[c].to_numpy(float) for c in cols}}
+            )
 
     time_base = "log timestamps"
     if clock.used_board:

@@ -9,7 +9,7 @@ python-control's `step_info` measures from zero and so gets a -45 -> +45 step wr
 - rise time: from the last upward crossing of u = 0.1 before the first crossing of u = 0.9, to that crossing;
 - settling time: from t0 to the time after which |y - y_final| stays within 2 % of |dy| (the band);
 - overshoot: 100 * max(0, max u - 1) in % of |dy|; undershoot: 100 * max(0, -min u);
-- peak time: from t0 to the maximum of u; peak: y there;
+- peak time: from t0 to the maximum of u (refined between samples by a parabola); peak: y there;
 - steady-state error: y_final - mean(y) over the last 10 % of the segment (at least one sample);
 - IAE: the trapezoidal integral of |y_final - y| over the segment.
 
@@ -40,6 +40,7 @@ class StepMetrics:
     y_init: float  # the response at t0
     step_size: float  # y_final - y_init (signed)
     rise_time_s: float = NAN
+    rise_start_s: float = NAN  # from t0 to the 10 % crossing (where the rise time starts)
     settling_time_s: float = NAN
     overshoot_pct: float = NAN
     undershoot_pct: float = NAN
@@ -68,6 +69,30 @@ def _crossing_time(t: np.ndarray, u: np.ndarray, i: int, level: float) -> float:
     frac = (level - u0) / (u1 - u0)
     frac = min(max(frac, 0.0), 1.0)
     return float(t[i] + frac * (t[i + 1] - t[i]))
+
+
+def _refine_peak(t: np.ndarray, u: np.ndarray, k: int) -> tuple[float, float]:
+    """The peak between samples: the vertex of the parabola through samples k-1, k, k+1 (when concave).
+
+    Sampling at 50 Hz puts the sampled peak up to 10 ms off (about 1.5 % of a 0.7 s peak time); the vertex is
+    exact for a locally quadratic response and never leaves [t[k-1], t[k+1]].
+    """
+    if k <= 0 or k >= len(t) - 1:
+        return float(t[k]), float(u[k])
+    x0, x1, x2 = t[k - 1] - t[k], 0.0, t[k + 1] - t[k]
+    y0, y1, y2 = u[k - 1], u[k], u[k + 1]
+    den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+    if den == 0:
+        return float(t[k]), float(u[k])
+    a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+    b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+    if not a < 0:
+        return float(t[k]), float(u[k])
+    xv = -b / (2 * a)
+    if not x0 <= xv <= x2:
+        return float(t[k]), float(u[k])
+    uv = y1 + a * xv * xv + b * xv  # parabola a x^2 + b x + c with c = y1 (x1 = 0)
+    return float(t[k] + xv), float(max(uv, y1))
 
 
 def step_info(
@@ -107,8 +132,16 @@ def step_info(
         step_size=float(y_final) - y_init,
         n_samples=int(len(t)),
     )
-    all_metrics = ("rise_time_s", "settling_time_s", "overshoot_pct", "undershoot_pct", "peak_time_s",
-                   "peak", "ss_error", "iae")
+    all_metrics = (
+        "rise_time_s",
+        "settling_time_s",
+        "overshoot_pct",
+        "undershoot_pct",
+        "peak_time_s",
+        "peak",
+        "ss_error",
+        "iae",
+    )
     if len(t) < 3:
         for name in all_metrics:
             m.reasons[name] = f"only {len(t)} response samples in the step"
@@ -127,9 +160,10 @@ def step_info(
     u = (y - y_init) / dy
     # Peak and overshoot in the direction of the step.
     k = int(np.argmax(u))
-    m.peak_time_s = float(t[k] - t0)
-    m.peak = float(y[k])
-    m.overshoot_pct = float(100.0 * max(0.0, u[k] - 1.0))
+    t_pk, u_pk = _refine_peak(t, u, k)
+    m.peak_time_s = t_pk - t0
+    m.peak = float(y_init + u_pk * dy)
+    m.overshoot_pct = float(100.0 * max(0.0, u_pk - 1.0))
     m.undershoot_pct = float(100.0 * max(0.0, -float(np.min(u))))
 
     # Rise time.
@@ -147,6 +181,7 @@ def step_info(
             i = int(below_lo[-1])
             t_lo = _crossing_time(t, u, i, lo)
             m.rise_time_s = t_hi - t_lo
+            m.rise_start_s = t_lo - t0
 
     # Settling time: the last sample outside the band, then the crossing into it.
     band = settling_band * abs(dy)

@@ -133,8 +133,10 @@ def count_from_events(
         res.total_updates = int(counter[-1] - before)
         flagged = int(np.count_nonzero(updated[in_win]))
         if flagged != res.updates:
-            res.note = (f"the board's counter gives {res.updates} updates, the flags of the logged messages "
-                        f"{flagged} ({res.messages_missing} message(s) missing from the log)")
+            res.note = (
+                f"the board's counter gives {res.updates} updates, the flags of the logged messages "
+                f"{flagged} ({res.messages_missing} message(s) missing from the log)"
+            )
     else:
         res.updates = int(np.count_nonzero(updated[in_win]))
         res.total_updates = int(np.count_nonzero(updated))
@@ -236,5 +238,6 @@ def count_triggers(
         return count_from_events(events, window_s, loop_hz, time_column)
     if servo is not None and len(servo) > 1:
         return count_from_servo(servo, window_s, time_column)
-    return TriggerCounts(source=SOURCE_NONE, window_s=window_s,
-                         note="the log has neither event messages nor servo outputs")
+    return TriggerCounts(
+        source=SOURCE_NONE, window_s=window_s, note="the log has neither event messages nor servo outputs"
+    )

@@ -35,9 +35,11 @@ def load_log(path: str | Path) -> Any:
         raise FileNotFoundError(2, "no such file", str(path))
     try:
         from benchtool.records import read_log  # type: ignore[attr-defined]
+
+        return read_log(path)
     except ImportError:
+        # no records.read_log yet, or no reader yet for this kind of log (records.dataflash)
         return read_with_pymavlink(path)
-    return read_log(path)
 
 
 def read_with_pymavlink(path: str | Path) -> SimpleLogData:

@@ -17,8 +17,13 @@ from benchtool.analysis.triggers import (
 from benchtool.protocols.board_contract import EVENT_FIELDS, EVENT_INDEX
 
 
-def event_stream(updated: np.ndarray, vdot: np.ndarray, loop_hz: float = 50.0, first_sample: int = 1000,
-                 updates_before: int = 37) -> pd.DataFrame:
+def event_stream(
+    updated: np.ndarray,
+    vdot: np.ndarray,
+    loop_hz: float = 50.0,
+    first_sample: int = 1000,
+    updates_before: int = 37,
+) -> pd.DataFrame:
     """DEBUG_FLOAT_ARRAY rows as the readers give them: name, time_usec, data[i] per EVENT_FIELDS."""
     n = len(updated)
     cols = {f"data[{i}]": np.zeros(n) for i in range(len(EVENT_FIELDS))}
@@ -27,8 +32,16 @@ def event_stream(updated: np.ndarray, vdot: np.ndarray, loop_hz: float = 50.0, f
     cols[f"data[{EVENT_INDEX['updates']}]"] = updates_before + np.cumsum(updated).astype(float)
     cols[f"data[{EVENT_INDEX['Vdot']}]"] = vdot
     t = np.arange(n) / loop_hz
-    return pd.DataFrame({"timestamp": 1.7e9 + t, "t_s": t, "name": "ETC", "array_id": 2,
-                         "time_usec": (20.0 + t) * 1e6, **cols})
+    return pd.DataFrame(
+        {
+            "timestamp": 1.7e9 + t,
+            "t_s": t,
+            "name": "ETC",
+            "array_id": 2,
+            "time_usec": (20.0 + t) * 1e6,
+            **cols,
+        }
+    )
 
 
 @pytest.fixture

@@ -1,0 +1,60 @@
+"""Reading the step runner's JSON sidecars tolerantly: any missing key is allowed, a bad file is a warning.
+
+The runner (records/sidecar.py) writes <run>.json beside <run>.tlog with campaign, run {id, rule, ...},
+parameters_requested / parameters_read_back, files, start/stop and outcome. A report must still work on a log
+with no sidecar, an old one, or a half-written one, so nothing here raises.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+
+def load_sidecar(log_path: str | Path) -> tuple[dict[str, Any] | None, str | None]:
+    """(sidecar dict or None, warning or None) for the <run>.json beside `log_path`."""
+    path = Path(log_path).with_suffix(".json")
+    if not path.is_file():
+        return None, None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return None, f"sidecar {path.name} unreadable ({type(exc).__name__}): ignored"
+    if not isinstance(data, dict):
+        return None, f"sidecar {path.name} is not a JSON object: ignored"
+    return data, None
+
+
+def _dict(v: Any) -> dict[str, Any]:
+    return v if isinstance(v, dict) else {}
+
+
+def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
+    """The few things a report row shows: campaign, run id, rule, parameters (read back, else requested)."""
+    if not data:
+        return {}
+    run = _dict(data.get("run"))
+    campaign = data.get("campaign")
+    campaign_name = _dict(campaign).get("name") if isinstance(campaign, dict) else campaign
+    params = _dict(data.get("parameters_read_back")) or _dict(data.get("parameters_requested"))
+    out: dict[str, Any] = {
+        "campaign": campaign_name,
+        "run_id": run.get("id", data.get("run_name")),
+        "rule": run.get("rule", data.get("rule")),
+        "repeat": run.get("repeat"),
+        "outcome": data.get("outcome"),
+        "cause": data.get("cause"),
+        "parameters": {str(k): v for k, v in params.items()},
+        "parameters_source": "read back"
+        if _dict(data.get("parameters_read_back"))
+        else ("requested" if params else None),
+        "files": [
+            {k: f.get(k) for k in ("role", "path", "sha256") if k in f}
+            for f in data.get("files", [])
+            if isinstance(f, dict)
+        ]
+        if isinstance(data.get("files"), list)
+        else [],
+    }
+    return {k: v for k, v in out.items() if v not in (None, {}, [])}
