@@ -1,0 +1,55 @@
+"""`benchtool export LOG --types A,B --format csv|parquet|json --out DIR [--json]`."""
+
+from __future__ import annotations
+
+import sys
+
+from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = make_parser("export", "export message types of a tlog or DataFlash log, one file per type")
+    parser.add_argument("log", help="a .tlog, a DataFlash .bin or a benchtool CSV")
+    parser.add_argument(
+        "--types", default=None,
+        help="comma-separated message types (ATTITUDE,RCOU; patterns like 'ATT*'); default all present",
+    )
+    parser.add_argument("--format", default="csv", help="csv (default), parquet or json")
+    parser.add_argument("--out", required=True, help="output folder (created)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object describing the export")
+    args = parser.parse_args(argv)
+
+    def body() -> int:
+        from benchtool.records.export import FORMATS, ExportError, export
+        from benchtool.records.logdata import LogReadError, read_log
+
+        if args.format not in FORMATS:
+            raise UsageError(f"unknown format {args.format!r} (choose from {', '.join(FORMATS)})")
+        types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
+        try:
+            log = read_log(args.log)
+        except IsADirectoryError:
+            raise UsageError(f"{args.log} is a directory, not a log") from None
+        except PermissionError:
+            raise UsageError(f"cannot read {args.log}: permission denied") from None
+        except LogReadError as exc:
+            raise UsageError(str(exc)) from None
+        try:
+            files = export(log, types, args.format, args.out)
+        except ExportError as exc:
+            raise UsageError(str(exc)) from None
+        counts = {p.stem: 0 for p in files}
+        counts = {t: len(log.get(t)) for t in counts}
+        if args.json:
+            print_json({"log": args.log, "kind": log.kind, "format": args.format, "out": args.out,
+                        "files": [str(p) for p in files], "counts": counts, "stats": log.stats.as_dict()})
+        else:
+            for path in files:
+                print(path)
+            s = log.stats
+            tail = ", truncated at the end" if s.truncated else ""
+            print(f"{log.kind}: {s.packets} messages, {s.bad_crc} bad checksums, "
+                  f"{s.skipped_bytes} bytes skipped{tail}", file=sys.stderr)
+        return 0
+
+    return run_verb("export", body)
