@@ -1,0 +1,151 @@
+"""Rigid-body attitude dynamics (eq. 2.9) and the one-axis roll stand, integrated with RK4.
+
+State of the 3-DOF body: x = [q_b (4, scalar-last, body -> reference), w (3, body rate, rad/s)] as one array
+(..., 7). q_b' = 1/2 q_b o [w, 0]; J w' = (J w) x w + tau (the gyroscopic term; the thesis's simulation
+dropped it, gyroscopic=False reproduces that). J is any symmetric positive-definite (3, 3) matrix, or a batch
+(..., 3, 3). Everything broadcasts over leading axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from benchtool.model.quaternion import body_rate_derivative
+
+Array = NDArray[np.float64]
+
+G_STANDARD = 9.80665  # m/s^2
+
+
+def _matvec(M: Array, v: Array) -> Array:
+    # explicit sum (not einsum/matmul) so batched and scalar runs round identically
+    return M[..., 0] * v[..., 0:1] + M[..., 1] * v[..., 1:2] + M[..., 2] * v[..., 2:3]
+
+
+def rigid_body_derivative(
+    q_body: ArrayLike,
+    w: ArrayLike,
+    tau: ArrayLike,
+    J: ArrayLike,
+    gyroscopic: bool = True,
+    J_inv: ArrayLike | None = None,
+) -> tuple[Array, Array]:
+    """(q_b', w') of eq. (2.9) for torque tau (N.m) and inertia J (kg.m^2)."""
+    w = np.asarray(w, dtype=float)
+    J = np.asarray(J, dtype=float)
+    Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
+    rhs = np.asarray(tau, dtype=float)
+    if gyroscopic:
+        rhs = np.cross(_matvec(J, w), w) + rhs
+    return body_rate_derivative(q_body, w), _matvec(Ji, rhs)
+
+
+def _deriv(x: Array, tau: Array, J: Array, Ji: Array, gyroscopic: bool) -> Array:
+    dq, dw = rigid_body_derivative(x[..., :4], x[..., 4:], tau, J, gyroscopic, Ji)
+    return np.concatenate((dq, dw), axis=-1)
+
+
+def rk4_step(
+    state: ArrayLike,
+    tau: ArrayLike,
+    dt: float,
+    J: ArrayLike,
+    substeps: int = 1,
+    gyroscopic: bool = True,
+    J_inv: ArrayLike | None = None,
+    normalize: bool = True,
+) -> Array:
+    """Advance x = [q_b, w] by dt with the torque held constant (zero-order hold), RK4 in `substeps` steps.
+
+    normalize re-projects q_b on the unit sphere after the step (RK4 drifts off it at O(h^5)).
+    """
+    if substeps < 1:
+        raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
+    x = np.asarray(state, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    J = np.asarray(J, dtype=float)
+    Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = _deriv(x, tau, J, Ji, gyroscopic)
+        k2 = _deriv(x + 0.5 * h * k1, tau, J, Ji, gyroscopic)
+        k3 = _deriv(x + 0.5 * h * k2, tau, J, Ji, gyroscopic)
+        k4 = _deriv(x + h * k3, tau, J, Ji, gyroscopic)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    if normalize:
+        q = x[..., :4]
+        n = np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+        x = np.concatenate((q / n, x[..., 4:]), axis=-1)
+    return x
+
+
+def kinetic_energy(w: ArrayLike, J: ArrayLike) -> Array:
+    w = np.asarray(w, dtype=float)
+    return 0.5 * np.sum(w * _matvec(np.asarray(J, dtype=float), w), axis=-1)
+
+
+def angular_momentum_norm(w: ArrayLike, J: ArrayLike) -> Array:
+    """|J w| (body frame; conserved in free rotation because the rotation preserves lengths)."""
+    Jw = _matvec(np.asarray(J, dtype=float), np.asarray(w, dtype=float))
+    return np.sqrt(np.sum(Jw * Jw, axis=-1))
+
+
+@dataclass(frozen=True)
+class OneAxisStand:
+    """The thesis's one-axis stand (section 4.4): roll about a cable through one arm.
+
+    J_roll (kg.m^2) about the cable; bearing friction viscous_Nms (N.m.s/rad) and coulomb_Nm (N.m,
+    smoothed as coulomb_Nm tanh(p / coulomb_smoothing_rad_s) so RK4 sees a smooth right-hand side);
+    a centre-of-mass offset of com_offset_m (m, positive = above the cable) with mass mass_kg gives the
+    gravity torque m g l sin(roll) (destabilising above, restoring for a negative offset).
+    """
+
+    J_roll: float
+    viscous_Nms: float = 0.0
+    coulomb_Nm: float = 0.0
+    mass_kg: float = 0.0
+    com_offset_m: float = 0.0
+    coulomb_smoothing_rad_s: float = 0.01
+    g: float = G_STANDARD
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.J_roll) and self.J_roll > 0):
+            raise ValueError(f"J_roll: must be > 0, got {self.J_roll!r}")
+        for name in ("viscous_Nms", "coulomb_Nm", "mass_kg"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
+        if not self.coulomb_smoothing_rad_s > 0:
+            raise ValueError("coulomb_smoothing_rad_s: must be > 0")
+
+    def accel(self, roll: ArrayLike, p: ArrayLike, tau_x: ArrayLike) -> Array:
+        """p' (rad/s^2) for roll (rad), roll rate p (rad/s) and applied roll torque tau_x (N.m)."""
+        roll = np.asarray(roll, dtype=float)
+        p = np.asarray(p, dtype=float)
+        friction = self.viscous_Nms * p + self.coulomb_Nm * np.tanh(p / self.coulomb_smoothing_rad_s)
+        gravity = self.mass_kg * self.g * self.com_offset_m * np.sin(roll)
+        return (np.asarray(tau_x, dtype=float) - friction + gravity) / self.J_roll
+
+    def step(
+        self, roll: ArrayLike, p: ArrayLike, tau_x: ArrayLike, dt: float, substeps: int = 1
+    ) -> tuple[Array, Array]:
+        """Advance (roll, p) by dt with tau_x held, RK4 in `substeps` steps."""
+        if substeps < 1:
+            raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
+        r = np.asarray(roll, dtype=float)
+        v = np.asarray(p, dtype=float)
+        h = dt / substeps
+        for _ in range(substeps):
+            a1 = self.accel(r, v, tau_x)
+            r2, v2 = r + 0.5 * h * v, v + 0.5 * h * a1
+            a2 = self.accel(r2, v2, tau_x)
+            r3, v3 = r + 0.5 * h * v2, v + 0.5 * h * a2
+            a3 = self.accel(r3, v3, tau_x)
+            r4, v4 = r + h * v3, v + h * a3
+            a4 = self.accel(r4, v4, tau_x)
+            r = r + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        return r, v

@@ -1,0 +1,259 @@
+"""The triggering rules of chapter 3: when to recompute the (otherwise held) control torque.
+
+One implementation for the simulator, the replay plant and any analysis that re-evaluates a log. A rule is
+evaluated at every sample against its own stored state (x_k, D_k, T(q_k), ... of the last update):
+
+    rule = make_rule("3.17", params, alpha=0.1)
+    rule.reset()
+    if rule.decide(q, w):            # the first sample after reset always updates
+        out = control(q, w, params)
+        rule.commit(q, w, out)       # store x_k, D_k, T(q_k), the Jacobian at q_k (only now)
+        tau_held = out.tau
+
+Batch mode: make_rule(..., batch_shape=(N,)) keeps per-run state; decide returns a bool array and
+commit(q, w, out, mask) stores only where mask is true. q is the error quaternion (normalised and sign-fixed
+here, as in the controller), w the body rate (rad/s).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from benchtool.model.controller import (
+    ControlOutput,
+    artificial_torque,
+    decomposition_coords,
+    jacobian_T,
+    normalize_error,
+    t_star,
+)
+from benchtool.model.params import ControllerParams
+
+Array = NDArray[np.float64]
+
+#: Rule names (the keys of board_contract.RULE_NAMES; a test checks they agree) and what they are.
+RULES: dict[str, str] = {
+    "periodic": "baseline: update at every sample",
+    "3.8": "direct: w'[T(q_k) - T(q)] - (w - w_k)'D_k w_k > alpha w_k'D_k w_k",
+    "3.12": "guaranteed: w'T(q_k) + ||w|| ||T*(q)|| - (w - w_k)'D_k w_k > w_k'D_k w_k",
+    "3.17": "linearised: -w'[grad T(q_k)](q - q_k) - (w - w_k)'D_k w_k > alpha w_k'D_k w_k",
+    "3.18": "heuristic: ||x - x_k|| > delta_e",
+    "3.18-relative": "heuristic, relative: ||x - x_k|| > delta_e ||x_k||",
+}
+
+
+@runtime_checkable
+class TriggerRule(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def decide(self, q: ArrayLike, w: ArrayLike) -> bool | NDArray[np.bool_]: ...
+
+    def commit(
+        self, q: ArrayLike, w: ArrayLike, out: ControlOutput, mask: ArrayLike | None = None
+    ) -> None: ...
+
+
+def _dot(a: Array, b: Array) -> Array:
+    return np.sum(a * b, axis=-1)
+
+
+class _Rule:
+    """Shared state handling: x_k, D_k w_k, w_k'D_k w_k, whether an update happened since reset."""
+
+    name = "?"
+
+    def __init__(self, params: ControllerParams, batch_shape: tuple[int, ...] = ()) -> None:
+        self.params = params
+        self.batch_shape = tuple(batch_shape)
+        self.reset()
+
+    def reset(self) -> None:
+        s = self.batch_shape
+        self.has = np.zeros(s, dtype=bool)
+        self.q_k = np.zeros(s + (4,))
+        self.q_k[..., 3] = 1.0
+        self.w_k = np.zeros(s + (3,))
+        self.D_k = np.zeros(s + (3, 3))
+        self.Dw_k = np.zeros(s + (3,))
+        self.wDw_k = np.zeros(s)
+        self.T_k = np.zeros(s + (3,))
+        self.updates = np.zeros(s, dtype=np.int64)
+
+    # subclasses: _fires(q, w) -> bool array (q normalised); _store(q, w, out, mask) for extra state
+    def _fires(self, q: Array, w: Array) -> Array:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _store(self, q: Array, w: Array, out: ControlOutput, mask: Array) -> None:
+        return None
+
+    def decide(self, q: ArrayLike, w: ArrayLike) -> bool | NDArray[np.bool_]:
+        qn = normalize_error(q)
+        w = np.asarray(w, dtype=float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            fires = np.logical_or(~self.has, self._fires(qn, w))
+        return bool(fires) if fires.ndim == 0 else fires
+
+    def commit(self, q: ArrayLike, w: ArrayLike, out: ControlOutput, mask: ArrayLike | None = None) -> None:
+        qn = normalize_error(q)
+        w = np.asarray(w, dtype=float)
+        m = np.ones(self.batch_shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        m = np.broadcast_to(m, self.batch_shape)
+        if not np.any(m):
+            return
+        D = np.asarray(out.D, dtype=float)
+        Dw = np.einsum("...ij,...j->...i", D, w)
+        m1 = m[..., None]
+        self.q_k = np.where(m1, qn, self.q_k)
+        self.w_k = np.where(m1, w, self.w_k)
+        self.D_k = np.where(m[..., None, None], D, self.D_k)
+        self.Dw_k = np.where(m1, Dw, self.Dw_k)
+        self.wDw_k = np.where(m, _dot(w, Dw), self.wDw_k)
+        self.T_k = np.where(m1, np.asarray(out.T, dtype=float), self.T_k)
+        self.has = self.has | m
+        self.updates = self.updates + m
+        self._store(qn, w, out, m)
+
+    def _damping_terms(self, w: Array) -> Array:
+        """(w - w_k)' D_k w_k"""
+        return _dot(w - self.w_k, self.Dw_k)
+
+
+class Periodic(_Rule):
+    name = "periodic"
+
+    def _fires(self, q: Array, w: Array) -> Array:
+        return np.ones(np.broadcast_shapes(q.shape[:-1], self.batch_shape), dtype=bool)
+
+
+class Direct(_Rule):
+    """(3.8): evaluates T(q) at every sample (the expensive, discarded rule)."""
+
+    name = "3.8"
+
+    def __init__(self, params: ControllerParams, alpha: float, batch_shape: tuple[int, ...] = ()) -> None:
+        self.alpha = alpha
+        super().__init__(params, batch_shape)
+
+    def _fires(self, q: Array, w: Array) -> Array:
+        T = artificial_torque(q, self.params)
+        return _dot(w, self.T_k - T) - self._damping_terms(w) > self.alpha * self.wDw_k
+
+
+class Guaranteed(_Rule):
+    """(3.12) with the bound T* (3.13)."""
+
+    name = "3.12"
+
+    def _fires(self, q: Array, w: Array) -> Array:
+        ts = np.sqrt(np.sum(t_star(q, self.params) ** 2, axis=-1))
+        wn = np.sqrt(_dot(w, w))
+        return _dot(w, self.T_k) + wn * ts - self._damping_terms(w) > self.wDw_k
+
+
+class Linearised(_Rule):
+    """(3.17): T linearised at q_k; the Jacobian is computed only at updates (in the chosen coordinates)."""
+
+    name = "3.17"
+
+    def __init__(
+        self,
+        params: ControllerParams,
+        alpha: float,
+        batch_shape: tuple[int, ...] = (),
+        coords: str = "decomposition",
+    ) -> None:
+        if coords not in ("decomposition", "quaternion"):
+            raise ValueError(f"coords: must be 'decomposition' or 'quaternion', got {coords!r}")
+        self.alpha = alpha
+        self.coords = coords
+        self.jacobian_evaluations = 0
+        super().__init__(params, batch_shape)
+
+    def _coords(self, q: Array) -> Array:
+        return decomposition_coords(q) if self.coords == "decomposition" else q
+
+    def reset(self) -> None:
+        super().reset()
+        n = 5 if self.coords == "decomposition" else 4
+        self.c_k = np.zeros(self.batch_shape + (n,))
+        self.G_k = np.zeros(self.batch_shape + (3, n))
+
+    def _store(self, q: Array, w: Array, out: ControlOutput, mask: Array) -> None:
+        if self.batch_shape == ():
+            self.c_k = self._coords(q)
+            self.G_k = jacobian_T(q, self.params, self.coords)
+            self.jacobian_evaluations += 1
+            return
+        qm = np.broadcast_to(q, self.batch_shape + (4,))[mask]  # only the runs that update
+        self.c_k = self.c_k.copy()
+        self.G_k = self.G_k.copy()
+        self.c_k[mask] = self._coords(qm)
+        self.G_k[mask] = jacobian_T(qm, self.params, self.coords)
+        self.jacobian_evaluations += int(np.count_nonzero(mask))
+
+    def _fires(self, q: Array, w: Array) -> Array:
+        dT = np.einsum("...ij,...j->...i", self.G_k, self._coords(q) - self.c_k)
+        return -_dot(w, dT) - self._damping_terms(w) > self.alpha * self.wDw_k
+
+
+class Heuristic(_Rule):
+    """(3.18): ||[q - q_k; w - w_k]|| > delta_e, or > delta_e ||x_k|| in the relative form."""
+
+    name = "3.18"
+
+    def __init__(
+        self, params: ControllerParams, delta_e: float, relative: bool, batch_shape: tuple[int, ...] = ()
+    ) -> None:
+        self.delta_e = delta_e
+        self.relative = relative
+        if relative:
+            self.name = "3.18-relative"
+        super().__init__(params, batch_shape)
+
+    def _fires(self, q: Array, w: Array) -> Array:
+        e2 = _dot(q - self.q_k, q - self.q_k) + _dot(w - self.w_k, w - self.w_k)
+        if self.relative:
+            x2 = _dot(self.q_k, self.q_k) + _dot(self.w_k, self.w_k)
+            return e2 > self.delta_e**2 * x2
+        return e2 > self.delta_e**2
+
+
+def make_rule(
+    name: str,
+    params: ControllerParams,
+    *,
+    alpha: float = 0.1,
+    delta_e: float = 0.1,
+    relative: bool = False,
+    batch_shape: tuple[int, ...] = (),
+    jacobian_coords: str = "decomposition",
+) -> TriggerRule:
+    """A fresh rule by name ("periodic", "3.8", "3.12", "3.17", "3.18", "3.18-relative").
+
+    alpha is used by (3.8) and (3.17) and must lie in [0, 1[ (0 only makes sense for (3.8), figure 3.2);
+    delta_e > 0 by (3.18); relative=True turns "3.18" into "3.18-relative". jacobian_coords picks the
+    coordinates of (3.17)'s linearisation: "decomposition" (qx, qy, qz, qp, qw) (Appendix A) or "quaternion".
+    """
+    if name not in RULES:
+        raise ValueError(f"rule: unknown rule {name!r} (choose from {', '.join(RULES)})")
+    if not isinstance(params, ControllerParams):
+        raise ValueError("params: must be a ControllerParams")
+    if not (isinstance(alpha, int | float) and 0.0 <= alpha < 1.0):
+        raise ValueError(f"alpha: must lie in [0, 1[, got {alpha!r}")
+    if not (isinstance(delta_e, int | float) and delta_e > 0.0 and np.isfinite(delta_e)):
+        raise ValueError(f"delta_e: must be > 0, got {delta_e!r}")
+    shape = tuple(int(n) for n in batch_shape)
+    if name == "periodic":
+        return Periodic(params, shape)
+    if name == "3.8":
+        return Direct(params, float(alpha), shape)
+    if name == "3.12":
+        return Guaranteed(params, shape)
+    if name == "3.17":
+        return Linearised(params, float(alpha), shape, jacobian_coords)
+    return Heuristic(params, float(delta_e), relative or name == "3.18-relative", shape)
