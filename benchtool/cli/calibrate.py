@@ -1,0 +1,273 @@
+"""`benchtool calibrate`: sweep one motor's PWM through the board while reading the scale.
+
+A thin layer: the plan and the runner are `benchtool.procedures.thrust_sweep`, the stop paths are
+`benchtool.procedures.safety`, the devices `benchtool.devices`, the record `benchtool.records.rawcsv`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from benchtool.cli.common import RunFailed, UsageError, make_parser, print_json, run_verb
+
+_UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
+
+
+def parse_duration(text: str, what: str) -> float:
+    m = re.fullmatch(r"\s*([0-9.]+)\s*(ms|s|min)?\s*", text)
+    if not m:
+        raise UsageError(f"{what}: {text!r} is not a duration (e.g. 2s, 500ms)")
+    return float(m.group(1)) * _UNIT_S[m.group(2) or "s"]
+
+
+def parse_settle(text: str) -> float | None:
+    """'auto', or a spread threshold with a unit: 0.02N, 2g, 0.002kgf (as newtons)."""
+    if text == "auto":
+        return None
+    m = re.fullmatch(r"\s*([0-9.]+(?:[eE][-+]?[0-9]+)?)\s*(N|g|kgf|gf)?\s*", text)
+    if not m:
+        raise UsageError(f"--settle: {text!r} is neither 'auto' nor a threshold like 0.02N or 2g")
+    factor = {"N": 1.0, None: 1.0, "g": 9.80665e-3, "gf": 9.80665e-3, "kgf": 9.80665}[m.group(2)]
+    return float(m.group(1)) * factor
+
+
+def parse_pwm(text: str) -> tuple[float, float, float]:
+    parts = text.split(":")
+    try:
+        lo, hi, step = (float(p) for p in parts)
+    except ValueError:
+        raise UsageError(f"--pwm: {text!r} is not LO:HI:STEP in us (e.g. 1100:1900:25)") from None
+    if not (800 <= lo <= hi <= 2200) or step <= 0:
+        raise UsageError(f"--pwm: {text!r} must satisfy 800 <= LO <= HI <= 2200 and STEP > 0")
+    return lo, hi, step
+
+
+def build_parser():
+    p = make_parser("calibrate", "Sweep a motor's PWM through the board while reading the scale; every "
+                                 "raw sample goes to OUT/raw.csv as it is taken.")
+    p.add_argument("--board", help="MAVLink URL of the board (tcp:, udpin:, a serial path...)")
+    p.add_argument("--baud", type=int, default=115200, help="board serial baud rate")
+    p.add_argument("--scale", help="pyserial URL of the scale (/dev/ttyUSB0, a pty, socket://...)")
+    p.add_argument("--scale-protocol", choices=("hx711-lines", "mt-sics", "a-and-d", "sartorius"))
+    p.add_argument("--scale-baud", type=int, default=9600)
+    p.add_argument("--scale-field", type=int, default=-1,
+                   help="HX711 lines: which number on the line is the reading (default the last)")
+    p.add_argument("--scale-id", help="identity under which the scale's calibration is stored (HX711)")
+    p.add_argument("--scale-store", type=Path, help="scale calibration store (default ~/.config/benchtool)")
+    p.add_argument("--motor", type=int, default=1, help="board output of the motor (1-based)")
+    p.add_argument("--servo", action="store_true", help="drive it with DO_SET_SERVO instead of a motor test")
+    p.add_argument("--pwm", default="1100:1900:25", help="LO:HI:STEP in us (default 1100:1900:25)")
+    p.add_argument("--sweep", default="up", choices=("up", "down", "updown", "random"))
+    p.add_argument("--seed", type=int, default=0, help="seed of the random sweep order")
+    p.add_argument("--dwell", default="2s", help="averaging time per step after it settled (default 2s)")
+    p.add_argument("--settle", default="auto", help="'auto' or a spread threshold (0.02N, 2g)")
+    p.add_argument("--settle-window", default="0.6s", help="window of the settle test (default 0.6s)")
+    p.add_argument("--settle-timeout", default="6s", help="give up waiting to settle after this")
+    p.add_argument("--repeat", type=int, default=1, help="number of sweeps")
+    p.add_argument("--cooldown", default="0s", help="idle time between sweeps")
+    p.add_argument("--limit", action="append", default=[], metavar="EXPR",
+                   help="stop when crossed: thrust_N<=8, current_A<=30, voltage_V>=19.8 (repeatable)")
+    p.add_argument("--lever-ratio", type=float, default=1.0, help="thrust per unit force on the scale")
+    p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="s to wait for the first heartbeat")
+    p.add_argument("--out", type=Path, help="output folder (raw.csv, run.json, steps.csv)")
+    p.add_argument("--yes", action="store_true", help="skip the operator's confirmation")
+    p.add_argument("--dry-run", action="store_true", help="print the planned steps and expected duration")
+    p.add_argument("--json", action="store_true", help="one JSON summary on stdout")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_verb("calibrate", lambda: _body(args))
+
+
+def _plan(args):
+    from benchtool.procedures.safety import Limit
+    from benchtool.procedures.thrust_sweep import SettleSpec, plan_sweep
+
+    lo, hi, step = parse_pwm(args.pwm)
+    settle = SettleSpec(threshold_N=parse_settle(args.settle),
+                        window_s=parse_duration(args.settle_window, "--settle-window"),
+                        timeout_s=parse_duration(args.settle_timeout, "--settle-timeout"))
+    for text in args.limit:
+        try:
+            Limit.parse(text)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+    if args.repeat < 1:
+        raise UsageError("--repeat must be at least 1")
+    try:
+        plan = plan_sweep(lo, hi, step, mode=args.sweep, repeat=args.repeat,
+                          dwell_s=parse_duration(args.dwell, "--dwell"),
+                          cooldown_s=parse_duration(args.cooldown, "--cooldown"), seed=args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return plan, settle
+
+
+def _body(args) -> int:
+    from benchtool.procedures.thrust_sweep import expected_duration_s
+
+    plan, settle = _plan(args)
+    typical, worst = expected_duration_s(plan, settle)
+    if args.dry_run:
+        if args.json:
+            print_json({"steps": [s.__dict__ for s in plan], "expected_s": typical, "worst_case_s": worst,
+                        "limits": args.limit})
+        else:
+            for s in plan:
+                print(f"step {s.index:3d}  sweep {s.sweep}  {s.direction:8s} {s.pwm_us:7.1f} us  "
+                      f"dwell {s.dwell_s:g} s")
+            print(f"{len(plan)} steps; expected {typical:.0f} s (worst case {worst:.0f} s) of board time")
+        return 0
+    missing = [o for o, v in (("--board", args.board), ("--scale", args.scale),
+                              ("--scale-protocol", args.scale_protocol), ("--out", args.out)) if not v]
+    if missing:
+        raise UsageError(f"missing {', '.join(missing)}")
+    if not args.yes:
+        if not sys.stdin.isatty():
+            raise UsageError("the stand must be confirmed clear: run on a terminal or pass --yes")
+        answer = input(f"Motor {args.motor} will spin up to {max(s.pwm_us for s in plan):g} us. "
+                       "Is the stand clear and the prop secured? [y/N] ")
+        if answer.strip().lower() not in ("y", "yes"):
+            raise UsageError("not confirmed by the operator")
+    return _run(args, plan, settle, typical)
+
+
+def _run(args, plan, settle, typical_s: float) -> int:
+    from benchtool.devices.board import BoardError, MavlinkBoard
+    from benchtool.devices.scales import CalibrationStore, ScaleError, SerialScale
+    from benchtool.procedures.safety import SafetyGuard, SafetyStop
+    from benchtool.procedures.thrust_sweep import SweepConfig, run_sweep
+    from benchtool.provenance import provenance
+    from benchtool.records.rawcsv import RawCsvWriter
+
+    out: Path = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
+    try:
+        board.connect(heartbeat_timeout_s=args.heartbeat_timeout)
+    except BoardError as exc:
+        raise RunFailed(str(exc)) from None
+    scale = None
+    writer = None
+    guard = None
+    result: dict[str, Any] = {}
+    reason = "not started"
+    try:
+        rates = {}
+        for msg, hz in (("HEARTBEAT", 4.0), ("SYS_STATUS", 10.0), ("BATTERY_STATUS", 10.0)):
+            try:
+                rates[msg] = board.set_message_interval(msg, hz)
+            except BoardError as exc:
+                rates[msg] = f"not set: {exc}"
+        hb_fast = rates.get("HEARTBEAT") == "interval"
+        pwm_min = board.pwm_min()
+        scale = SerialScale(args.scale, args.scale_protocol, baud=args.scale_baud, field=args.scale_field,
+                            clock=lambda: board.board_time_s, scale_id=args.scale_id)
+        try:
+            scale.start(timeout_s=3.0)
+        except ScaleError as exc:
+            raise RunFailed(str(exc)) from None
+        store = CalibrationStore(args.scale_store)
+        try:
+            scale.calibration = store.get(scale.identity)
+        except ScaleError as exc:
+            raise UsageError(str(exc)) from None
+        params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        meta = provenance(
+            "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
+                                 "stream_rates": rates},
+            scale={"url": args.scale, "protocol": args.scale_protocol, "identity": scale.identity,
+                   "calibration": scale.calibration.__dict__ if scale.calibration else None},
+            parameters=params, plan={"steps": len(plan), "expected_s": typical_s},
+            units={"t_s": "s (board time)", "pwm_us": "us", "raw": "the scale's unit (raw_unit)",
+                   "thrust_N": "N", "voltage_V": "V", "current_A": "A"},
+        )
+        writer = RawCsvWriter(out / "raw.csv", meta)
+        guard = SafetyGuard([board.stop_motors], clock=lambda: board.board_time_s)
+        # ArduPilot heartbeats at 1 Hz: "lost for more than 1 s" then means no heartbeat for two periods
+        guard.watch("heartbeat", lambda: max(board.heartbeat_age_s, board.heartbeat_age_wall_s),
+                    1.0 if hb_fast else 2.0)
+        guard.watch("scale", scale.age_s, 1.0)
+        guard.add_limits(args.limit)
+        bar = _progress(args, plan)
+        try:
+            with guard:
+                result = run_sweep(board, scale, plan, writer, guard, settle,
+                                   SweepConfig(motor=args.motor, lever_ratio=args.lever_ratio,
+                                               use_servo=args.servo), progress=bar)
+        except SafetyStop:
+            pass
+        except (BoardError, ScaleError) as exc:
+            # the guard has already stopped the motors and recorded "exception: ..."
+            result.setdefault("error", str(exc))
+        finally:
+            if bar is not None:
+                bar.close()
+        reason = guard.reason or "unknown"
+    finally:
+        if guard is None or not guard.stop_times_s:
+            board.stop_motors()  # a failure before the guard existed: the motor never left minimum anyway
+        if writer is not None:
+            info = {"reason": reason, "t_s": guard.tripped_at_s if guard else None,
+                    "stop_times_s": guard.stop_times_s if guard else [],
+                    "stop_errors": guard.stop_errors if guard else []}
+            writer.stop(info)
+            writer.close()
+            _write_outputs(out, writer, info, result)
+        if scale is not None:
+            scale.close()
+        board.close()
+    summary = {"out": str(out), "raw_csv": str(out / "raw.csv"), "reason": reason,
+               "steps": len(result.get("steps", [])), "tare_g": result.get("tare_g"),
+               "noise_N": result.get("noise_N")}
+    if args.json:
+        print_json(summary)
+    if reason != "completed":
+        raise RunFailed(f"stopped: {reason} (motor commanded to minimum; raw.csv kept)")
+    if not args.json:
+        print(f"{summary['steps']} steps recorded in {summary['raw_csv']}")
+    return 0
+
+
+def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, Any]) -> None:
+    from benchtool.provenance import provenance
+
+    steps = result.get("steps", [])
+    with open(out / "steps.csv", "w", encoding="utf-8") as f:
+        cols = ["index", "sweep", "direction", "pwm_us", "settled", "settle_s", "n", "thrust_N",
+                "thrust_sd_N", "voltage_V", "current_A"]
+        f.write(",".join(cols) + "\n")
+        for s in steps:
+            f.write(",".join("" if isinstance(s[c], float) and math.isnan(s[c]) else str(s[c]) for c in cols)
+                    + "\n")
+    run = provenance("calibrate-run", stop=info, tare_g=result.get("tare_g"), noise_N=result.get("noise_N"),
+                     error=result.get("error"))
+    (out / "run.json").write_text(json.dumps(run, indent=2, default=str))
+
+
+def _progress(args, plan):
+    """tqdm on stderr with live thrust, voltage and current (off with --json or without a terminal)."""
+    if args.json or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    total = sum(1 for s in plan if s.direction != "cooldown")
+    bar = tqdm(total=total, file=sys.stderr, unit="step", dynamic_ncols=True)
+
+    def update(index, res, live):
+        bar.set_postfix_str(f"{live['thrust_N']:.3f} N  {live['voltage_V']:.2f} V  {live['current_A']:.2f} A",
+                            refresh=False)
+        if res is not None:
+            bar.update(1)
+        else:
+            bar.refresh()
+
+    update.close = bar.close  # type: ignore[attr-defined]
+    return update

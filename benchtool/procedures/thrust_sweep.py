@@ -1,0 +1,230 @@
+"""The thrust sweep: a plan of PWM steps (dry-runnable), and the runner that drives one motor through the
+board, reads the scale, detects settling, and records every raw sample to raw.csv as it goes.
+
+The plan is a list of `Step`s (`plan_sweep`), so `--dry-run` and the tests just list it. The runner
+(`run_sweep`) is paced by board time only (scale samples are stamped with the board's clock), keeps the motor
+test alive by re-sending it well before its timeout (so a dead host leaves the board to stop the motor by
+itself within `motor_timeout_s`), and does everything that touches the motor through the `SafetyGuard`.
+
+Settling: a step is settled when, over the last `window_s` of samples, either the spread (max - min) is below
+the threshold (`SettleSpec.threshold_N`), or, in "auto" mode, the two halves of the window agree within
+three standard errors (plus 0.2 % of the level, for vibration), and at least `min_s` has passed. If neither
+happens within `timeout_s` the step is averaged anyway but its samples are flagged unsettled (settled = 0),
+so the fit leaves them out.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import statistics
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from benchtool.devices.board import Board
+from benchtool.devices.scales import Scale
+from benchtool.procedures.safety import SafetyGuard
+from benchtool.records.rawcsv import RawCsvWriter
+
+G0 = 9.80665
+SWEEP_MODES = ("up", "down", "updown", "random")
+
+
+@dataclass(frozen=True)
+class Step:
+    index: int
+    sweep: int  # repetition number
+    direction: str  # "up", "down", "random" or "cooldown"
+    pwm_us: float
+    dwell_s: float
+
+
+@dataclass(frozen=True)
+class SettleSpec:
+    threshold_N: float | None = None  # None: auto
+    window_s: float = 0.6
+    min_s: float = 0.3
+    timeout_s: float = 6.0
+
+
+@dataclass
+class StepResult:
+    index: int
+    sweep: int
+    direction: str
+    pwm_us: float
+    settled: bool
+    settle_s: float
+    n: int
+    thrust_N: float
+    thrust_sd_N: float
+    voltage_V: float
+    current_A: float
+
+
+def pwm_levels(lo: float, hi: float, step: float) -> list[float]:
+    if step <= 0 or hi < lo:
+        raise ValueError(f"bad PWM range {lo:g}:{hi:g}:{step:g} (need lo <= hi and step > 0)")
+    n = int(math.floor((hi - lo) / step + 1e-9))
+    return [lo + i * step for i in range(n + 1)]
+
+
+def plan_sweep(lo: float, hi: float, step: float, *, mode: str = "up", repeat: int = 1, dwell_s: float = 2.0,
+               cooldown_s: float = 0.0, idle_pwm_us: float = 1000.0, seed: int = 0) -> list[Step]:
+    """The steps of a sweep; a cooldown (at `idle_pwm_us`) between repetitions when `cooldown_s` > 0."""
+    if mode not in SWEEP_MODES:
+        raise ValueError(f"unknown sweep {mode!r} (choose from {', '.join(SWEEP_MODES)})")
+    if repeat < 1:
+        raise ValueError("repeat must be at least 1")
+    levels = pwm_levels(lo, hi, step)
+    rng = random.Random(seed)
+    steps: list[Step] = []
+    for k in range(repeat):
+        if k and cooldown_s > 0:
+            steps.append(Step(len(steps), k, "cooldown", idle_pwm_us, cooldown_s))
+        if mode == "up":
+            seq = [(p, "up") for p in levels]
+        elif mode == "down":
+            seq = [(p, "down") for p in reversed(levels)]
+        elif mode == "updown":
+            seq = [(p, "up") for p in levels] + [(p, "down") for p in reversed(levels[:-1])]
+        else:
+            shuffled = levels[:]
+            rng.shuffle(shuffled)
+            seq = [(p, "random") for p in shuffled]
+        base = len(steps)
+        steps.extend(Step(base + i, k, d, p, dwell_s) for i, (p, d) in enumerate(seq))
+    return steps
+
+
+def expected_duration_s(plan: list[Step], settle: SettleSpec, tare_s: float = 1.5) -> tuple[float, float]:
+    """(expected, worst case) duration in seconds of board time."""
+    typical = worst = tare_s
+    for s in plan:
+        if s.direction == "cooldown":
+            typical += s.dwell_s
+            worst += s.dwell_s
+        else:
+            typical += max(settle.min_s, settle.window_s) + s.dwell_s
+            worst += settle.timeout_s + s.dwell_s
+    return typical, worst
+
+
+def _settled(win: list[tuple[float, float]], spec: SettleSpec, noise_N: float) -> bool:
+    vals = [v for _, v in win]
+    if len(vals) < 4:
+        return False
+    if spec.threshold_N is not None:
+        return max(vals) - min(vals) <= spec.threshold_N
+    half = len(vals) // 2
+    a, b = vals[:half], vals[half:]
+    sd = max(statistics.pstdev(vals), noise_N)
+    se = sd * math.sqrt(1 / len(a) + 1 / len(b))
+    return abs(statistics.fmean(b) - statistics.fmean(a)) <= 3 * se + 0.002 * abs(statistics.fmean(vals))
+
+
+@dataclass
+class SweepConfig:
+    motor: int = 1
+    lever_ratio: float = 1.0  # thrust per unit of force on the scale (stand geometry)
+    motor_timeout_s: float = 1.0  # the board stops the motor by itself this long after the last command
+    keepalive_s: float = 0.25  # re-send the motor test this often (board time)
+    tare_samples: int = 20
+    use_servo: bool = False  # MAV_CMD_DO_SET_SERVO instead of the motor test
+
+
+def run_sweep(
+    board: Board,
+    scale: Scale,
+    plan: list[Step],
+    writer: RawCsvWriter,
+    guard: SafetyGuard,
+    settle: SettleSpec,
+    config: SweepConfig,
+    progress: Callable[[int, StepResult | None, dict[str, float]], None] | None = None,
+) -> dict[str, Any]:
+    """Run the plan inside an entered `guard`. Returns {"steps": [...], "tare_g": .., "noise_N": ..}."""
+    idle = getattr(board, "pwm_min", lambda: 1000.0)()
+    factor = config.lever_ratio * G0 / 1000.0  # grams on the scale -> newtons of thrust
+    state = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0, "direction": "idle"}
+
+    def command(pwm: float) -> None:
+        if config.use_servo:
+            guard.command(board.set_servo, config.motor, pwm)  # type: ignore[attr-defined]
+        else:
+            guard.command(board.motor_test, config.motor, pwm, config.motor_timeout_s)
+        state["pwm"], state["last_cmd_t"] = pwm, board.board_time_s
+
+    def sample(phase: str, settled: bool) -> tuple[float, float, float, float]:
+        last = scale.latest()
+        s = scale.wait_sample(last.seq if last else -1, timeout_s=1.5)
+        volts, amps = board.battery()
+        thrust = s.grams * factor
+        writer.row(t_s=s.t_s, sweep=state["sweep"], direction=state["direction"], step=state["step"],
+                   pwm_us=state["pwm"], raw=s.raw, raw_unit=s.unit, thrust_N=thrust, voltage_V=volts,
+                   current_A=amps, settled=settled, phase=phase)
+        guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
+        if s.t_s - state["last_cmd_t"] >= config.keepalive_s and phase != "tare":
+            command(state["pwm"])
+        return s.t_s, thrust, volts, amps
+
+    # tare at idle: motor at minimum, let the stand come to rest, then zero the scale in software
+    guard.check()
+    state["pwm"] = idle
+    t0 = board.board_time_s
+    while board.board_time_s < t0 + 0.5:
+        sample("tare", False)
+    tare_g = scale.tare(samples=config.tare_samples)
+    idle_vals = [sample("tare", False)[1] for _ in range(config.tare_samples)]
+    noise_N = statistics.pstdev(idle_vals) if len(idle_vals) > 1 else 0.0
+
+    results: list[StepResult] = []
+    for step in plan:
+        state.update(step=step.index, sweep=step.sweep, direction=step.direction)
+        command(step.pwm_us)
+        t_start = board.board_time_s
+        if step.direction == "cooldown":
+            while board.board_time_s < t_start + step.dwell_s:
+                sample("cooldown", False)
+            continue
+        win: list[tuple[float, float]] = []
+        settled = False
+        while True:
+            t, thrust, volts, amps = sample("settle", False)
+            win.append((t, thrust))
+            # the window: the last window_s of board time, but never fewer than 5 samples (a slow scale)
+            win = [w for i, w in enumerate(win) if w[0] >= t - settle.window_s or i >= len(win) - 5]
+            full = win[0][0] <= t - 0.8 * settle.window_s
+            if t - t_start >= settle.min_s and full and _settled(win, settle, noise_N):
+                settled = True
+                break
+            if t - t_start >= settle.timeout_s:
+                break
+            if progress:
+                progress(step.index, None, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
+        t_settle = board.board_time_s - t_start
+        vals: list[tuple[float, float, float]] = []
+        t_dwell = board.board_time_s
+        while board.board_time_s < t_dwell + step.dwell_s or not vals:
+            _, thrust, volts, amps = sample("dwell", settled)
+            vals.append((thrust, volts, amps))
+            if progress:
+                progress(step.index, None, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
+        th = [v[0] for v in vals]
+        res = StepResult(step.index, step.sweep, step.direction, step.pwm_us, settled, t_settle, len(vals),
+                         statistics.fmean(th), statistics.pstdev(th) if len(th) > 1 else 0.0,
+                         _nanmean([v[1] for v in vals]), _nanmean([v[2] for v in vals]))
+        results.append(res)
+        if progress:
+            progress(step.index, res, {"thrust_N": res.thrust_N, "voltage_V": res.voltage_V,
+                                       "current_A": res.current_A})
+    # back to idle before leaving (the guard's exit stops the motors as well)
+    command(idle)
+    return {"steps": [asdict(r) for r in results], "tare_g": tare_g, "noise_N": noise_N,
+            "pwm_idle_us": idle}
+
+
+def _nanmean(vals: list[float]) -> float:
+    good = [v for v in vals if not math.isnan(v)]
+    return statistics.fmean(good) if good else math.nan
