@@ -15,6 +15,7 @@ reader take a path or an open text file object.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -59,10 +60,8 @@ class RawCsvWriter:
     def _flush(self, sync: bool = False) -> None:
         self._f.flush()
         if sync:
-            try:
+            with contextlib.suppress(OSError, io.UnsupportedOperation, AttributeError):
                 os.fsync(self._f.fileno())
-            except (OSError, io.UnsupportedOperation, AttributeError):
-                pass
 
     def row(self, **values: Any) -> None:
         out = []
@@ -113,10 +112,8 @@ def is_rawcsv(first_line: str) -> bool:
 
 
 def read_rawcsv(src: str | os.PathLike | IO[str]) -> RawCsv:
-    if hasattr(src, "read"):
-        text = src.read()  # type: ignore[union-attr]
-    else:
-        text = Path(src).read_text(encoding="utf-8", errors="replace")
+    is_file = hasattr(src, "read")
+    text = src.read() if is_file else Path(src).read_text(encoding="utf-8", errors="replace")  # type: ignore
     lines = text.split("\n")
     complete_last = text.endswith("\n")
     if not lines or not is_rawcsv(lines[0]):
