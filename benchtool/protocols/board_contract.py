@@ -103,6 +103,8 @@ STOCK_PARAMS: tuple[Param, ...] = (
     _p("SR0_EXTRA1", 50, "Hz", "ATTITUDE stream rate on the first link", 0, 400, integer=True),
     _p("SR0_EXTRA3", 2, "Hz", "SYS_STATUS/BATTERY_STATUS stream rate", 0, 50, integer=True),
     _p("BATT_CAPACITY", 2200, "mAh", "battery capacity", 0, 100000, integer=True),
+    _p("ANGLE_MAX", 4500, "cdeg", "roll/pitch reference at full stick of RC_CHANNELS_OVERRIDE (ArduCopter's "
+       "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
 
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS

@@ -1,0 +1,190 @@
+"""`benchtool plant`: the replay plant, a simulated board, one-axis stand and thrust stand."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+
+from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+
+EPILOG = """\
+fault specs (--fault, repeatable; times are board time in seconds):
+  heartbeat-stop@T[+D]   HEARTBEAT stops at T (for D s, or for good)
+  link-drop@T[+D]        nothing in or out on the MAVLink link from T (for D s, or for good)
+  scale-silent@T[+D]     the scale stops answering and streaming
+  scale-garbage@T[+D]    the scale sends garbage
+  battery-collapse@T     the pack's charge nearly gone, its resistance eightfold
+  motor-fail@T:N         motor N (1-4) gives no thrust from T on
+examples:
+  benchtool plant                                  # tcpin:127.0.0.1:5760, 50 Hz attitude
+  benchtool plant --mavlink-pty --scale-pty --scale-protocol mt-sics
+  benchtool plant --speed 20 --fault heartbeat-stop@5 --record run.jsonl
+  benchtool plant --describe --json                # the plant's true parameters
+"""
+
+
+def _parser():
+    p = make_parser(
+        "plant",
+        "Run the replay plant: a simulated ArduPilot-class board (MAVLink 2), the one-axis "
+        "roll stand, the battery and a thrust stand with a scale, on loopback sockets and ptys.",
+    )
+    p.epilog = EPILOG
+    import argparse
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument(
+        "--mavlink",
+        default="tcpin:127.0.0.1:5760",
+        help="MAVLink endpoint: tcpin:HOST:PORT (port 0 = a free one), udpin:HOST:PORT or "
+        "udpout:HOST:PORT (default %(default)s)",
+    )
+    p.add_argument("--mavlink-pty", action="store_true", help="serve MAVLink on a pseudo-terminal instead")
+    p.add_argument("--speed", type=float, default=1.0, help="board time runs N times faster than wall time")
+    p.add_argument(
+        "--attitude-rate",
+        type=float,
+        default=50.0,
+        help="ATTITUDE and ATTITUDE_QUATERNION rate in Hz (1-400, default 50)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, biases, asymmetry)")
+    p.add_argument("--airframe", help="airframe TOML (default calibrations/thesis-stand.toml)")
+    p.add_argument("--stand-motor", type=int, help="which motor output (1-4) is on the thrust stand")
+    p.add_argument("--com-offset", type=float, help="centre-of-mass offset below the roll axis (m)")
+    p.add_argument("--soc", type=float, help="initial battery state of charge (0-1)")
+    p.add_argument("--scale-pty", action="store_true", help="serve the thrust stand's scale on a pty")
+    p.add_argument(
+        "--scale-protocol",
+        default="mt-sics",
+        help="hx711-lines, mt-sics, a-and-d or sartorius (default %(default)s)",
+    )
+    p.add_argument("--replay", metavar="LOG.tlog", help="stream a recorded tlog with its original timing")
+    p.add_argument(
+        "--fault", action="append", default=[], metavar="SPEC", help="a fault scenario (see below)"
+    )
+    p.add_argument("--record", metavar="PATH", help="JSON lines of every command received and output change")
+    p.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)",
+    )
+    p.add_argument("--physics-hz", type=float, default=1000.0, help="fixed physics step rate (default 1000)")
+    p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
+    p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
+    return p
+
+
+def signing_key_bytes(text: str) -> bytes:
+    """64 hex digits are the key itself; anything else is a passphrase hashed with SHA-256 (MAVProxy)."""
+    t = text.strip()
+    if len(t) == 64:
+        try:
+            return bytes.fromhex(t)
+        except ValueError:
+            pass
+    if not t:
+        raise UsageError("--signing-key is empty")
+    return hashlib.sha256(t.encode()).digest()
+
+
+def config_from_args(args):
+    from benchtool.plant.faults import parse_fault
+    from benchtool.plant.server import SCALE_PROTOCOLS, PlantConfig
+
+    if not args.speed > 0 or args.speed > 1000:
+        raise UsageError(f"--speed must be in ]0, 1000], got {args.speed:g}")
+    if not 1 <= args.attitude_rate <= 400:
+        raise UsageError(f"--attitude-rate must be 1-400 Hz, got {args.attitude_rate:g}")
+    if not 100 <= args.physics_hz <= 10000:
+        raise UsageError(f"--physics-hz must be 100-10000, got {args.physics_hz:g}")
+    if args.stand_motor is not None and not 1 <= args.stand_motor <= 4:
+        raise UsageError(f"--stand-motor must be 1-4, got {args.stand_motor}")
+    if args.soc is not None and not 0 <= args.soc <= 1:
+        raise UsageError(f"--soc must be in [0, 1], got {args.soc:g}")
+    if args.scale_protocol not in SCALE_PROTOCOLS:
+        raise UsageError(
+            f"unknown scale protocol {args.scale_protocol!r} (choose from {', '.join(SCALE_PROTOCOLS)})"
+        )
+    return PlantConfig(
+        mavlink=None if args.mavlink_pty else args.mavlink,
+        mavlink_pty=args.mavlink_pty,
+        speed=args.speed,
+        attitude_rate_hz=args.attitude_rate,
+        seed=args.seed,
+        airframe=args.airframe,
+        stand_motor=args.stand_motor,
+        com_offset_m=args.com_offset,
+        soc=args.soc,
+        scale_pty=args.scale_pty,
+        scale_protocol=args.scale_protocol,
+        replay=args.replay,
+        faults=[parse_fault(s) for s in args.fault],
+        record=args.record,
+        signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None,
+        physics_hz=args.physics_hz,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+
+    def body() -> int:
+        from benchtool.plant.errors import PlantConfigError
+
+        try:
+            return _run(args)
+        except PlantConfigError as exc:
+            raise UsageError(str(exc)) from None
+
+    return run_verb("plant", body)
+
+
+def _run(args) -> int:
+    from benchtool.plant.server import Plant, build_truth, install_signals
+    from benchtool.provenance import provenance
+
+    cfg = config_from_args(args)
+    if args.describe:
+        truth = build_truth(cfg).describe()
+        if args.json:
+            print_json({**provenance("plant-truth"), "truth": truth})
+        else:
+            _print_truth(truth)
+        return 0
+    plant = Plant(cfg)
+    try:
+        install_signals(plant)
+        plant.start()
+        info = plant.ready_info()
+        if args.json:
+            print_json(info)
+        else:
+            print(
+                f"benchtool plant: MAVLink on {info['mavlink']['endpoint']} (client {info['mavlink_url']})"
+            )
+            if info["scale_pty"]:
+                print(f"benchtool plant: scale ({info['scale_protocol']}) on {info['scale_pty']}")
+            if cfg.replay:
+                print(f"benchtool plant: replaying {cfg.replay}")
+            print(f"benchtool plant: speed x{cfg.speed:g}; Ctrl-C to stop", flush=True)
+        summary = plant.run()
+    finally:
+        plant.close()
+    print(
+        f"benchtool plant: stopped at board time {summary['t_s']:.3f} s "
+        f"(rx {summary.get('rx', 0)}, unsigned ignored {summary.get('unsigned_ignored', 0)})",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _print_truth(truth: dict) -> None:
+    print(f"airframe: {truth['airframe_source']} (seed {truth['seed']})")
+    print(f"J_roll: {truth['J_roll_kgm2']} kg.m^2; friction: {truth['friction']}")
+    print(f"linear window: {truth['linear_window_us']} us above 1000; motor lag {truth['motor_lag_s']} s")
+    print(f"motor gains: {', '.join(f'{g:.4f}' for g in truth['motor_gain'])}")
+    for row in truth["c_T_vs_voltage"]:
+        print(f"  c_T at {row['voltage_V']:5.2f} V: {row['c_T_N_per_us']:.4e} N/us")
+    print(f"noise: {truth['noise']}")
+    print(f"battery: {truth['battery']}")
+    print(f"thrust stand: {truth['thrust_stand']}")

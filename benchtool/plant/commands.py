@@ -1,0 +1,220 @@
+"""COMMAND_LONG handling of the simulated board: arm/disarm, motor test, message intervals, servos.
+
+Each handler returns a MAV_RESULT (the board sends the COMMAND_ACK), or None for no answer.
+Semantics follow ArduCopter where it has them (motor_test.cpp, GCS_MAVLink); deviations are noted.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from benchtool.plant.board import (
+    MOTOR_TEST_TIMEOUT_MAX_S,
+    MOTORS,
+    QUAD_X_SEQUENCE,
+    RC_MAX_LIMIT_PWM,
+    RC_MIN_LIMIT_PWM,
+    STREAM_IDS,
+    MotorTest,
+)
+from benchtool.protocols import board_contract as bc
+
+if TYPE_CHECKING:
+    from benchtool.plant.board import Board
+
+ARM_FORCE_MAGIC = 21196
+EVENT_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
+
+
+def dispatch(board: Board, msg) -> int | None:
+    handler = _HANDLERS.get(msg.command)
+    if handler is None:
+        return M.MAV_RESULT_UNSUPPORTED
+    return handler(board, msg)
+
+
+def arm_disarm(board: Board, msg) -> int:
+    if msg.param1 == 1:
+        if board.motor_test is not None:
+            board.statustext(M.MAV_SEVERITY_CRITICAL, "Arm: Motor test running")
+            return M.MAV_RESULT_FAILED
+        if board.onboard is None:
+            board.statustext(M.MAV_SEVERITY_CRITICAL, "Arm: controller unavailable")
+            return M.MAV_RESULT_FAILED
+        if not board.armed:
+            board.armed = True
+            board.onboard.reset()
+            board.held_pwm = list(board.onboard.idle_pwm(board.params))
+            board.rec.write("event", board.t, what="arm", forced=msg.param2 == ARM_FORCE_MAGIC)
+            board._apply_outputs("armed")
+            board.statustext(M.MAV_SEVERITY_INFO, "Arming motors")
+        return M.MAV_RESULT_ACCEPTED
+    if msg.param1 == 0:
+        stop_outputs(board, "disarmed")
+        return M.MAV_RESULT_ACCEPTED
+    return M.MAV_RESULT_DENIED
+
+
+def stop_outputs(board: Board, reason: str) -> None:
+    """Disarm and end any motor test: every motor output to MOT_PWM_MIN at once."""
+    was = board.armed or board.motor_test is not None
+    board.armed = False
+    board.motor_test = None
+    board.sched.cancel("motor-test")
+    board._apply_outputs(reason)
+    if was:
+        board.rec.write("event", board.t, what="disarm", reason=reason)
+        board.statustext(M.MAV_SEVERITY_INFO, "Disarming motors")
+
+
+def motor_test(board: Board, msg) -> int:
+    """MAV_CMD_DO_MOTOR_TEST as ArduCopter: a re-send while a test runs updates the value and restarts
+    the timer; at the timeout the output stops (or, with a motor count > 1, pauses for half the timeout
+    and moves on to the next motor). Deviation: refused while armed (the controller owns the motors)."""
+    seq, ptype, value, timeout, count, order = (
+        msg.param1,
+        msg.param2,
+        msg.param3,
+        msg.param4,
+        msg.param5,
+        msg.param6,
+    )
+    seq = int(seq)
+    if int(order) == M.MOTOR_TEST_ORDER_SEQUENCE and 1 <= seq <= len(QUAD_X_SEQUENCE):
+        seq = QUAD_X_SEQUENCE[seq - 1]
+    if not 1 <= seq <= MOTORS:
+        return M.MAV_RESULT_DENIED
+    count = max(1, int(count))
+    if board.motor_test is None:
+        if board.armed:
+            board.statustext(M.MAV_SEVERITY_CRITICAL, "Motor Test: vehicle armed")
+            return M.MAV_RESULT_FAILED
+        board.statustext(M.MAV_SEVERITY_INFO, "starting motor test")
+    timeout = min(max(float(timeout), 0.0), MOTOR_TEST_TIMEOUT_MAX_S)
+    board.motor_test = MotorTest(seq, int(ptype), float(value), timeout, count, board.t)
+    if not _motor_test_output(board, "motor-test"):
+        return M.MAV_RESULT_ACCEPTED  # ArduCopter accepts, then stops at the first output
+    board.sched.at(board.t + timeout, lambda t: _motor_test_timeout(board), "motor-test")
+    return M.MAV_RESULT_ACCEPTED
+
+
+def _motor_test_output(board: Board, reason: str) -> bool:
+    mt = board.motor_test
+    assert mt is not None
+    if mt.pwm_type not in (
+        M.MOTOR_TEST_THROTTLE_PERCENT,
+        M.MOTOR_TEST_THROTTLE_PWM,
+        M.MOTOR_TEST_THROTTLE_PILOT,
+        M.MOTOR_TEST_COMPASS_CAL,
+    ):
+        stop_outputs(board, "motor-test-bad-type")
+        return False
+    if not mt.pause:
+        pwm = board._motor_test_pwm(mt)
+        if not RC_MIN_LIMIT_PWM <= pwm <= RC_MAX_LIMIT_PWM:
+            stop_outputs(board, "motor-test-bad-pwm")
+            return False
+    board._apply_outputs(reason)
+    return True
+
+
+def _motor_test_timeout(board: Board) -> None:
+    mt = board.motor_test
+    if mt is None:
+        return
+    if mt.count > 1:
+        if not mt.pause:  # output minimum for half the test time, then the next motor
+            mt.pause = True
+            board._apply_outputs("motor-test-pause")
+            board.sched.at(board.t + 0.5 * mt.timeout_s, lambda t: _motor_test_timeout(board), "motor-test")
+            return
+        mt.pause = False
+        mt.seq += 1
+        mt.count -= 1
+        mt.started_s = board.t
+        if mt.seq > MOTORS or not _motor_test_output(board, "motor-test"):
+            stop_outputs(board, "motor-test-timeout")
+            return
+        board.sched.at(board.t + mt.timeout_s, lambda t: _motor_test_timeout(board), "motor-test")
+        return
+    stop_outputs(board, "motor-test-timeout")
+
+
+def set_message_interval(board: Board, msg) -> int:
+    msg_id, interval_us = int(msg.param1), msg.param2
+    if msg_id == EVENT_MSG_ID:  # the event message goes with the control loop: on or off only
+        if interval_us in (0, -1):
+            board.event_enabled = interval_us == 0
+            return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_DENIED
+    name = STREAM_IDS.get(msg_id)
+    if name is None:
+        return M.MAV_RESULT_DENIED
+    if interval_us == -1:
+        hz = 0.0
+    elif interval_us == 0:
+        hz = _default_hz(board, name)
+    elif interval_us > 0 and math.isfinite(interval_us):
+        hz = 1e6 / interval_us
+    else:
+        return M.MAV_RESULT_DENIED
+    board.set_stream(name, hz)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def _default_hz(board: Board, name: str) -> float:
+    if name in ("ATTITUDE", "ATTITUDE_QUATERNION"):
+        return board.params["SR0_EXTRA1"]
+    if name in ("SYS_STATUS", "BATTERY_STATUS"):
+        return board.params["SR0_EXTRA3"]
+    return bc.STREAMS[name][0]
+
+
+def get_message_interval(board: Board, msg) -> int:
+    msg_id = int(msg.param1)
+    name = STREAM_IDS.get(msg_id)
+    if name is None and msg_id != EVENT_MSG_ID:
+        return M.MAV_RESULT_DENIED
+    if name is None:
+        hz = board.params["ETC_LOOP_HZ"] if board.event_enabled else 0.0
+    else:
+        hz = board.stream_hz.get(name, 0.0)
+    board.mav.message_interval_send(msg_id, int(1e6 / hz) if hz > 0 else -1)
+    return M.MAV_RESULT_ACCEPTED
+
+
+def request_message(board: Board, msg) -> int:
+    msg_id = int(msg.param1)
+    name = STREAM_IDS.get(msg_id)
+    if name is not None:
+        board._stream(name, board.t)
+        return M.MAV_RESULT_ACCEPTED
+    if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and 0 <= int(msg.param2) < len(bc.ALL_PARAMS):
+        board.send_param(bc.ALL_PARAMS[int(msg.param2)].name)
+        return M.MAV_RESULT_ACCEPTED
+    return M.MAV_RESULT_DENIED
+
+
+def set_servo(board: Board, msg) -> int:
+    """DO_SET_SERVO: outputs 5-8 only; ArduPilot refuses channels assigned to motors."""
+    ch, pwm = int(msg.param1), int(msg.param2)
+    if 1 <= ch <= MOTORS:
+        board.statustext(M.MAV_SEVERITY_WARNING, f"Servo {ch} is a motor output")
+        return M.MAV_RESULT_FAILED
+    if not 5 <= ch <= 8 or not 0 <= pwm <= 65535:
+        return M.MAV_RESULT_DENIED
+    board.set_servo(ch - 1, pwm)
+    return M.MAV_RESULT_ACCEPTED
+
+
+_HANDLERS = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
+    M.MAV_CMD_DO_MOTOR_TEST: motor_test,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: request_message,
+    M.MAV_CMD_DO_SET_SERVO: set_servo,
+}

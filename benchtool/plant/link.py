@@ -1,0 +1,315 @@
+"""Byte transports of the plant: a TCP server, UDP in/out and pseudo-terminals, all non-blocking.
+
+A transport knows nothing of MAVLink: it moves bytes between the event loop and its peers. Each peer
+gets a channel id so the board can keep one parser per peer (two TCP clients never interleave).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import selectors
+import socket
+import termios
+import tty
+from collections.abc import Callable
+
+from benchtool.plant.errors import PlantConfigError
+
+#: on_data(channel_id, data)
+DataCallback = Callable[[int, bytes], None]
+
+_TCP_BACKLOG_LIMIT = 1 << 20  # a client that stops reading loses data beyond 1 MiB rather than stall us
+
+
+def parse_endpoint(url: str) -> tuple[str, str, int]:
+    """'tcpin:HOST:PORT' -> ('tcpin', HOST, PORT). An empty host means 127.0.0.1 (loopback only)."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("tcpin", "udpin", "udpout"):
+        raise PlantConfigError(
+            f"bad --mavlink endpoint {url!r} (use tcpin:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT)"
+        )
+    kind, host, port_s = parts
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise PlantConfigError(f"bad port in --mavlink endpoint {url!r}") from None
+    if not 0 <= port <= 65535 or (kind == "udpout" and port == 0):
+        raise PlantConfigError(f"bad port in --mavlink endpoint {url!r}")
+    return kind, host or "127.0.0.1", port
+
+
+class Transport:
+    """Base: register with a selector, send to every peer, close."""
+
+    kind = "?"
+
+    def __init__(self) -> None:
+        self.on_data: DataCallback = lambda chan, data: None
+        self.sel: selectors.BaseSelector | None = None
+        self.bytes_dropped = 0
+
+    def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
+        self.sel = sel
+        self.on_data = on_data
+
+    def send(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, object]:
+        raise NotImplementedError
+
+
+class TcpServer(Transport):
+    """tcpin: listen on HOST:PORT (0 = a free port), accept any number of clients, send to all."""
+
+    kind = "tcpin"
+
+    def __init__(self, host: str, port: int):
+        super().__init__()
+        self.host = host
+        self.lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.lsock.bind((host, port))
+        except OSError as exc:
+            self.lsock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise PlantConfigError(f"port {port} on {host} is in use") from None
+            raise PlantConfigError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+        self.lsock.listen(4)
+        self.lsock.setblocking(False)
+        self.port = self.lsock.getsockname()[1]
+        self.clients: dict[int, socket.socket] = {}  # channel id -> socket
+        self.pending: dict[int, bytearray] = {}
+
+    def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
+        super().register(sel, on_data)
+        sel.register(self.lsock, selectors.EVENT_READ, self._accept)
+
+    def _accept(self, mask: int) -> None:
+        try:
+            conn, _ = self.lsock.accept()
+        except OSError:
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        chan = conn.fileno()
+        self.clients[chan] = conn
+        self.pending[chan] = bytearray()
+        assert self.sel is not None
+        self.sel.register(conn, selectors.EVENT_READ, lambda m, c=chan: self._io(c, m))
+
+    def _io(self, chan: int, mask: int) -> None:
+        conn = self.clients.get(chan)
+        if conn is None:
+            return
+        if mask & selectors.EVENT_READ:
+            try:
+                data = conn.recv(65536)
+            except BlockingIOError:
+                data = None
+            except OSError:
+                data = b""
+            if data == b"":
+                self._drop(chan)
+                return
+            if data:
+                self.on_data(chan, data)
+        if mask & selectors.EVENT_WRITE:
+            self._flush(chan)
+
+    def _flush(self, chan: int) -> None:
+        conn, buf = self.clients.get(chan), self.pending.get(chan)
+        if conn is None or buf is None:
+            return
+        try:
+            n = conn.send(buf) if buf else 0
+            del buf[:n]
+        except BlockingIOError:
+            pass
+        except OSError:
+            self._drop(chan)
+            return
+        assert self.sel is not None
+        want = selectors.EVENT_READ | (selectors.EVENT_WRITE if buf else 0)
+        self.sel.modify(conn, want, lambda m, c=chan: self._io(c, m))
+
+    def _drop(self, chan: int) -> None:
+        conn = self.clients.pop(chan, None)
+        self.pending.pop(chan, None)
+        if conn is not None:
+            assert self.sel is not None
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(conn)
+            conn.close()
+
+    def send(self, data: bytes) -> None:
+        for chan in list(self.clients):
+            buf = self.pending[chan]
+            if buf:
+                if len(buf) > _TCP_BACKLOG_LIMIT:
+                    self.bytes_dropped += len(data)
+                else:
+                    buf += data
+                continue
+            try:
+                n = self.clients[chan].send(data)
+            except BlockingIOError:
+                n = 0
+            except OSError:
+                self._drop(chan)
+                continue
+            if n < len(data):
+                buf += data[n:]
+                self._flush(chan)
+
+    def close(self) -> None:
+        for chan in list(self.clients):
+            self._drop(chan)
+        if self.sel is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(self.lsock)
+        self.lsock.close()
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "endpoint": f"tcpin:{self.host}:{self.port}",
+            "mavlink_url": f"tcp:{self.host}:{self.port}",
+            "port": self.port,
+        }
+
+
+class UdpLink(Transport):
+    """udpin (bind, answer whoever sent last) or udpout (send to a fixed address, read replies)."""
+
+    def __init__(self, kind: str, host: str, port: int):
+        super().__init__()
+        self.kind = kind
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.peers: list[tuple[str, int]] = []
+        try:
+            if kind == "udpin":
+                self.sock.bind((host, port))
+            else:
+                self.sock.bind((host if host.startswith("127.") else "", 0))
+                self.peers.append((host, port))
+        except OSError as exc:
+            self.sock.close()
+            if exc.errno == errno.EADDRINUSE:
+                raise PlantConfigError(f"UDP port {port} on {host} is in use") from None
+            raise PlantConfigError(f"cannot bind UDP {host}:{port}: {exc.strerror}") from None
+        self.sock.setblocking(False)
+        self.host = host
+        self.port = self.sock.getsockname()[1] if kind == "udpin" else port
+
+    def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
+        super().register(sel, on_data)
+        sel.register(self.sock, selectors.EVENT_READ, self._read)
+
+    def _read(self, mask: int) -> None:
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from a peer that went away
+                return
+            if self.kind == "udpin" and addr not in self.peers:
+                self.peers.append(addr)
+                del self.peers[:-4]  # keep the last few peers
+            self.on_data(hash(addr) & 0x7FFFFFFF, data)
+
+    def send(self, data: bytes) -> None:
+        for addr in self.peers:
+            try:
+                self.sock.sendto(data, addr)
+            except (BlockingIOError, ConnectionRefusedError):
+                self.bytes_dropped += len(data)
+            except OSError:
+                self.bytes_dropped += len(data)
+
+    def close(self) -> None:
+        if self.sel is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(self.sock)
+        self.sock.close()
+
+    def describe(self) -> dict[str, object]:
+        client = "udpout" if self.kind == "udpin" else "udpin"
+        return {
+            "endpoint": f"{self.kind}:{self.host}:{self.port}",
+            "mavlink_url": f"{client}:{self.host}:{self.port}",
+            "port": self.port,
+        }
+
+
+class Pty(Transport):
+    """A pseudo-terminal like a board (or a scale) on USB: clients open `path` as a serial port.
+
+    We keep the slave end open ourselves so reading the master never fails with EIO while no client
+    has the port open; what we write then waits in the terminal's buffer (and is dropped when full).
+    """
+
+    kind = "pty"
+
+    def __init__(self, name: str = "pty"):
+        super().__init__()
+        self.name = name
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave, termios.TCSANOW)
+        attrs = termios.tcgetattr(self.slave)
+        attrs[3] &= ~termios.ECHO
+        termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
+        os.set_blocking(self.master, False)
+        self.path = os.ttyname(self.slave)
+
+    def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
+        super().register(sel, on_data)
+        sel.register(self.master, selectors.EVENT_READ, self._read)
+
+    def _read(self, mask: int) -> None:
+        try:
+            data = os.read(self.master, 65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return
+        if data:
+            self.on_data(0, data)
+
+    def send(self, data: bytes) -> None:
+        try:
+            n = os.write(self.master, data)
+            if n < len(data):
+                self.bytes_dropped += len(data) - n
+        except (BlockingIOError, InterruptedError):
+            self.bytes_dropped += len(data)
+        except OSError:
+            self.bytes_dropped += len(data)
+
+    def close(self) -> None:
+        if self.sel is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(self.master)
+        for fd in (self.master, self.slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def describe(self) -> dict[str, object]:
+        return {"endpoint": f"pty:{self.path}", "mavlink_url": self.path, "path": self.path}
+
+
+def open_transport(url: str | None, *, pty: bool = False) -> Transport:
+    """The MAVLink transport for --mavlink URL or --mavlink-pty."""
+    if pty:
+        return Pty("mavlink")
+    assert url is not None
+    kind, host, port = parse_endpoint(url)
+    if kind == "tcpin":
+        return TcpServer(host, port)
+    return UdpLink(kind, host, port)

@@ -1,0 +1,114 @@
+"""The board's onboard controller: the model's saturating controller and triggering rule, held outputs.
+
+At every control-loop sample: build the error quaternion from the attitude estimate and the reference,
+ask the rule whether to update, recompute the torque only then (zero-order hold otherwise), and mix the
+held torque to PWM in the linear window. The math is benchtool.model's, the same code the simulator runs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from benchtool.model import controller as ctl
+from benchtool.model import mixer, quaternion
+from benchtool.model.params import ControllerParams
+from benchtool.model.rules import make_rule
+from benchtool.protocols import board_contract as bc
+
+RULE_BY_CODE: dict[int, str] = {int(code): name for name, code in bc.RULE_NAMES.items()}
+_N_DATA = 58  # DEBUG_FLOAT_ARRAY.data length
+
+
+@dataclass
+class Sample:
+    updated: bool
+    pwm_us: list[float]
+    event_fields: list[float]  # DEBUG_FLOAT_ARRAY data laid out as board_contract.EVENT_FIELDS
+
+
+class Onboard:
+    def __init__(self, params: Mapping[str, float]):
+        self.samples = 0
+        self.updates = 0
+        self.tau = np.zeros(3)
+        err = self.set_params(params)
+        if err:
+            raise ValueError(err)
+
+    def set_params(self, params: Mapping[str, float]) -> str | None:
+        """Rebuild the controller parameters and the rule; an error message (and no change) if invalid."""
+        try:
+            cp = ControllerParams.from_board_params(params)
+            code = int(params["ETC_RULE"])
+            rule = make_rule(
+                RULE_BY_CODE[code], cp, alpha=float(params["ETC_ALPHA"]), delta_e=float(params["ETC_DELTA_E"])
+            )
+            mixer.mix(
+                np.zeros(3), 0.0, float(params["ETC_CT"]), float(params["ETC_CD"]), float(params["ETC_ARM_D"])
+            )
+        except (ValueError, KeyError) as exc:
+            return str(exc)
+        old = getattr(self, "_key", None)
+        key = (cp, code, float(params["ETC_ALPHA"]), float(params["ETC_DELTA_E"]))
+        self.cp = cp
+        if key != old:  # a new rule (or new constants) starts from a fresh update
+            self.rule = rule
+            self._key = key
+        return None
+
+    def reset(self) -> None:
+        self.rule.reset()
+        self.tau = np.zeros(3)
+
+    def idle_pwm(self, params: Mapping[str, float]) -> list[float]:
+        return [float(params["MOT_PWM_MIN"]) + float(params["ETC_U_HOVER"])] * 4
+
+    def sample(
+        self, est: tuple[float, ...], reference: tuple[float, float, float], params: Mapping[str, float]
+    ) -> Sample:
+        roll, pitch, yaw, p, q_rate, r = est
+        q_b = quaternion.from_euler(roll, pitch, yaw)
+        q_d = quaternion.from_euler(*reference)
+        q = quaternion.error_quaternion(q_b, q_d)
+        w = np.array([p, q_rate, r])
+        self.samples += 1
+        updated = bool(self.rule.decide(q, w))
+        if updated:
+            out = ctl.control(q, w, self.cp)
+            self.rule.commit(q, w, out)
+            self.tau = np.asarray(out.tau, dtype=float)
+            self.updates += 1
+        V = float(ctl.lyapunov(q, w, self.cp.J_hat, self.cp))
+        Vdot = float(ctl.lyapunov_rate(q, w, self.tau, None, self.cp))
+        dec = ctl.decompose(q)
+        u = mixer.mix(
+            self.tau,
+            float(params["ETC_U_HOVER"]),
+            float(params["ETC_CT"]),
+            float(params["ETC_CD"]),
+            float(params["ETC_ARM_D"]),
+        )
+        u = mixer.saturate(u, float(params["ETC_U_MIN"]), float(params["ETC_U_MAX"]))
+        pwm = [float(params["MOT_PWM_MIN"]) + float(v) for v in u]
+        values = {
+            "updated": 1.0 if updated else 0.0,
+            "sample": float(self.samples),
+            "updates": float(self.updates),
+            "V": V,
+            "Vdot": Vdot,
+            "tau_x": float(self.tau[0]),
+            "tau_y": float(self.tau[1]),
+            "tau_z": float(self.tau[2]),
+            "phi": float(dec.phi),
+            "theta": float(dec.theta),
+            "err_roll": reference[0] - roll,
+            "w_x": p,
+            "w_y": q_rate,
+            "w_z": r,
+        }
+        data = [values[name] for name, _ in bc.EVENT_FIELDS]
+        data += [0.0] * (_N_DATA - len(data))
+        return Sample(updated, pwm, data)

@@ -1,0 +1,312 @@
+"""The plant process: one selectors event loop driving the board, the physics and the scale on board time.
+
+Board time t = (wall - wall_0) * speed. Each turn of the loop runs every scheduled event due by now (in
+order, the physics stepped at a fixed step up to each event), then sleeps in select() until the next
+event or until bytes arrive. If the host is too slow to keep up with --speed, board time slips (it never
+jumps): clients pace by board time, so what they see stays consistent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import selectors
+import signal
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from benchtool.plant.board import Board, BoardOptions
+from benchtool.plant.errors import PlantConfigError
+from benchtool.plant.faults import Fault
+from benchtool.plant.link import Pty, Transport, open_transport
+from benchtool.plant.physics import Physics
+from benchtool.plant.record import Recorder
+from benchtool.plant.sched import Scheduler
+from benchtool.plant.truth import load_truth
+
+SCALE_POLL_S = 0.0025  # board time between polls of the scale emulator (its rates are 10-80 Hz)
+SCALE_PROTOCOLS = ("hx711-lines", "mt-sics", "a-and-d", "sartorius")
+_MAX_BURST_WALL_S = 0.05  # run events for at most this long before looking at the sockets again
+_MAX_LAG_WALL_S = 0.25  # further behind than this and board time slips
+
+
+@dataclass
+class PlantConfig:
+    mavlink: str | None = "tcpin:127.0.0.1:5760"
+    mavlink_pty: bool = False
+    speed: float = 1.0
+    attitude_rate_hz: float = 50.0
+    seed: int = 0
+    airframe: str | None = None
+    stand_motor: int | None = None
+    com_offset_m: float | None = None
+    soc: float | None = None
+    scale_pty: bool = False
+    scale_protocol: str = "mt-sics"
+    replay: str | None = None
+    faults: list[Fault] = field(default_factory=list)
+    record: str | None = None
+    signing_key: bytes | None = None
+    physics_hz: float = 1000.0
+    sysid: int = 1
+
+
+def build_truth(cfg: PlantConfig):
+    overrides: dict[tuple[str, str], Any] = {}
+    if cfg.stand_motor is not None:
+        overrides[("thrust_stand", "motor")] = cfg.stand_motor
+    if cfg.com_offset_m is not None:
+        overrides[("stand", "com_offset_m")] = cfg.com_offset_m
+    return load_truth(cfg.airframe, seed=cfg.seed, overrides=overrides)
+
+
+class Plant:
+    def __init__(self, cfg: PlantConfig):
+        self.cfg = cfg
+        self.closed = False
+        self.sel = selectors.DefaultSelector()
+        self.sched = Scheduler()
+        self.transports: list[Transport] = []
+        self.truth = build_truth(cfg)
+        self.physics = Physics(self.truth, dt_s=1.0 / cfg.physics_hz, seed=cfg.seed, soc=cfg.soc)
+        self.replay_frames = None
+        if cfg.replay is not None:
+            from benchtool.plant.replay import read_tlog
+
+            self.replay_frames = read_tlog(cfg.replay)
+        self.scale = None
+        self.scale_link: Pty | None = None
+        if cfg.scale_pty:
+            self.scale = _make_scale(cfg, self.physics)
+        self.rec = Recorder(cfg.record)
+        from benchtool.provenance import provenance
+
+        self.rec.write(
+            "header",
+            0.0,
+            **provenance("plant-record"),
+            options=_jsonable_cfg(cfg),
+            truth=self.truth.describe(),
+        )
+        try:
+            self.link = open_transport(cfg.mavlink, pty=cfg.mavlink_pty)
+            self.transports.append(self.link)
+            if self.scale is not None:
+                self.scale_link = Pty("scale")
+                self.transports.append(self.scale_link)
+        except BaseException:
+            self.close()
+            raise
+        if self.replay_frames is None:
+            from benchtool.plant.onboard import Onboard
+
+            board_opts = BoardOptions(cfg.attitude_rate_hz, cfg.signing_key, list(cfg.faults), cfg.sysid)
+            self.board = Board(self.physics, self.sched, self.link.send, self.rec, board_opts)
+            onboard = Onboard(self.board.params)
+            self.board.onboard = onboard
+        else:
+            self.board = None
+        self.t = 0.0
+        self.slips = 0
+        self.wall0 = time.monotonic()
+        self._stop = False
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+
+    # --- what the launcher reads -----------------------------------------------------------------
+    def ready_info(self) -> dict[str, Any]:
+        link = self.link.describe()
+        return {
+            "ready": True,
+            "pid": os.getpid(),
+            "mavlink": link,
+            "mavlink_url": link["mavlink_url"],
+            "mavlink_pty": link.get("path"),
+            "scale_pty": self.scale_link.path if self.scale_link else None,
+            "scale_protocol": self.cfg.scale_protocol if self.scale_link else None,
+            "record": self.cfg.record,
+            "speed": self.cfg.speed,
+            "replay": self.cfg.replay,
+            "signing": self.cfg.signing_key is not None,
+            "faults": [f.spec() for f in self.cfg.faults],
+            "truth": self.truth.describe(),
+        }
+
+    # --- the loop --------------------------------------------------------------------------------
+    def now(self) -> float:
+        return (time.monotonic() - self.wall0) * self.cfg.speed
+
+    def request_stop(self, *_: object) -> None:
+        self._stop = True
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def _set_time(self, t: float) -> None:
+        self.t = t
+        if self.board is not None:
+            self.board.t = t
+
+    def _catch_up(self) -> None:
+        target = self.now()
+        deadline = time.monotonic() + _MAX_BURST_WALL_S
+        ph = self.physics
+        while True:
+            ev = self.sched.pop_due(target)
+            if ev is None:
+                break
+            t_ev, fn = ev
+            ph.advance_to(t_ev)
+            self._set_time(max(self.t, t_ev))
+            fn(t_ev)
+            if time.monotonic() > deadline:
+                break
+        nxt = self.sched.next_time()
+        upto = target if nxt is None else min(target, nxt)
+        if upto > self.t:
+            ph.advance_to(upto)
+            self._set_time(upto)
+        lag_wall = (target - self.t) / self.cfg.speed
+        if lag_wall > _MAX_LAG_WALL_S:  # cannot keep up: let board time slip rather than pile up work
+            self.wall0 += lag_wall
+            self.slips += 1
+
+    def _on_data(self, chan: int, data: bytes) -> None:
+        if self.board is not None:
+            self.board.on_data(chan, data)
+        else:
+            self.rec.write("rx", self.t, raw_hex=data.hex())
+
+    def _on_scale_data(self, chan: int, data: bytes) -> None:
+        assert self.scale is not None
+        self.scale.handle_input(data, self.t)
+
+    def _poll_scale(self, t: float) -> None:
+        assert self.scale is not None and self.scale_link is not None
+        out = self.scale.poll(t)
+        if out:
+            self.scale_link.send(out)
+
+    def start(self) -> None:
+        self.link.register(self.sel, self._on_data)
+        self.sel.register(self._wake_r, selectors.EVENT_READ, lambda mask: self._drain_wake())
+        if self.scale_link is not None:
+            self.scale_link.register(self.sel, self._on_scale_data)
+            self.sched.every(SCALE_POLL_S, self._poll_scale, "scale-poll", 0.0)
+            if self.board is not None:
+                self.board.scale_fault = self.scale.set_fault
+        if self.board is not None:
+            self.board.start()
+        else:
+            self._schedule_replay()
+        self.wall0 = time.monotonic()
+
+    def _schedule_replay(self) -> None:
+        assert self.replay_frames is not None
+        frames = self.replay_frames
+        idx = [0]
+
+        def send_due(t: float) -> None:
+            while idx[0] < len(frames) and frames[idx[0]][0] <= t + 1e-9:
+                self.link.send(frames[idx[0]][1])
+                idx[0] += 1
+            if idx[0] < len(frames):
+                self.sched.at(frames[idx[0]][0], send_due, "replay")
+            else:
+                self.rec.write("event", t, what="replay-end", frames=len(frames))
+
+        self.sched.at(frames[0][0], send_due, "replay")
+
+    def _drain_wake(self) -> None:
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except OSError:
+            pass
+
+    def run(self) -> dict[str, Any]:
+        """Serve until request_stop() (or SIGINT/SIGTERM when installed). Returns the summary."""
+        while not self._stop:
+            self._catch_up()
+            nxt = self.sched.next_time()
+            timeout = 0.1 if nxt is None else min(max((nxt - self.now()) / self.cfg.speed, 0.0), 0.1)
+            for key, mask in self.sel.select(timeout):
+                if self._stop:
+                    break
+                self._catch_up_quiet()
+                key.data(mask)
+        return self.shutdown()
+
+    def _catch_up_quiet(self) -> None:
+        """Before handling input: bring the physics to now without running events ahead of their time."""
+        target = self.now()
+        nxt = self.sched.next_time()
+        if nxt is not None and nxt <= target:
+            self._catch_up()
+        elif target > self.t:
+            self.physics.advance_to(target)
+            self._set_time(target)
+
+    def shutdown(self) -> dict[str, Any]:
+        """Motors to minimum, then close everything. Idempotent."""
+        summary: dict[str, Any] = {"t_s": self.t, "slips": self.slips}
+        if self.board is not None and not self.closed:
+            from benchtool.plant.commands import stop_outputs
+
+            stop_outputs(self.board, "shutdown")
+            summary.update(self.board.summary())
+        if not self.closed:
+            self.rec.write("end", self.t, **{k: v for k, v in summary.items() if k != "t_s"})
+        self.close()
+        return summary
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for tr in self.transports:
+            tr.close()
+        self.rec.close()
+        for s in (getattr(self, "_wake_r", None), getattr(self, "_wake_w", None)):
+            if s is not None:
+                s.close()
+        self.sel.close()
+
+
+def install_signals(plant: Plant) -> None:
+    signal.signal(signal.SIGTERM, plant.request_stop)
+    signal.signal(signal.SIGINT, plant.request_stop)
+    with contextlib.suppress(AttributeError, ValueError):
+        signal.signal(signal.SIGHUP, plant.request_stop)
+
+
+def _make_scale(cfg: PlantConfig, physics: Physics):
+    try:
+        from benchtool.plant.scale_emulator import ScaleEmulator
+    except ImportError:
+        raise PlantConfigError(
+            "the scale emulator (benchtool.plant.scale_emulator) is not available"
+        ) from None
+    protocols = tuple(getattr(ScaleEmulator, "PROTOCOLS", SCALE_PROTOCOLS))
+    if cfg.scale_protocol not in protocols:
+        raise PlantConfigError(
+            f"unknown scale protocol {cfg.scale_protocol!r} (choose from {', '.join(protocols)})"
+        )
+    return ScaleEmulator(cfg.scale_protocol, physics.stand_load_g, seed=cfg.seed)
+
+
+def _jsonable_cfg(cfg: PlantConfig) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in cfg.__dict__.items():
+        if k == "signing_key":
+            out[k] = None if v is None else "<set>"
+        elif k == "faults":
+            out[k] = [f.spec() for f in v]
+        elif isinstance(v, Path):
+            out[k] = str(v)
+        else:
+            out[k] = v
+    return out

@@ -1,0 +1,135 @@
+"""The plant's true parameters: the airframe file plus what the seed draws (asymmetry, biases).
+
+The tools under test must estimate these; tests compare their estimates with `Truth.describe()`.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from benchtool.plant.errors import PlantConfigError
+
+#: calibrations/thesis-stand.toml beside the package (a checkout or an editable install).
+DEFAULT_AIRFRAME = Path(__file__).resolve().parents[2] / "calibrations" / "thesis-stand.toml"
+
+_SECTIONS = ("stand", "motors", "battery", "estimator", "thrust_stand")
+
+
+@dataclass
+class Truth:
+    """Everything physical about the simulated bench, in SI units (angles in rad inside)."""
+
+    airframe: dict[str, dict[str, Any]]
+    source: str
+    seed: int = 0
+    motor_gain: list[float] = field(default_factory=list)  # per motor, multiplies the thrust curve
+    roll_bias_rad: float = 0.0
+    rate_bias_rad_s: list[float] = field(default_factory=list)
+
+    # --- convenient views -------------------------------------------------------------------
+    def s(self, section: str, key: str) -> Any:
+        return self.airframe[section][key]
+
+    def c_T(self, voltage_V: float) -> float:
+        """True slope of the thrust curve in the linear window (N/us) at a terminal voltage."""
+        m = self.airframe["motors"]
+        return m["cT_ref_N_per_us"] * (1.0 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
+
+    def thrust_N(self, u_us: float, voltage_V: float) -> float:
+        """True static thrust of a nominal motor (gain 1) at pulse width u above 1000 us."""
+        m = self.airframe["motors"]
+        c = self.c_T(voltage_V)
+        lo, hi, dead = m["u_lin_lo_us"], m["u_lin_hi_us"], m["u_dead_us"]
+        if u_us <= dead:
+            return 0.0
+        if u_us < lo:
+            x = (u_us - dead) / (lo - dead)
+            return c * lo * x * x
+        if u_us <= hi:
+            return c * u_us
+        s = m["sat_scale_us"]
+        return c * (hi + s * (1.0 - math.exp(-(min(u_us, 1000.0) - hi) / s)))
+
+    def ocv_V(self, soc: float) -> float:
+        """Open-circuit pack voltage at a state of charge (linear interpolation of the table)."""
+        b = self.airframe["battery"]
+        xs, ys = b["ocv_soc"], b["ocv_cell_V"]
+        soc = min(max(soc, xs[0]), xs[-1])
+        for i in range(1, len(xs)):
+            if soc <= xs[i]:
+                f = (soc - xs[i - 1]) / (xs[i] - xs[i - 1])
+                return b["cells"] * (ys[i - 1] + f * (ys[i] - ys[i - 1]))
+        return b["cells"] * ys[-1]
+
+    def describe(self) -> dict[str, Any]:
+        """The truth as one JSON-able dict (what `--describe --json` prints)."""
+        m = self.airframe["motors"]
+        volts = [12.6, 12.4, 12.0, 11.6, 11.4, 11.1, 10.5]
+        return {
+            "airframe_source": self.source,
+            "seed": self.seed,
+            "airframe": self.airframe,
+            "J_roll_kgm2": self.s("stand", "J_roll_kgm2"),
+            "friction": {
+                "viscous_Nms": self.s("stand", "friction_viscous_Nms"),
+                "coulomb_Nm": self.s("stand", "friction_coulomb_Nm"),
+            },
+            "linear_window_us": [m["u_lin_lo_us"], m["u_lin_hi_us"]],
+            "motor_lag_s": m["lag_s"],
+            "motor_gain": self.motor_gain,
+            "c_T_model": "c_T(V) = cT_ref * (1 + cT_per_volt * (V - cT_ref_voltage)), V = terminal voltage",
+            "c_T_vs_voltage": [{"voltage_V": v, "c_T_N_per_us": self.c_T(v)} for v in volts],
+            "thrust_curve": (
+                "F = 0 for u <= u_dead; c_T lo ((u - dead)/(lo - dead))^2 below lo; c_T u in [lo, hi]; "
+                "c_T (hi + s (1 - exp(-(u - hi)/s))) above hi; times motor_gain[i]"
+            ),
+            "noise": {
+                "roll_noise_rad": math.radians(self.s("estimator", "roll_noise_deg")),
+                "pitch_yaw_noise_rad": math.radians(self.s("estimator", "pitch_yaw_noise_deg")),
+                "rate_noise_rad_s": self.s("estimator", "rate_noise_rad_s"),
+                "roll_bias_rad": self.roll_bias_rad,
+                "rate_bias_rad_s": self.rate_bias_rad_s,
+            },
+            "battery": {
+                "cells": self.s("battery", "cells"),
+                "capacity_mAh": self.s("battery", "capacity_mAh"),
+                "internal_resistance_ohm": self.s("battery", "internal_resistance_ohm"),
+                "ocv_full_V": self.ocv_V(1.0),
+                "ocv_empty_V": self.ocv_V(0.0),
+            },
+            "thrust_stand": dict(self.airframe["thrust_stand"]),
+        }
+
+
+def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict | None = None) -> Truth:
+    """Read an airframe TOML (default calibrations/thesis-stand.toml) and draw the seeded parts."""
+    path = Path(path) if path is not None else DEFAULT_AIRFRAME
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError as exc:
+        raise PlantConfigError(f"airframe file not found: {path}") from exc
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise PlantConfigError(f"cannot read airframe file {path}: {exc}") from exc
+    missing = [s for s in _SECTIONS if s not in data]
+    if missing:
+        raise PlantConfigError(f"airframe file {path} lacks section(s) {', '.join(missing)}")
+    for (section, key), value in (overrides or {}).items():
+        if key not in data[section]:
+            raise PlantConfigError(f"unknown airframe setting {section}.{key}")
+        data[section][key] = value
+    rng = random.Random(f"benchtool-plant-truth-{seed}")
+    a = data["motors"]["asymmetry_pct"] / 100.0
+    est = data["estimator"]
+    return Truth(
+        airframe=data,
+        source=str(path),
+        seed=seed,
+        motor_gain=[1.0 + rng.uniform(-a, a) for _ in range(4)],
+        roll_bias_rad=math.radians(rng.uniform(-1, 1) * est["roll_bias_max_deg"]),
+        rate_bias_rad_s=[rng.uniform(-1, 1) * est["rate_bias_max_rad_s"] for _ in range(3)],
+    )
