@@ -250,6 +250,7 @@ def segment_steps(
     tol: float,
     min_hold_s: float = 0.5,
     max_transition_s: float = 0.25,
+    unit: str = "",
 ) -> tuple[list[StepSegment], str]:
     """Steps of a piecewise-constant reference, and a one-line note on what was (not) found.
 
@@ -278,13 +279,16 @@ def segment_steps(
         t0 = float(t[j0 + 1])
         steps.append(StepSegment(len(steps), t0, float(t[j1]), r0, r1))
     if steps:
-        return steps, f"{len(steps)} step(s) of at least {min_step:g} between holds of >= {min_hold_s:g} s"
+        return (
+            steps,
+            f"{len(steps)} step(s) of at least {min_step:g}{unit} between holds of >= {min_hold_s:g} s",
+        )
     spread = float(np.max(r) - np.min(r))
     if spread < min_step:
-        return [], f"the reference never changes by {min_step:g} or more (spread {spread:.3g})"
+        return [], f"the reference never changes by {min_step:g}{unit} or more (spread {spread:.3g}{unit})"
     long_holds = sum(1 for i, j in holds if t[j] - t[i] >= min_hold_s)
     return [], (
-        f"the reference varies (spread {spread:.3g}) but never steps between holds of at least "
+        f"the reference varies (spread {spread:.3g}{unit}) but never steps between holds of at least "
         f"{min_hold_s:g} s ({long_holds} hold(s)): not a step log"
     )
 

@@ -204,6 +204,8 @@ def analyse_log(path: str | Path, window_s: float = 5.0) -> RunAnalysis:
         if isinstance(exc, FileNotFoundError):
             raise
         raise ReportInputError(f"{path}: cannot be read as a log ({exc})") from exc
+    if not any(df is not None and len(df) for df in log.messages.values()):
+        raise ReportInputError(f"{path}: no MAVLink or DataFlash messages found (not a log?)")
     warnings: list[str] = []
     side, warn = load_sidecar(path)
     if warn:
@@ -225,6 +227,7 @@ def analyse_log(path: str | Path, window_s: float = 5.0) -> RunAnalysis:
             min_step=MIN_STEP_DEG,
             tol=HOLD_TOL_DEG,
             min_hold_s=MIN_HOLD_S,
+            unit=" deg",
         )
         if segs:
             y = _degrees(run.attitude[f"{axis}_rad"].to_numpy(float), axis)

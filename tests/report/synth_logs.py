@@ -70,7 +70,7 @@ def write_step_tlog(
     jitter_s: float = 0.004,
     sidecar: dict | None = None,
 ) -> SynthTruth:
-    """A tlog as the replay plant would stream it (ATTITUDE, ATTITUDE_TARGET, SERVO_OUTPUT_RAW, ETC events)."""
+    """A tlog as the replay plant streams it (ATTITUDE, ATTITUDE_TARGET, SERVO_OUTPUT_RAW, ETC events)."""
     path = Path(path)
     rng = np.random.default_rng(seed)
     n = int(round(duration_s * loop_hz))
@@ -90,13 +90,20 @@ def write_step_tlog(
     updated = rng.random(n) < update_prob
     updated[0] = True
     vdot = rng.normal(-0.5, 0.5, n)
-    params = {"ETC_RULE": float(int(rule)), "ETC_LOOP_HZ": loop_hz, "ETC_ALPHA": alpha, "ETC_DELTA_E": delta_e}
+    params = {
+        "ETC_RULE": float(int(rule)),
+        "ETC_LOOP_HZ": loop_hz,
+        "ETC_ALPHA": alpha,
+        "ETC_DELTA_E": delta_e,
+    }
 
     w = _Writer(path)
     try:
         for i, (name, value) in enumerate(params.items()):
-            w.send(T_UNIX0 - 0.5 + 0.01 * i,
-                   w.mav.param_value_encode(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(params), i))
+            w.send(
+                T_UNIX0 - 0.5 + 0.01 * i,
+                w.mav.param_value_encode(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(params), i),
+            )
         boot0 = 20.0  # board time at the first sample (s)
         updates = 0
         tau = 0.0
@@ -104,20 +111,36 @@ def write_step_tlog(
             tb = boot0 + t[k]
             th = T_UNIX0 + t[k] + float(rng.uniform(0, jitter_s))
             if k % int(loop_hz) == 0:
-                w.send(th, w.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                                  0, 0, mavlink.MAV_STATE_ACTIVE))
+                w.send(
+                    th,
+                    w.mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_QUADROTOR,
+                        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                        0,
+                        0,
+                        mavlink.MAV_STATE_ACTIVE,
+                    ),
+                )
             r = math.radians(roll[k])
             w.send(th, w.mav.attitude_encode(int(round(tb * 1e3)), r, 0.0, 0.0, float(rate[k]), 0.0, 0.0))
             h = math.radians(ref[k]) / 2
-            w.send(th, w.mav.attitude_target_encode(int(round(tb * 1e3)), 0, [math.cos(h), math.sin(h), 0.0, 0.0],
-                                                    0.0, 0.0, 0.0, 0.5))
+            w.send(
+                th,
+                w.mav.attitude_target_encode(
+                    int(round(tb * 1e3)), 0, [math.cos(h), math.sin(h), 0.0, 0.0], 0.0, 0.0, 0.0, 0.5
+                ),
+            )
             if updated[k]:
                 updates += 1
                 tau = 0.15 * math.tanh(math.radians(ref[k] - roll[k]) * 3)
             # Every update moves servo1 (1 us per update, cycling), so changes mark updates exactly.
             s1 = 1300 + (updates % 200)
-            w.send(th, w.mav.servo_output_raw_encode(int(round(tb * 1e6)) & 0xFFFFFFFF, 0, s1, 1350, 1350,
-                                                     1350, 0, 0, 0, 0))
+            w.send(
+                th,
+                w.mav.servo_output_raw_encode(
+                    int(round(tb * 1e6)) & 0xFFFFFFFF, 0, s1, 1350, 1350, 1350, 0, 0, 0, 0
+                ),
+            )
             if events:
                 data = [0.0] * 58
                 data[EVENT_INDEX["updated"]] = 1.0 if updated[k] else 0.0
