@@ -116,30 +116,47 @@ def rate_from_roll(t_s: np.ndarray, roll_rad: np.ndarray, window: int = 7) -> np
 
 
 # --- the fit -----------------------------------------------------------------------------------------------
-def _windows(t: np.ndarray, window_s: float) -> np.ndarray:
-    """Indices of window boundaries: consecutive samples about window_s apart."""
-    edges = [0]
-    for i in range(1, len(t)):
-        if t[i] - t[edges[-1]] >= window_s - 1e-9:
-            edges.append(i)
-    return np.asarray(edges)
+def _moving_windows(t: np.ndarray, moving: np.ndarray, window_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Start and end sample indices of windows about window_s long that lie wholly inside runs of moving
+    samples. A window that includes a stop, or rest, would need the static friction torque there, which can
+    be anything in [-c, c]; kept, it would teach the bias and gravity terms the stiction."""
+    starts, ends = [], []
+    n = len(t)
+    i = 0
+    while i < n:
+        if not moving[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and moving[j + 1]:
+            j += 1
+        a = i  # the run is [i, j]
+        for k in range(i + 1, j + 1):
+            if t[k] - t[a] >= window_s - 1e-9:
+                starts.append(a)
+                ends.append(k)
+                a = k
+        i = j + 1
+    return np.asarray(starts, dtype=int), np.asarray(ends, dtype=int)
 
 
 def _design(t, roll, rate, tau_t, tau, lag_s, window_s, coulomb, gravity, bias, deadband):
-    edges = _windows(t, window_s)
-    if len(edges) < 2:
-        raise ValueError("log too short for one identification window")
-    a, b = edges[:-1], edges[1:]
+    # a smoothed rate with a dead band decides "moving": a stand held by stiction has zero rate, and
+    # measurement noise would otherwise draw its sign at random there
+    smooth = signal.savgol_filter(rate, 7, 2) if len(rate) >= 7 else rate
+    moving = np.abs(smooth) > deadband
+    a, b = _moving_windows(t, moving, window_s)
+    n_par = 2 + coulomb + gravity + bias
+    if len(a) <= n_par:
+        raise ValueError(f"only {len(a)} windows of {window_s:g} s in which the stand keeps moving: "
+                         "too little motion to fit")
     length = t[b] - t[a]
-    tau_int = lagged_torque_integral(tau_t, tau, t[edges], lag_s)
-    y = np.diff(tau_int) / length
+    tau_int = lagged_torque_integral(tau_t, tau, t, lag_s)
+    y = (tau_int[b] - tau_int[a]) / length
     cols = [(rate[b] - rate[a]) / length, (roll[b] - roll[a]) / length]
     names = ["J_kg_m2", "viscous_Nm_s_rad"]
     if coulomb:
-        # sgn of a smoothed rate with a dead band: a stand held by stiction has zero rate, and measurement
-        # noise would otherwise draw its sign at random there (and bias c low)
-        smooth = signal.savgol_filter(rate, 7, 2) if len(rate) >= 7 else rate
-        sgn = _cumtrapz(t, np.where(np.abs(smooth) > deadband, np.sign(smooth), 0.0))
+        sgn = _cumtrapz(t, np.sign(smooth))
         cols.append((sgn[b] - sgn[a]) / length)
         names.append("coulomb_Nm")
     if gravity:
@@ -174,7 +191,7 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
                       window_s: float = 0.2, lag_s: float | None = 0.0, max_lag_s: float = 0.15,
                       t_range_s: tuple[float, float] | None = None,
                       rate_deadband_rad_s: float = 0.05,
-                      smooth_rate_samples: int = 7) -> IdentificationResult:
+                      smooth_rate_samples: int = 5) -> IdentificationResult:
     """Fit J and friction to one axis of attitude and torque.
 
     t_s, roll_rad (and rate_rad_s if measured, else differentiated from roll) are the attitude samples;
