@@ -21,6 +21,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import shutil
+import struct
 import sys
 import threading
 import time
@@ -38,6 +39,8 @@ from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, si
 ATTITUDE_RATE_HZ = 50.0
 #: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
 RC_ANGLE_MAX_DEG = 45.0
+#: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
+STOP_CONFIRM_TIMEOUT_S = 10.0
 
 
 class PreflightError(Exception):
@@ -132,6 +135,7 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
         raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
                              f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
     out["params_offered"] = len(offered)
+    out["mot_pwm_min_us"] = board.pwm_min()  # read now: the stop path must not wait for a round trip
     out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
 
     streams: dict[str, str] = {}
@@ -177,27 +181,77 @@ def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
     raise PreflightError(f"no battery voltage (SYS_STATUS/BATTERY_STATUS) within {timeout_s:g} s")
 
 
-def set_and_verify(board: MavlinkBoard, parameters: dict[str, float]) -> dict[str, float]:
-    """Set every parameter, then read each back afresh and compare at REAL32 precision.
+def _f32(x: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
 
-    PreflightError names the first parameter the board refused or reads back differently."""
-    for name, value in parameters.items():
-        try:
-            board.set_param(name, value)
-        except ParamError as exc:
-            spec = PARAMS_BY_NAME.get(name)
-            rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec else ""
-            raise PreflightError(f"board refused {name} = {value:g}: {exc}{rng}") from exc
-    read_back: dict[str, float] = {}
-    for name, value in parameters.items():
-        try:
-            got = board.get_param(name)
-        except ParamError as exc:
-            raise PreflightError(f"cannot read back {name}: {exc}") from exc
-        read_back[name] = got
-        if not math.isclose(got, value, rel_tol=1e-6, abs_tol=1e-9):
-            raise PreflightError(f"parameter {name}: set {value:g}, board reads back {got:g}")
-    return read_back
+
+def _wire_value(name: str, value: float) -> tuple[float, bool]:
+    """The REAL32 a PARAM_SET carries for `name`, and whether the contract types it as an integer."""
+    spec = PARAMS_BY_NAME.get(name)
+    integer = bool(spec and spec.integer)
+    return _f32(round(value) if integer else value), integer
+
+
+def _pipelined(board: MavlinkBoard, names: list[str], send: Callable[[str], None], timeout_s: float
+               ) -> dict[str, float | None]:
+    """Send one request per name back to back, then collect each name's next PARAM_VALUE.
+
+    One round trip for the lot instead of one per parameter (an accelerated plant answers between bursts of
+    simulation, a real board over a radio link has tens of ms of latency). Built on the driver's parameter
+    bookkeeping (receipt counts per name, kept by its receive thread)."""
+    before = {n: board._param_receipts(n) for n in names}  # noqa: SLF001 - see the docstring
+    for n in names:
+        send(n)
+    deadline = time.monotonic() + timeout_s
+    out: dict[str, float | None] = {}
+    for n in names:
+        got = board._wait_param(n, before[n], deadline)  # noqa: SLF001
+        out[n] = None if got is None else float(got[0])
+    return out
+
+
+def set_and_verify(board: MavlinkBoard, parameters: dict[str, float], timeout_s: float = 3.0
+                   ) -> dict[str, float]:
+    """Set every parameter (PARAM_SET), then read each back afresh (PARAM_REQUEST_READ) and compare at REAL32
+    precision. Returns the values read back; PreflightError names the first parameter the board refused or
+    reads back differently. A parameter whose PARAM_SET went unanswered or came back different is tried once
+    more on its own (the driver's set_param, with retries) before it counts as refused."""
+    mav = board._mavlink  # noqa: SLF001 - the dialect pymavlink selected at connect time
+    names = list(parameters)
+
+    def send_set(n: str) -> None:
+        want, integer = _wire_value(n, parameters[n])
+        ptype = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
+        board._send("param_set", board.target_system, board.target_component, n.encode(), want, ptype)  # noqa: SLF001
+
+    def same(n: str, got: float | None) -> bool:
+        want = _wire_value(n, parameters[n])[0]
+        return got is not None and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)
+
+    answers = _pipelined(board, names, send_set, timeout_s)
+    for n in names:
+        if not same(n, answers[n]):
+            try:
+                board.set_param(n, parameters[n])
+            except ParamError as exc:
+                spec = PARAMS_BY_NAME.get(n)
+                rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec \
+                    else ""
+                raise PreflightError(f"board refused {n} = {parameters[n]:g}: {exc}{rng}") from exc
+
+    def send_read(n: str) -> None:
+        board._send("param_request_read", board.target_system, board.target_component, n.encode(), -1)  # noqa: SLF001
+
+    read_back = _pipelined(board, names, send_read, timeout_s)
+    for n in names:
+        if read_back[n] is None:
+            try:
+                read_back[n] = board.get_param(n)
+            except ParamError as exc:
+                raise PreflightError(f"cannot read back {n}: {exc}") from exc
+        if not same(n, read_back[n]):
+            raise PreflightError(f"parameter {n}: set {parameters[n]:g}, board reads back {read_back[n]:g}")
+    return {n: float(v) for n, v in read_back.items() if v is not None}
 
 
 # --- references -------------------------------------------------------------------------------------------
@@ -307,16 +361,19 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
         if step.action == "set_params":
             continue  # done before the guard: a refused parameter is a preflight failure, not a stop
         if step.action == "arm":
-            guard.command(board.arm)
+            # marked before the command: from here on every stop path disarms. Not under the guard's lock
+            # (arming waits for the heartbeat to say so, and a trip meanwhile must not wait for it).
             sidecar["armed_by_runner"] = True
             write()
+            board.arm()
+            sidecar["armed_board_time_s"] = board.board_time_s
         elif step.action == "hold_reference":
             t0 = board.board_time_s if t0 is None else t0
             _hold(board, step, t0, send, rate, stall, guard, sidecar, progress)
         elif step.action == "level":
             guard.command(send, 0.0, 0.0, 0.0)
         elif step.action == "disarm":
-            guard.command(board.disarm)
+            board.disarm()
 
 
 def _hold(board: MavlinkBoard, step: Step, t0: float, send: ReferenceSender, rate_hz: float, stall_s: float,
@@ -353,23 +410,61 @@ def _hold(board: MavlinkBoard, step: Step, t0: float, send: ReferenceSender, rat
             guard.check()
 
 
-def _stop_callback(board: MavlinkBoard, send: ReferenceSender, guard_box: list[SafetyGuard], armed: list[bool]
-                   ) -> Callable[[], list[str]]:
-    """What every exit does: reference to level at once; motors to minimum and disarm on any stop other than a
-    normal completion, and on completion too when benchtool armed the board."""
+class _Stopper:
+    """The guard's stop callback: reference to level at once, then motors to minimum and disarm on any stop
+    other than a normal completion (after a completion only if benchtool armed and the board is still armed).
+    Notes the wall time of the first call, so the sidecar can say how long the board took to confirm."""
 
-    def stop() -> list[str]:
+    def __init__(self, board: MavlinkBoard, send: ReferenceSender) -> None:
+        self.board = board
+        self.send = send
+        self.guard: SafetyGuard | None = None
+        self.armed_by_runner = False
+        self.first_wall: float | None = None
+
+    def __call__(self) -> list[str]:
+        if self.first_wall is None:
+            self.first_wall = time.monotonic()
         problems: list[str] = []
         try:
-            send(0.0, 0.0, 0.0)
+            self.send(0.0, 0.0, 0.0)
         except Exception as exc:  # the link may be gone: keep going to the motor stop
             problems.append(f"level reference: {exc}")
-        reason = guard_box[0].reason if guard_box else None
-        if reason != "completed" or armed[0]:
-            problems.extend(board.stop_motors())
+        reason = self.guard.reason if self.guard is not None else None
+        if reason != "completed" or (self.armed_by_runner and self.board.armed):
+            problems.extend(self.board.stop_motors())
         return problems
 
-    return stop
+
+def motors_at_minimum_since(board: MavlinkBoard, t_board_s: float) -> bool:
+    """True when a SERVO_OUTPUT_RAW stamped after `t_board_s` shows every motor output at or below MOT_PWM_MIN
+    (the board's own account of its outputs, not what was commanded)."""
+    m = board.latest("SERVO_OUTPUT_RAW")
+    if m is None or m.time_usec * 1e-6 < t_board_s:
+        return False
+    pmin = board.pwm_min()
+    outs = [getattr(m, f"servo{i}_raw") for i in range(1, board.motor_count + 1)]
+    return all(o <= pmin for o in outs)
+
+
+def confirm_stopped(board: MavlinkBoard, stopper: _Stopper, since_board_s: float, timeout_s: float
+                    ) -> dict[str, Any]:
+    """After a stop: re-send it every 0.25 s (a lost datagram, a link that comes back) until the board's own
+    SERVO_OUTPUT_RAW shows every motor at minimum, or `timeout_s` of wall time. Says what it saw."""
+    start = time.monotonic()
+    resent = 0
+    while True:
+        if motors_at_minimum_since(board, since_board_s):
+            t0 = stopper.first_wall if stopper.first_wall is not None else start
+            return {"motors_min_confirmed": True, "motors_min_after_wall_s": round(time.monotonic() - t0, 3),
+                    "stop_resent": resent}
+        if time.monotonic() - start > timeout_s:
+            return {"motors_min_confirmed": False, "stop_resent": resent,
+                    "note": f"the board did not report its motors at minimum within {timeout_s:g} s"}
+        time.sleep(0.02)
+        if time.monotonic() - start > 0.25 * (resent + 1):
+            resent += 1
+            stopper()
 
 
 # --- the campaign -----------------------------------------------------------------------------------------
@@ -545,10 +640,9 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
         return _run_entry(run, "failed", data["cause"], folder)
     write_sidecar(path, data)
 
-    armed = [False]
-    box: list[SafetyGuard] = []
-    guard = SafetyGuard(stops=[_stop_callback(board, send, box, armed)], clock=lambda: board.board_time_s)
-    box.append(guard)
+    stopper = _Stopper(board, send)
+    guard = SafetyGuard(stops=[stopper], clock=lambda: board.board_time_s)
+    stopper.guard = guard
     link = _LinkWatch(board)
     guard.watch("heartbeat", lambda: board.heartbeat_age_s, camp.safety.heartbeat_timeout_s)
     guard.watch("link", link.age_s, camp.safety.link_timeout_s)
@@ -558,7 +652,7 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
     bar.start(run, run.index, sum(s.hold_s for s in run.reference))
 
     def write() -> None:
-        armed[0] = bool(data["armed_by_runner"])
+        stopper.armed_by_runner = bool(data["armed_by_runner"])
         write_sidecar(path, data)
 
     interrupted: BaseException | None = None
@@ -577,6 +671,11 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
     data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc(),
                     "tripped_board_time_s": guard.tripped_at_s, "stop_board_times_s": guard.stop_times_s,
                     "stop_errors": guard.stop_errors}
+    if data["outcome"] != "completed":
+        echo(f"  stopping: {reason}")
+        data["stop"].update(confirm_stopped(board, stopper, guard.tripped_at_s or 0.0,
+                                            timeout_s=STOP_CONFIRM_TIMEOUT_S))
+        data["stop"]["board_time_s"] = board.board_time_s
     write_sidecar(path, data)
     echo(f"  {data['outcome']}" + (f": {data['cause']}" if data["cause"] else ""))
     if interrupted is not None:
