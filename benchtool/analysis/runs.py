@@ -3,9 +3,11 @@
 From a records.LogData (tlog or DataFlash): time, roll/pitch/yaw and their rates, the reference being tracked,
 the torques (board contract's event message) or PWM (servo outputs), the event messages and the parameters.
 
-Time: t_s = 0 at the log's first message. For tlogs the host receive time is jittery, so a message whose board
-time field (time_boot_ms / time_usec) runs consistently with ATTITUDE's is placed by board time (the offset
-taken from ATTITUDE); otherwise by the receive time. DataFlash timestamps are already board time.
+Time: t_s = 0 at the log's first message, in board seconds. A tlog's host receive time is jittery and, against
+a plant run faster than real time (--speed), not even the board's rate; so a straight line fitted from the
+host time to ATTITUDE's time_boot_ms maps host time to board time, every message whose own board time field
+(time_boot_ms / time_usec) agrees with that line is placed by it, and the rest by the mapped receive time.
+Without a usable ATTITUDE board clock, the receive time is used as is. DataFlash timestamps are board time.
 Angles are in rad in the frames, as MAVLink sends them.
 """
 
@@ -69,44 +71,43 @@ def _board_seconds(df: pd.DataFrame) -> np.ndarray | None:
 
 
 class _Clock:
-    """Puts each message type on the run's time axis (see the module docstring)."""
+    """Puts each message type on the run's time axis, in board seconds (see the module docstring)."""
 
     def __init__(self, log: Any, is_tlog: bool):
-        starts = [
-            float(df["timestamp"].iloc[0])
-            for df in log.messages.values()
-            if df is not None and len(df) and "timestamp" in df.columns
-        ]
-        ends = [
-            float(df["timestamp"].iloc[-1])
-            for df in log.messages.values()
-            if df is not None and len(df) and "timestamp" in df.columns
-        ]
-        self.origin = min(starts) if starts else 0.0
-        self.end = max(ends) if ends else 0.0
-        self.offset: float | None = None
+        frames = [df for df in log.messages.values() if df is not None and len(df) and "timestamp" in df]
+        self.origin = min((float(df["timestamp"].iloc[0]) for df in frames), default=0.0)
+        self.end = max((float(df["timestamp"].iloc[-1]) for df in frames), default=0.0)
+        self.rate = 1.0  # board seconds per host second
+        self.intercept = 0.0  # board time at the log's first message (host time mapped)
+        self.shift = 0.0  # board time at t = 0
+        self.fitted = False
         self.used_board: list[str] = []
         att = _get(log, "ATTITUDE")
-        if is_tlog and att is not None:
+        if is_tlog and att is not None and len(att) >= 10:
             tb = _board_seconds(att)
-            host = att["timestamp"].to_numpy(float)
-            if tb is not None and self._consistent(tb, host):
-                self.offset = float(np.median(host - tb))
+            host = att["timestamp"].to_numpy(float) - self.origin
+            if tb is not None and host[-1] > host[0]:
+                a, b = np.polyfit(host, tb, 1)
+                resid = np.abs(tb - (a * host + b))
+                # a straight line explains the board clock (no reboot, no wrap): use it
+                if a > 0 and float(np.median(resid)) < 0.05 * a:
+                    # t = 0 at the log's first message, or earlier at the first ATTITUDE sample when the
+                    # receiver read a backlog (a plant at --speed 10 fills the socket before the first read)
+                    self.rate, self.intercept, self.fitted = float(a), float(b), True
+                    self.shift = float(min(b, tb[0]))
 
-    @staticmethod
-    def _consistent(tb: np.ndarray, host: np.ndarray) -> bool:
-        span_b, span_h = tb[-1] - tb[0], host[-1] - host[0]
-        return span_h > 0 and abs(span_b - span_h) <= 0.05 * span_h + 0.2
+    @property
+    def duration_s(self) -> float:
+        return self.rate * (self.end - self.origin) + self.intercept - self.shift
 
     def times(self, name: str, df: pd.DataFrame) -> np.ndarray:
-        host = df["timestamp"].to_numpy(float)
-        if self.offset is not None:
+        mapped = self.rate * (df["timestamp"].to_numpy(float) - self.origin) + self.intercept
+        if self.fitted:
             tb = _board_seconds(df)
-            near = tb is not None and abs(np.median(host - tb) - self.offset) < 0.5
-            if tb is not None and near and self._consistent(tb, host):
+            if tb is not None and float(np.median(np.abs(tb - mapped))) < 0.25 + 0.05 * self.rate:
                 self.used_board.append(name)
-                return tb + self.offset - self.origin
-        return host - self.origin
+                return tb - self.shift
+        return mapped - self.shift
 
 
 def run_from_log(log: Any, path: str = "") -> Run:
@@ -199,12 +200,14 @@ def run_from_log(log: Any, path: str = "") -> Run:
             )
 
     time_base = "log timestamps"
-    if clock.used_board:
+    if clock.fitted:
         used = ", ".join(clock.used_board)
-        time_base = f"board time for {used} (offset from ATTITUDE), receive time otherwise"
+        time_base = f"board time for {used}, receive time mapped to board time otherwise"
+        if abs(clock.rate - 1.0) > 0.01:
+            time_base += f" (the board clock ran {clock.rate:.3g}x the host clock)"
     return Run(
         path=path,
-        duration_s=float(clock.end - clock.origin),
+        duration_s=float(clock.duration_s),
         time_base=time_base,
         attitude=attitude,
         rates=rates,

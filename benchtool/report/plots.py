@@ -93,8 +93,8 @@ def run_figure(
         cols = [c for c in act.columns if c != "t_s"]
         if run.torque is None:  # PWM: only the channels that move, at most 8
             cols = [c for c in cols if np.ptp(act[c].to_numpy(float)) > 0][:8] or cols[:4]
-        for c in cols:
-            ax.plot(act["t_s"], act[c], lw=0.9, label=c)
+        for c in cols:  # both are held between samples
+            ax.plot(act["t_s"], act[c], lw=0.9, label=c, drawstyle="steps-post")
         ax.set_ylabel("torque (N.m)" if run.torque is not None else "PWM (us)")
         ax.legend(loc="upper right", fontsize=7, ncol=min(4, len(cols)))
         ax.grid(alpha=0.3)
