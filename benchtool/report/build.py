@@ -5,7 +5,7 @@ Per log: a summary (messages, duration, rates, parameters), the steps of the ref
 (benchtool.analysis.triggers), J where the identification module and torque/PWM are available, and a figure.
 For several logs, a campaign table shaped as the thesis's Table 5.2 and a bar chart.
 
-Writes into out_dir: index.html (self-contained), report.md (+ plots/*.png), metrics.json (with provenance),
+Writes into out_dir: report.html (self-contained), report.md (+ plots/*.png), metrics.json (provenance),
 metrics.csv (one row per step) and campaign.csv (one row per log). Returns the metrics.json content plus
 "outputs" (the paths written).
 """
@@ -71,6 +71,7 @@ CAMPAIGN_CSV_FIELDS = (
     "overshoot_pct",
     "rise_time_s",
     "steps",
+    "outcome",
     "sidecar_parameters",
 )
 
@@ -341,6 +342,7 @@ def campaign_row(a: RunAnalysis) -> dict[str, Any]:
         "overshoot_pct": m.overshoot_pct if m else None,
         "rise_time_s": m.rise_time_s if m else None,
         "steps": len(a.steps),
+        "outcome": a.summary["sidecar"].get("outcome"),
         "sidecar_parameters": a.summary["sidecar"].get("parameters", {}),
     }
 
@@ -360,6 +362,26 @@ def _unique_names(analyses: list[RunAnalysis]) -> None:
         a.name = base
 
 
+LOG_SUFFIXES = (".tlog", ".bin")
+
+
+def expand_inputs(paths: list[str | Path]) -> list[tuple[Path, bool]]:
+    """(log, named explicitly) for each path; a folder stands for the *.tlog and *.bin below it, sorted
+    (the step runner's logs/<date>/<campaign>/<run>.tlog)."""
+    out: list[tuple[Path, bool]] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES)
+            if not found:
+                raise ReportInputError(f"{p}: a folder with no .tlog or .bin logs")
+            out += [(f, False) for f in found]
+        elif p.is_file():
+            out.append((p, True))
+        else:
+            raise FileNotFoundError(2, "no such file", str(p))
+    return out
+
+
 def build_report(
     paths: list[str | Path], out_dir: str | Path, window_s: float = 5.0, progress: bool = False
 ) -> dict[str, Any]:
@@ -373,17 +395,25 @@ def build_report(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ReportInputError(f"--out {out} exists and is not a directory")
-    for p in paths:
-        if not Path(p).is_file():
-            raise FileNotFoundError(2, "no such file", str(p))
+    inputs = expand_inputs(paths)
     (out / "plots").mkdir(parents=True, exist_ok=True)
 
-    iterator: Any = paths
+    iterator: Any = inputs
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(paths, desc="report", unit="log", file=sys.stderr, disable=not sys.stderr.isatty())
-    analyses = [analyse_log(p, window_s) for p in iterator]
+        iterator = tqdm(inputs, desc="report", unit="log", file=sys.stderr, disable=not sys.stderr.isatty())
+    analyses: list[RunAnalysis] = []
+    skipped: list[dict[str, str]] = []
+    for p, explicit in iterator:
+        try:
+            analyses.append(analyse_log(p, window_s))
+        except ReportInputError as exc:
+            if explicit:  # a log named on the command line must be readable
+                raise
+            skipped.append({"path": str(p), "reason": str(exc)})  # e.g. a failed run's empty tlog
+    if not analyses:
+        raise ReportInputError(f"no readable logs ({len(skipped)} skipped: {skipped[0]['reason']})")
     _unique_names(analyses)
 
     runs_out: list[dict[str, Any]] = []
@@ -436,10 +466,11 @@ def build_report(
         "runs": runs_out,
         "campaign": rows,
         "campaign_plot": campaign_plot,
+        "skipped": skipped,
     }
     report = clean_json(report)
     outputs = {
-        "html": str(out / "index.html"),
+        "html": str(out / "report.html"),
         "markdown": str(out / "report.md"),
         "json": str(out / "metrics.json"),
         "csv": str(out / "metrics.csv"),
@@ -469,7 +500,7 @@ def build_report(
             for row in report["campaign"]
         ],
     )
-    (out / "index.html").write_text(render.html(report, figures), encoding="utf-8")
+    (out / "report.html").write_text(render.html(report, figures), encoding="utf-8")
     (out / "report.md").write_text(render.markdown(report), encoding="utf-8")
     return {**report, "outputs": outputs}
 

@@ -77,6 +77,7 @@ def _campaign_rows(report: dict[str, Any]) -> list[list[str]]:
                 fmt(r.get("settling_time_s"), 2),
                 fmt(r.get("overshoot_pct"), 1),
                 r["source"],
+                r.get("outcome") or "",
                 _params_text(r.get("sidecar_parameters") or {}),
             ]
         )
@@ -91,6 +92,7 @@ CAMPAIGN_HEAD = (
     "settling time (s)",
     "overshoot (%)",
     "source",
+    "outcome",
     "sidecar parameters",
 )
 
@@ -114,6 +116,8 @@ def markdown(report: dict[str, Any]) -> str:
         f"trigger window {w:g} s; step metrics: {prov.get('definitions')}.",
         "",
     ]
+    for sk in report.get("skipped", []):
+        out += [f"Skipped `{sk['path']}`: {sk['reason']}", ""]
     if len(report["runs"]) > 1:
         out += [
             f"## Campaign (control updates in the first {w:g} s; settling and overshoot of the largest step)",
@@ -249,6 +253,8 @@ def html(report: dict[str, Any], figures: dict[str, bytes]) -> str:
         f"{_e(prov.get('versions', {}).get('benchtool'))}; trigger window {w:g} s; step metrics: "
         f"{_e(prov.get('definitions'))}.</p>",
     ]
+    for sk in report.get("skipped", []):
+        parts.append(f"<p class='note'>Skipped {_e(sk['path'])}: {_e(sk['reason'])}</p>")
     if len(report["runs"]) > 1:
         parts.append(
             f"<h2>Campaign</h2><p class='note'>Control updates in the first {w:g} s (as Table 5.2); "

@@ -81,7 +81,7 @@ def test_trigger_count_equals_the_flags_written(single):
 
 def test_outputs_are_written_and_self_describing(single):
     truth, report, out = single
-    html = (out / "index.html").read_text()
+    html = (out / "report.html").read_text()
     imgs = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', html)
     assert imgs and base64.b64decode(imgs[0])[:8] == b"\x89PNG\r\n\x1a\n"
     assert "<img" in html and 'src="plots/' not in html  # self-contained
@@ -160,7 +160,7 @@ def test_campaign_table_with_sidecars(tmp_path):
     assert (tmp_path / "out" / "plots" / "campaign.png").is_file()
     with open(tmp_path / "out" / "campaign.csv", newline="") as fh:
         assert len(list(csv.DictReader(fh))) == 4
-    assert "Campaign" in (tmp_path / "out" / "index.html").read_text()
+    assert "Campaign" in (tmp_path / "out" / "report.html").read_text()
 
 
 def test_real_dataflash_log_gets_a_summary_and_a_reason(realdata, tmp_path):
@@ -182,4 +182,20 @@ def test_real_dataflash_log_gets_a_summary_and_a_reason(realdata, tmp_path):
     assert run["params"]["FORMAT_VERSION"] == pytest.approx(conn.params["FORMAT_VERSION"])
     assert 0.5 < run["duration_s"] < 5.0
     assert run["triggers"]["source"] == "servo-output-changes"
-    assert (tmp_path / "out" / "index.html").is_file()
+    assert (tmp_path / "out" / "report.html").is_file()
+
+
+def test_a_folder_of_runs_as_the_step_runner_writes_it(tmp_path):
+    folder = tmp_path / "logs" / "2026-12-14" / "table5_2"
+    folder.mkdir(parents=True)
+    a = write_step_tlog(folder / "a-periodic.tlog", rule=RuleCode.PERIODIC, update_prob=1.0, seed=1)
+    b = write_step_tlog(folder / "b-318.tlog", rule=RuleCode.HEURISTIC, seed=2)
+    (folder / "c-failed.tlog").write_bytes(b"")  # a run that failed before any message
+    (folder / "c-failed.json").write_text(json.dumps({"outcome": "failed", "cause": "preflight"}))
+    (folder / "campaign.json").write_text("{}")  # not a log: ignored
+    report = build_report([tmp_path / "logs"], tmp_path / "out")
+    assert [r["name"] for r in report["runs"]] == ["a-periodic", "b-318"]
+    assert [r["updates"] for r in report["campaign"]] == [250, int(b.updated[:250].sum())]
+    assert a.updated[:250].all()
+    assert len(report["skipped"]) == 1 and report["skipped"][0]["path"].endswith("c-failed.tlog")
+    assert "Skipped" in (tmp_path / "out" / "report.md").read_text()

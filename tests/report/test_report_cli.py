@@ -24,13 +24,13 @@ def test_json_is_one_object(tlog, tmp_path, capsys):
     data = json.loads(out[0])
     assert data["window_s"] == 2.0
     assert data["runs"][0]["triggers"]["updates"] == int(tlog.updated[:100].sum())
-    assert data["outputs"]["html"].endswith("index.html")
+    assert data["outputs"]["html"].endswith("report.html")
 
 
 def test_plain_output_names_the_report(tlog, tmp_path, capsys):
     assert main([str(tlog.path), "--out", str(tmp_path / "o")]) == 0
     out = capsys.readouterr().out
-    assert "index.html" in out and "updates" in out
+    assert "report.html" in out and "updates" in out
 
 
 @pytest.mark.parametrize("text,expected", [("5", 5.0), ("5s", 5.0), ("500ms", 0.5), ("0.5 min", 30.0)])
