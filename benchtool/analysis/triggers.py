@@ -70,9 +70,18 @@ def event_rows(debug_float_array: pd.DataFrame | None) -> pd.DataFrame | None:
     if "name" in df.columns:
         names = df["name"].map(_name_str)
         df = df[names == EVENT_NAME]
-    if len(df) == 0 or _col("updated") not in df.columns:
+    if len(df) == 0 or _col("updated") not in df.columns or _col("sample") not in df.columns:
         return None
-    return df.sort_values(_col("sample"), kind="stable").reset_index(drop=True)
+    # a row with a non-finite counter cannot be placed; a packet logged twice counts once
+    finite = np.ones(len(df), dtype=bool)
+    for name in ("sample", "updated", "updates"):
+        if _col(name) in df.columns:
+            finite &= np.isfinite(df[_col(name)].to_numpy(float))
+    df = df[finite]
+    if len(df) == 0:
+        return None
+    df = df.sort_values(_col("sample"), kind="stable").drop_duplicates(subset=[_col("sample")])
+    return df.reset_index(drop=True)
 
 
 def _name_str(v: object) -> str:
