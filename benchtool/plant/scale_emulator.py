@@ -37,6 +37,9 @@ HX711_OFFSET_COUNTS = 8_388_608 // 64
 
 
 class ScaleEmulator:
+    PROTOCOLS = PROTOCOLS
+    FAULTS = FAULTS
+
     def __init__(
         self,
         protocol: str,
