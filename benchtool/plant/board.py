@@ -8,6 +8,7 @@ docs/board-contract.md) says what a real board must offer; this is one implement
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -95,7 +96,9 @@ class Board:
         if options.signing_key is not None:
             self.mav.signing.secret_key = options.signing_key
             self.mav.signing.link_id = 0
-            self.mav.signing.timestamp = 1
+            # 10 us units since 2015-01-01, from the wall clock as ArduPilot does: receivers reject a
+            # stream whose timestamps are far behind their own
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
             self.mav.signing.sign_outgoing = True
         self.parsers: dict[int, mavlink.MAVLink] = {}
         self.counters = {"rx": 0, "unsigned_ignored": 0, "bad_data": 0, "tx": 0, "tx_dropped_link": 0}

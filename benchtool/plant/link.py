@@ -47,6 +47,7 @@ class Transport:
 
     def __init__(self) -> None:
         self.on_data: DataCallback = lambda chan, data: None
+        self.on_peer: Callable[[], None] = lambda: None  # a client connected (TCP) or first wrote (udpin)
         self.sel: selectors.BaseSelector | None = None
         self.bytes_dropped = 0
 
@@ -103,6 +104,7 @@ class TcpServer(Transport):
         self.pending[chan] = bytearray()
         assert self.sel is not None
         self.sel.register(conn, selectors.EVENT_READ, lambda m, c=chan: self._io(c, m))
+        self.on_peer()
 
     def _io(self, chan: int, mask: int) -> None:
         conn = self.clients.get(chan)
@@ -222,6 +224,7 @@ class UdpLink(Transport):
             if self.kind == "udpin" and addr not in self.peers:
                 self.peers.append(addr)
                 del self.peers[:-4]  # keep the last few peers
+                self.on_peer()
             self.on_data(hash(addr) & 0x7FFFFFFF, data)
 
     def send(self, data: bytes) -> None:

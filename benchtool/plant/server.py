@@ -111,6 +111,7 @@ class Plant:
             self.board = None
         self.t = 0.0
         self.slips = 0
+        self._replay_started = False
         self.wall0 = time.monotonic()
         self._stop = False
         self._wake_r, self._wake_w = socket.socketpair()
@@ -200,25 +201,32 @@ class Plant:
                 self.board.scale_fault = self.scale.set_fault
         if self.board is not None:
             self.board.start()
-        else:
+        elif isinstance(self.link, Pty) or self.link.kind == "udpout":
             self._schedule_replay()
+        else:  # a log replayed to nobody is lost: start with the first client
+            self.link.on_peer = self._schedule_replay
         self.wall0 = time.monotonic()
 
     def _schedule_replay(self) -> None:
         assert self.replay_frames is not None
+        if self._replay_started:
+            return
+        self._replay_started = True
         frames = self.replay_frames
+        t0 = self.t
         idx = [0]
+        self.rec.write("event", t0, what="replay-start", frames=len(frames))
 
         def send_due(t: float) -> None:
-            while idx[0] < len(frames) and frames[idx[0]][0] <= t + 1e-9:
+            while idx[0] < len(frames) and t0 + frames[idx[0]][0] <= t + 1e-9:
                 self.link.send(frames[idx[0]][1])
                 idx[0] += 1
             if idx[0] < len(frames):
-                self.sched.at(frames[idx[0]][0], send_due, "replay")
+                self.sched.at(t0 + frames[idx[0]][0], send_due, "replay")
             else:
                 self.rec.write("event", t, what="replay-end", frames=len(frames))
 
-        self.sched.at(frames[0][0], send_due, "replay")
+        self.sched.at(t0 + frames[0][0], send_due, "replay")
 
     def _drain_wake(self) -> None:
         try:

@@ -1,0 +1,154 @@
+"""Generate docs/board-contract.md from benchtool.protocols.board_contract (and say what the plant does).
+
+    python -m benchtool.plant.contract_doc > docs/board-contract.md
+
+A test checks that the committed file equals `render_board_contract()`.
+"""
+
+# ruff: noqa: E501  (markdown table rows are long lines)
+from __future__ import annotations
+
+from benchtool.protocols import board_contract as bc
+
+_INTRO = """\
+# The board contract
+
+What a board must offer so that benchtool's calibration, step runner and reports work against it: the
+replay plant (`benchtool plant`) implements it, and a firmware author can offer the same on a real board
+(an ArduPilot custom controller, or a fork like the thesis's). All traffic is MAVLink 2, ardupilotmega
+dialect, system id `SYSID_THISMAV` (default 1), component 1 (MAV_COMP_ID_AUTOPILOT1).
+
+This file is generated from `benchtool/protocols/board_contract.py` by
+`python -m benchtool.plant.contract_doc > docs/board-contract.md`; a test fails when it is out of date.
+
+Every message carries board time (`time_boot_ms` or `time_usec`, since boot). Clients pace by it, never by
+the wall clock: the replay plant may run it faster than real time (`--speed N`).
+"""
+
+_COMMANDS = """\
+## Commands (COMMAND_LONG, answered by COMMAND_ACK)
+
+| command | params | semantics |
+|---|---|---|
+| MAV_CMD_COMPONENT_ARM_DISARM (400) | p1 = 1 arm, 0 disarm; p2 = 21196 force | arming starts the onboard controller from a fresh update (the rule is reset); disarming puts every motor output to `MOT_PWM_MIN` at once and ends a motor test. Arming is refused (FAILED) while a motor test runs. |
+| MAV_CMD_DO_MOTOR_TEST (209) | p1 motor (1-4), p2 throttle type (0 %, 1 PWM, 2 pilot = RC channel 3), p3 value, p4 timeout (s, at most 600), p5 motor count, p6 order | ArduCopter's semantics: the motor runs at the value until the timeout, then every motor goes to `MOT_PWM_MIN`; a re-send while the test runs updates the value and restarts the timer; with a count > 1 the output pauses for half the timeout and the next motor runs. PWM outside 800-2200 stops the test. Motor numbers are board outputs (servo1..4); with p6 = 1 (MOTOR_TEST_ORDER_SEQUENCE) they are quad-X test order A-D = outputs 1, 4, 2, 3. HEARTBEAT shows the motors armed during a test (as ArduCopter). Deviation: refused (FAILED) while the vehicle is armed. |
+| MAV_CMD_SET_MESSAGE_INTERVAL (511) | p1 message id, p2 interval (us; 0 default, -1 off) | for the streams below; the event message can only be switched off (-1) or on (0) since it goes with the control loop |
+| MAV_CMD_GET_MESSAGE_INTERVAL (510) | p1 message id | answered by MESSAGE_INTERVAL |
+| MAV_CMD_REQUEST_MESSAGE (512) | p1 message id (p2 = index for PARAM_VALUE) | sends one of the stream messages now |
+| MAV_CMD_DO_SET_SERVO (183) | p1 output (5-8), p2 PWM (us) | outputs 1-4 are motors: refused (FAILED), as ArduPilot |
+
+Any other command: MAV_RESULT_UNSUPPORTED.
+"""
+
+_REFERENCES = """\
+## References
+
+- **SET_ATTITUDE_TARGET**: `q` (scalar-first w, x, y, z) is the reference attitude the controller tracks
+  (body rates and thrust are ignored; bit 7 of `type_mask`, ATTITUDE_IGNORE, makes the message a no-op).
+  It holds until replaced.
+- **RC_CHANNELS_OVERRIDE**: channel 1 is the roll reference, channel 2 pitch: `(pwm - 1500) / 500 * ANGLE_MAX`
+  (1000 us = -45 deg, 2000 us = +45 deg with the default `ANGLE_MAX` = 4500 cdeg). A value of 0 releases a
+  channel (centred), 65535 leaves it unchanged. `RC_OVERRIDE_TIME` s after the last override message all
+  overrides are released and, if the override was the last reference source, the reference returns to level
+  (ArduPilot's semantics: 0 disables overrides, -1 never times out).
+- The last reference received wins; **ATTITUDE_TARGET** echoes it (scalar-first `q`, `type_mask` = 7,
+  `thrust` = `ETC_U_HOVER` / 1000 while armed) so a tlog carries the reference.
+"""
+
+_CONTROLLER = """\
+## The onboard controller
+
+At every control-loop sample (`ETC_LOOP_HZ`) the board builds the error quaternion from its attitude estimate
+and the reference, evaluates the rule `ETC_RULE` (shared/design/controller.md, the same code as
+`benchtool.model.rules`), recomputes the torque tau = T - D w only when the rule fires and holds it otherwise,
+and mixes the held torque (2.10)-(2.11) around the collective `ETC_U_HOVER` with the assumed `ETC_CT`,
+`ETC_CD`, `ETC_ARM_D`, clipped to the linear window [`ETC_U_MIN`, `ETC_U_MAX`] us above `MOT_PWM_MIN`.
+Every ETC_ parameter can be set at any time (PARAM_SET); a change of the rule, alpha, delta_e or a controller
+constant starts the rule from a fresh update. A PARAM_SET out of range (or one the model rejects, e.g. alpha
+>= 1) is refused: the board answers PARAM_VALUE with the unchanged value and a STATUSTEXT warning.
+"""
+
+_SIGNING = """\
+## Signing
+
+With a signing key (the plant's `--signing-key`), the board signs what it sends and ignores every unsigned
+(or badly signed) message it receives; it counts them (the plant's record file marks them
+`"ignored": "unsigned"` and the `end` line gives `unsigned_ignored`).
+"""
+
+
+def _num(v: float | None) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float) and not v.is_integer():
+        return f"{v:.10g}"
+    return f"{int(v)}" if float(v).is_integer() else f"{v:g}"
+
+
+def _param_table(params: tuple[bc.Param, ...]) -> list[str]:
+    rows = ["| name | default | units | range | type | meaning |", "|---|---|---|---|---|---|"]
+    for p in params:
+        rng = f"{_num(p.minimum)} .. {_num(p.maximum)}" if p.minimum is not None or p.maximum is not None else ""
+        kind = "INT32" if p.integer else "REAL32"
+        rows.append(f"| `{p.name}` | {_num(p.default)} | {p.units} | {rng} | {kind} | {p.description} |")
+    return rows
+
+
+def render_board_contract() -> str:
+    out = [_INTRO, "## Parameters", ""]
+    out += [
+        "PARAM_REQUEST_LIST, PARAM_REQUEST_READ (by name or index) and PARAM_SET are answered by PARAM_VALUE",
+        f"(`param_count` = {len(bc.ALL_PARAMS)}, `param_index` in the order below). Integer parameters have",
+        "`param_type` MAV_PARAM_TYPE_INT32 and carry their value as a float, as ArduPilot does.",
+        "",
+        "### Controller and rule (ETC_)",
+        "",
+        *_param_table(bc.ETC_PARAMS),
+        "",
+        "`ETC_RULE` codes:",
+        "",
+        "| code | name on the command line | rule |",
+        "|---|---|---|",
+    ]
+    names = {code: name for name, code in bc.RULE_NAMES.items()}
+    for code in bc.RuleCode:
+        out.append(f"| {int(code)} | `{names.get(code, '')}` | {code.name} |")
+    out += ["", "`ETC_VARIANT` codes: " + ", ".join(f"{int(c)} {c.name}" for c in bc.VariantCode) + ".", ""]
+    out += ["### Stock ArduPilot parameters", "", *_param_table(bc.STOCK_PARAMS), ""]
+    out += [
+        "## Streams",
+        "",
+        "| message | default rate (Hz) | content |",
+        "|---|---|---|",
+    ]
+    for name, (hz, why) in bc.STREAMS.items():
+        out.append(f"| {name} | {_num(hz)} | {why} |")
+    out += [
+        "",
+        "ATTITUDE and ATTITUDE_QUATERNION follow `SR0_EXTRA1` (the plant's `--attitude-rate`, up to 400 Hz);",
+        "SYS_STATUS and BATTERY_STATUS follow `SR0_EXTRA3`. STATUSTEXT reports arming, motor tests, refused",
+        "parameters and battery faults. HEARTBEAT: MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode",
+        "81 (custom mode, stabilize, manual input) plus MAV_MODE_FLAG_SAFETY_ARMED when armed, custom_mode 0,",
+        "system_status STANDBY or ACTIVE.",
+        "",
+        "## The event message",
+        "",
+        f"At every control-loop sample the board sends one {bc.EVENT_MESSAGE} (common.xml, id 350) with",
+        f'`name` = "{bc.EVENT_NAME}", `array_id` = the `ETC_RULE` code, `time_usec` = the board time of the',
+        "sample, and `data` laid out as below (unused slots are 0). `updated` is 1.0 when the rule triggered a",
+        "control update at that sample: counting those gives the trigger count exactly; counting the messages",
+        "gives the baseline (one per sample).",
+        "",
+        "| index | field | units |",
+        "|---|---|---|",
+    ]
+    for i, (name, units) in enumerate(bc.EVENT_FIELDS):
+        out.append(f"| {i} | `{name}` | {units} |")
+    out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING]
+    return "\n".join(out).rstrip() + "\n"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    sys.stdout.write(render_board_contract())
