@@ -86,8 +86,12 @@ def lagged_torque_integral(tau_t_s: np.ndarray, tau_Nm: np.ndarray, query_t_s: n
     y[0] = u[0]
     if lag_s > 0:
         decay = np.exp(-dt / lag_s)
-        for k in range(len(dt)):  # a short recursion; logs have thousands of samples, not millions
-            y[k + 1] = u[k] + (y[k] - u[k]) * decay[k]
+        # a linear recursion with varying steps; plain floats keep it fast (the lag search runs it 31 times)
+        out, prev = [float(u[0])], float(u[0])
+        for uk, dk in zip(u[:-1].tolist(), decay.tolist()):
+            prev = uk + (prev - uk) * dk
+            out.append(prev)
+        y = np.asarray(out)
         seg = u[:-1] * dt + (y[:-1] - u[:-1]) * lag_s * (1.0 - decay)
     else:
         y[:] = u
@@ -169,6 +173,10 @@ def _design(t, roll, rate, tau_t, tau, lag_s, window_s, coulomb, gravity, bias, 
     return np.column_stack(cols), y, names
 
 
+class RankDeficient(ValueError):
+    """The regressors are linearly dependent on the selected data."""
+
+
 def _solve(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, int, int]:
     scale = np.sqrt((X**2).sum(axis=0))
     if np.any(scale == 0):
@@ -176,7 +184,7 @@ def _solve(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float,
     Xs = X / scale
     coef_s, _, rank, _ = np.linalg.lstsq(Xs, y, rcond=None)
     if rank < X.shape[1]:
-        raise ValueError("the data do not separate the parameters (rank deficient): more excitation needed")
+        raise RankDeficient("the data do not separate the parameters (rank deficient): more excitation")
     coef = coef_s / scale
     resid = y - X @ coef
     dof = max(len(y) - X.shape[1], 1)
@@ -187,8 +195,8 @@ def _solve(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float,
 
 def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: Sequence[float], *,
                       rate_rad_s: Sequence[float] | None = None, tau_t_s: Sequence[float] | None = None,
-                      coulomb: bool = False, gravity: bool = False, bias: bool = False,
-                      window_s: float = 0.2, lag_s: float | None = 0.0, max_lag_s: float = 0.15,
+                      coulomb: bool = True, gravity: bool = False, bias: bool = True,
+                      window_s: float = 0.2, lag_s: float | None = None, max_lag_s: float = 0.15,
                       t_range_s: tuple[float, float] | None = None,
                       rate_deadband_rad_s: float = 0.05,
                       smooth_rate_samples: int = 5) -> IdentificationResult:
@@ -196,7 +204,9 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
 
     t_s, roll_rad (and rate_rad_s if measured, else differentiated from roll) are the attitude samples;
     tau_Nm is the torque, held from each of its samples to the next, at tau_t_s (default t_s). lag_s=None
-    estimates a first-order lag from torque to motion by the smallest residual over [0, max_lag_s].
+    estimates a first-order lag from torque to motion by the smallest residual over [0, max_lag_s] (the
+    default; a float fixes it). Viscous friction is always fitted; Coulomb friction and a torque offset by
+    default (dropped, with a note, when the data cannot separate them), a gravity term on request.
     t_range_s limits the attitude samples used (the torque before it still feeds the lag). A measured rate is
     smoothed over `smooth_rate_samples` (Savitzky-Golay, 0 = off); Coulomb friction uses sgn(rate) with a
     dead band of `rate_deadband_rad_s` (stiction holds a stand at exactly zero rate)."""
@@ -239,11 +249,23 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
     t, roll, rate = t[inside], roll[inside], rate[inside]
     if len(t) < 10:
         raise ValueError("the torque and attitude samples hardly overlap in time")
-    opts = (window_s, coulomb, gravity, bias, rate_deadband_rad_s)
+    terms = {"coulomb": coulomb, "gravity": gravity, "bias": bias}
 
     def fit(lag: float):
+        opts = (window_s, terms["coulomb"], terms["gravity"], terms["bias"], rate_deadband_rad_s)
         X, y, names = _design(t, roll, rate, tau_t, tau, lag, *opts)
         return (*_solve(X, y), names)
+
+    while True:  # a term the data cannot separate (one step: sgn(w) is the constant bias) is dropped, said
+        try:
+            fit(0.0 if lag_s is None else float(lag_s))
+            break
+        except RankDeficient:
+            drop = next((k for k in ("bias", "gravity", "coulomb") if terms[k]), None)
+            if drop is None:
+                raise
+            terms[drop] = False
+            notes.append(f"the {drop} term was dropped: the data do not separate it from the others")
 
     estimated = lag_s is None
     if estimated:
@@ -283,3 +305,145 @@ def _opt(values: dict[str, float], key: str) -> float | None:
 
 def relative_error(estimate: float, truth: float) -> float:
     return abs(estimate - truth) / abs(truth) if truth else math.inf
+
+
+# --- from a log --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class OneAxisSeries:
+    """What the fit needs, pulled out of a log, on one clock (seconds)."""
+
+    t_s: np.ndarray
+    roll_rad: np.ndarray
+    rate_rad_s: np.ndarray | None
+    tau_t_s: np.ndarray
+    tau_Nm: np.ndarray
+    torque_source: str
+    clock: str  # "board" (time_boot_ms / time_usec) or "host" (the log's timestamp column)
+
+
+def _frame(log: Any, name: str):
+    frame = log.messages.get(name) if hasattr(log, "messages") else None
+    return frame if frame is not None and len(frame) else None
+
+
+def _etc_rows(log: Any):
+    from benchtool.protocols.board_contract import EVENT_MESSAGE, EVENT_NAME
+
+    frame = _frame(log, EVENT_MESSAGE)
+    if frame is None or "name" not in frame.columns:
+        return None
+    names = frame["name"].map(lambda v: v.decode(errors="replace") if isinstance(v, bytes) else str(v))
+    rows = frame[names.str.rstrip("\x00") == EVENT_NAME]
+    return rows if len(rows) else None
+
+
+def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
+                      c_T_N_per_us: float | None = None, arm_d_m: float | None = None,
+                      motors: tuple[int, int] = (3, 4),
+                      c_T_per_volt: float | None = None, c_T_ref_voltage_V: float | None = None,
+                      clock: str = "auto") -> OneAxisSeries:
+    """Attitude and torque of one axis from a `benchtool.records.read_log` LogData.
+
+    torque: "event" = the held torque the board reports in its ETC event (tau_x, board_contract.EVENT_FIELDS);
+    "pwm" = d c_T (u_a - u_b) from SERVO_OUTPUT_RAW of `motors` (the mixer's motors 3 and 4 for roll), with
+    c_T and d from the arguments or the log's ETC_CT / ETC_ARM_D; c_T may follow the battery voltage
+    (SYS_STATUS) as c_T (1 + c_T_per_volt (V - c_T_ref_voltage_V)); "auto" = pwm when it can, else event.
+    clock: "board" uses the board's own stamps (right for a plant run faster than real time), "host" the
+    log's timestamp column; "auto" = board where every frame used has one."""
+    if axis not in ("roll", "pitch"):
+        raise ValueError(f"axis must be roll or pitch, got {axis!r}")
+    att = _frame(log, "ATTITUDE")
+    if att is None:
+        raise ValueError("the log has no ATTITUDE messages")
+    servo = _frame(log, "SERVO_OUTPUT_RAW")
+    etc = _etc_rows(log)
+    params = dict(getattr(log, "params", {}) or {})
+    c_T = c_T_N_per_us if c_T_N_per_us is not None else params.get("ETC_CT")
+    arm = arm_d_m if arm_d_m is not None else params.get("ETC_ARM_D")
+    cols = [f"servo{m}_raw" for m in motors]
+    missing = None
+    if servo is None:
+        missing = "SERVO_OUTPUT_RAW"
+    elif not all(c in servo.columns for c in cols):
+        missing = ", ".join(cols)
+    elif c_T is None:
+        missing = "c_T (ETC_CT)"
+    elif arm is None:
+        missing = "d (ETC_ARM_D)"
+    if torque == "auto":
+        torque = "event" if missing else "pwm"
+    if torque == "pwm" and missing:
+        raise ValueError(f"a torque from PWM needs {missing}, which the log does not give")
+    if torque == "event" and etc is None:
+        raise ValueError("the log has no ETC event messages (DEBUG_FLOAT_ARRAY name ETC) to take torque from")
+    if torque not in ("pwm", "event"):
+        raise ValueError(f"torque must be auto, pwm or event, got {torque!r}")
+    tq_frame = servo if torque == "pwm" else etc
+    board = "time_boot_ms" in att.columns and "time_usec" in tq_frame.columns
+    if clock == "board" and not board:
+        raise ValueError("the log lacks board time stamps (time_boot_ms / time_usec)")
+    use_board = board if clock == "auto" else clock == "board"
+    t_host = att["timestamp"].to_numpy(float)
+    t_att = att["time_boot_ms"].to_numpy(float) / 1e3 if use_board else t_host
+
+    def to_clock(host_t: np.ndarray) -> np.ndarray:
+        return np.interp(host_t, t_host, t_att) if use_board else host_t
+
+    if torque == "pwm":
+        t_tau = servo["time_usec"].to_numpy(float) / 1e6 if use_board else servo["timestamp"].to_numpy(float)
+        source = (f"d c_T (servo{motors[0]} - servo{motors[1]}), c_T = {float(c_T):.6g} N/us, "
+                  f"d = {float(arm):g} m")
+        tau = torque_from_pwm(servo[cols[0]], servo[cols[1]], float(c_T), float(arm))
+        if axis == "pitch":
+            source += " (pitch: check the motor pair's sign)"
+    else:
+        from benchtool.protocols.board_contract import EVENT_INDEX
+
+        key = f"data[{EVENT_INDEX['tau_x' if axis == 'roll' else 'tau_y']}]"
+        t_tau = etc["time_usec"].to_numpy(float) / 1e6 if use_board else etc["timestamp"].to_numpy(float)
+        tau = etc[key].to_numpy(float)
+        source = f"held torque {'tau_x' if axis == 'roll' else 'tau_y'} of the ETC event"
+        if c_T_per_volt or c_T_N_per_us is not None:
+            # the board computed this torque with its own ETC_CT: rescale to the calibrated c_T
+            board_ct = params.get("ETC_CT")
+            if board_ct is None:
+                raise ValueError("rescaling the event torque to a calibrated c_T needs ETC_CT in the log")
+            tau = tau * (float(c_T) / float(board_ct))
+            source += f" x c_T {float(c_T):.6g} / ETC_CT {float(board_ct):.6g}"
+    if c_T_per_volt:
+        tau, note = _voltage_scaled(log, tau, t_tau, c_T_per_volt, c_T_ref_voltage_V, to_clock)
+        source += note
+    # duplicates (a message logged twice) and out-of-order stamps would break the time integrals
+    t_att, first = np.unique(t_att, return_index=True)
+    order = np.argsort(t_tau, kind="stable")
+    t_tau, tau = t_tau[order], np.asarray(tau, dtype=float)[order]
+    t_tau, keep = np.unique(t_tau, return_index=True)
+    tau = tau[keep]
+    rate_col = "rollspeed" if axis == "roll" else "pitchspeed"
+    rate = att[rate_col].to_numpy(float)[first] if rate_col in att.columns else None
+    return OneAxisSeries(t_att, att[axis].to_numpy(float)[first], rate, t_tau, tau, source,
+                         "board" if use_board else "host")
+
+
+def _voltage_scaled(log, tau, t_tau, per_volt, ref_V, to_clock) -> tuple[np.ndarray, str]:
+    """tau x (1 + per_volt (V - ref_V)), V the battery voltage (SYS_STATUS) interpolated to each sample."""
+    sys_status = _frame(log, "SYS_STATUS")
+    if sys_status is None or ref_V is None:
+        raise ValueError("c_T per volt needs SYS_STATUS voltages in the log and a reference voltage")
+    volts = sys_status["voltage_battery"].to_numpy(float) / 1000.0
+    v_at = np.interp(t_tau, to_clock(sys_status["timestamp"].to_numpy(float)), volts)
+    factor = 1.0 + per_volt * (v_at - ref_V)
+    return tau * factor, (f" x (1 + {per_volt:g}/V (V - {ref_V:g} V)), V {v_at.min():.2f}-{v_at.max():.2f} V")
+
+
+def identify_log(log: Any, *, torque: str = "auto", axis: str = "roll", c_T_N_per_us: float | None = None,
+                 arm_d_m: float | None = None, motors: tuple[int, int] = (3, 4),
+                 c_T_per_volt: float | None = None, c_T_ref_voltage_V: float | None = None,
+                 clock: str = "auto", **fit: Any) -> tuple[IdentificationResult, OneAxisSeries]:
+    """`one_axis_from_log` then `identify_one_axis` (fit options passed through)."""
+    series = one_axis_from_log(log, torque=torque, axis=axis, c_T_N_per_us=c_T_N_per_us, arm_d_m=arm_d_m,
+                               motors=motors, c_T_per_volt=c_T_per_volt, c_T_ref_voltage_V=c_T_ref_voltage_V,
+                               clock=clock)
+    result = identify_one_axis(series.t_s, series.roll_rad, series.tau_Nm, rate_rad_s=series.rate_rad_s,
+                               tau_t_s=series.tau_t_s, **fit)
+    return result, series
