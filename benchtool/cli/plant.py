@@ -69,6 +69,8 @@ def _parser():
         help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)",
     )
     p.add_argument("--physics-hz", type=float, default=1000.0, help="fixed physics step rate (default 1000)")
+    p.add_argument("--wait-client", action="store_true",
+                   help="hold board time at 0 until the first MAVLink client connects (TCP) or writes (udpin)")
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
@@ -122,6 +124,7 @@ def config_from_args(args):
         record=args.record,
         signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None,
         physics_hz=args.physics_hz,
+        wait_client=args.wait_client,
     )
 
 

@@ -8,6 +8,7 @@ right, so the roll torque is d (F3 - F4), as in the mixer (2.11).
 
 from __future__ import annotations
 
+import bisect
 import math
 import random
 
@@ -54,6 +55,10 @@ class Physics:
         self.consumed_As = 0.0
         self.voltage_V = truth.ocv_V(self.soc) - self.current_A * self.r_int
         self._ocv = truth.ocv_V(self.soc)
+        # the scale asks for the load at past times too (its stability window): keep a short history
+        self.keep_load_history = False
+        self._hist_t: list[float] = []
+        self._hist_g: list[float] = []
 
     # --- inputs --------------------------------------------------------------------------------
     def set_pwm(self, index: int, pwm_us: float) -> None:
@@ -116,12 +121,22 @@ class Physics:
         self.soc = max(self.soc - self.current_A * dt / self.capacity_As, 0.0)
         if self.steps % 10 == 0:
             self._ocv = tr.ocv_V(self.soc)
+        if self.keep_load_history and self.steps % 5 == 0:
+            self._hist_t.append(self.steps * dt)
+            self._hist_g.append(self.stand_load_g())
+            if len(self._hist_t) > 4000:  # keep 10-20 s
+                del self._hist_t[:2000], self._hist_g[:2000]
         self.voltage_V = self._ocv - self.current_A * self.r_int
         self.t_s = self.steps * dt
 
     # --- outputs -------------------------------------------------------------------------------
     def stand_load_g(self, t_s: float | None = None) -> float:
-        """True load on the scale's pan (g): the rig's weight plus the stand motor's thrust."""
+        """True load on the scale's pan (g): the rig's weight plus the stand motor's thrust.
+
+        t_s in the past (within the kept history) gives the load then, to 5 physics steps; otherwise now."""
+        if t_s is not None and self._hist_t and t_s < self._hist_t[-1]:
+            i = bisect.bisect_right(self._hist_t, t_s) - 1
+            return self._hist_g[max(i, 0)]
         f = self.thrust[self.stand_motor - 1]
         return self.rig_g + self.lever * f / G * 1000.0
 

@@ -52,6 +52,7 @@ class PlantConfig:
     signing_key: bytes | None = None
     physics_hz: float = 1000.0
     sysid: int = 1
+    wait_client: bool = False  # board time stands at 0 until the first MAVLink client appears
 
 
 def build_truth(cfg: PlantConfig):
@@ -81,6 +82,7 @@ class Plant:
         self.scale_link: Pty | None = None
         if cfg.scale_pty:
             self.scale = _make_scale(cfg, self.physics)
+            self.physics.keep_load_history = True
         self.rec = Recorder(cfg.record)
         from benchtool.provenance import provenance
 
@@ -112,6 +114,7 @@ class Plant:
         self.t = 0.0
         self.slips = 0
         self._replay_started = False
+        self._clock_running = not cfg.wait_client
         self.wall0 = time.monotonic()
         self._stop = False
         self._wake_r, self._wake_w = socket.socketpair()
@@ -139,7 +142,16 @@ class Plant:
 
     # --- the loop --------------------------------------------------------------------------------
     def now(self) -> float:
+        if not self._clock_running:
+            return self.t
         return (time.monotonic() - self.wall0) * self.cfg.speed
+
+    def _on_peer(self) -> None:
+        if not self._clock_running:
+            self._clock_running = True
+            self.wall0 = time.monotonic() - self.t / self.cfg.speed
+        if self.replay_frames is not None:
+            self._schedule_replay()
 
     def request_stop(self, *_: object) -> None:
         self._stop = True
@@ -203,8 +215,10 @@ class Plant:
             self.board.start()
         elif isinstance(self.link, Pty) or self.link.kind == "udpout":
             self._schedule_replay()
-        else:  # a log replayed to nobody is lost: start with the first client
-            self.link.on_peer = self._schedule_replay
+        # a log replayed to nobody is lost: a replay starts with the first client (TCP accept, UDP datagram)
+        self.link.on_peer = self._on_peer
+        if isinstance(self.link, Pty) or self.link.kind == "udpout":
+            self._clock_running = True  # no way to tell when a client appears
         self.wall0 = time.monotonic()
 
     def _schedule_replay(self) -> None:

@@ -120,8 +120,13 @@ def test_motor_test_stops_at_its_timeout_and_a_resend_restarts_the_timer():
         off = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1000, timeout_s=20)
         records = plant.records()
         conn.close()
-    cmds = [r for r in records if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
-            and r["fields"]["command"] == M.MAV_CMD_DO_MOTOR_TEST]
+    cmds = [
+        r
+        for r in records
+        if r["kind"] == "rx"
+        and r["msg"] == "COMMAND_LONG"
+        and r["fields"]["command"] == M.MAV_CMD_DO_MOTOR_TEST
+    ]
     assert len(cmds) == 2
     resend_t = cmds[1]["t_s"]
     stop = [r for r in records if r["kind"] == "outputs" and r["reason"] == "motor-test-timeout"]

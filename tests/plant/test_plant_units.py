@@ -26,7 +26,9 @@ from tests.conftest import REPO
 
 def test_board_contract_doc_is_up_to_date():
     committed = (REPO / "docs" / "board-contract.md").read_text(encoding="utf-8")
-    assert committed == render_board_contract(), "run: python -m benchtool.plant.contract_doc > docs/board-contract.md"
+    assert committed == render_board_contract(), (
+        "run: python -m benchtool.plant.contract_doc > docs/board-contract.md"
+    )
     for p in bc.ALL_PARAMS:
         assert f"`{p.name}`" in committed
     for name, _ in bc.EVENT_FIELDS:
@@ -38,8 +40,12 @@ def test_fault_specs_parse_and_bad_ones_name_the_problem():
     assert (f.name, f.at_s, f.duration_s, f.arg) == ("link-drop", 3.0, 2.0, None)
     assert parse_fault("motor-fail@5:3").arg == 3
     assert parse_fault("heartbeat-stop@5").duration_s is None
-    for bad, words in (("nonsense@1", "unknown fault"), ("motor-fail@1", "motor number"),
-                       ("heartbeat-stop", "bad --fault"), ("battery-collapse@1+2", "permanent")):
+    for bad, words in (
+        ("nonsense@1", "unknown fault"),
+        ("motor-fail@1", "motor number"),
+        ("heartbeat-stop", "bad --fault"),
+        ("battery-collapse@1+2", "permanent"),
+    ):
         with pytest.raises(PlantConfigError, match=words):
             parse_fault(bad)
 
@@ -208,3 +214,15 @@ def test_bad_options_exit_2_with_one_line(capsys):
     assert len(err) == 1 and "bogus" in err[0]
     assert plant_main(["--describe", "--fault", "melt@3"]) == 2
     assert "unknown fault" in capsys.readouterr().err
+
+
+def test_stand_load_history_answers_for_past_board_times():
+    ph = Physics(load_truth())
+    ph.keep_load_history = True
+    ph.advance_to(1.0)
+    before = ph.stand_load_g(0.5)
+    ph.set_pwm(0, 1400.0)
+    ph.advance_to(2.0)
+    assert ph.stand_load_g(0.5) == before == pytest.approx(250.0)
+    assert ph.stand_load_g(1.9) > 400.0
+    assert ph.stand_load_g(5.0) == ph.stand_load_g()

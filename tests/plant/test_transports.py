@@ -66,7 +66,9 @@ def test_signed_board_ignores_an_unsigned_arm_and_obeys_a_signed_one():
         t = board_ms(recv(plain, "ATTITUDE"))
         msgs = wait_board(plain, t + 1500, collect=("COMMAND_ACK", "HEARTBEAT"))
         assert not [m for m in msgs if m.get_type() == "COMMAND_ACK"]
-        assert all(not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for m in msgs if m.get_type() == "HEARTBEAT")
+        assert all(
+            not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED for m in msgs if m.get_type() == "HEARTBEAT"
+        )
         plain.close()
         signed = connect(plant.mavlink_url)
         signed.setup_signing(KEY, sign_outgoing=True)
@@ -111,12 +113,19 @@ def test_replayed_tlog_reaches_the_client_message_for_message(tmp_path):
     assert got == frames
     ev = {r["what"]: r for r in records if r["kind"] == "event" and r["what"].startswith("replay-")}
     # original timing: the last frame went out 119 x 20 ms of board time after the first
-    assert ev["replay-end"]["t_s"] - ev["replay-start"]["t_s"] == pytest.approx((len(frames) - 1) * 0.02, abs=1e-6)
+    assert ev["replay-end"]["t_s"] - ev["replay-start"]["t_s"] == pytest.approx(
+        (len(frames) - 1) * 0.02, abs=1e-6
+    )
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "benchtool", "plant", *args], capture_output=True, text=True,
-                          timeout=30, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "benchtool", "plant", *args],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path):
