@@ -409,13 +409,29 @@ def _recommend(levels: list[dict], vs_fit: dict | None, vrange: tuple[float, flo
 
 def ardupilot_params(ps: list[Plateau], window: tuple[float, float], opt: FitOptions,
                      levels: list[dict]) -> dict:
-    """MOT_PWM_MIN/MAX (the ESC range: the offset and offset + 1000 us), MOT_SPIN_MIN/MAX (the window's
-    ends as throttle fractions), MOT_THST_EXPO (ArduPilot's curve fitted between them), MOT_BAT_VOLT_MAX/MIN
-    (4.2 and 3.3 V per cell, ArduPilot's advice, the cell count from the highest resting voltage)."""
+    """ArduPilot's motor parameters from the plateaus (the fullest level's: set-ups use a charged pack).
+
+    MOT_PWM_MIN/MAX: the ESC range, the offset and offset + 1000 us. MOT_SPIN_MIN ("where the thrust starts",
+    ArduPilot's words): the lowest plateau with more than 1 % of the largest thrust. MOT_SPIN_MAX ("where the
+    thrust saturates"): the highest plateau still gaining at least a quarter of c_T per us (the highest
+    measured if none stops gaining). MOT_THST_EXPO: ArduPilot's curve fitted between them.
+    MOT_BAT_VOLT_MAX/MIN:
+    4.2 and 3.3 V per cell (ArduPilot's advice), the cell count from the highest resting voltage."""
     pwm_min, pwm_max = opt.offset_us, opt.offset_us + 1000.0
-    spin_min = window[0] / 1000.0
-    spin_max = window[1] / 1000.0
-    expo = thst_expo(ps, spin_min, spin_max, pwm_min, pwm_max)
+    full = [p for p in ps if p.level == 0] or ps
+    pts = sorted(full, key=lambda p: p.u_us)
+    fmax = max(p.thrust_N for p in pts)
+    c_ref = levels[0]["c_T_N_per_us"]
+    start = next((p for p in pts if p.thrust_N > 0.01 * fmax), pts[0])
+    top = pts[-1]
+    for p0, p1 in zip(pts, pts[1:], strict=False):
+        if p0.u_us >= window[1] and p1.u_us > p0.u_us + 0.5 and \
+                (p1.thrust_N - p0.thrust_N) / (p1.u_us - p0.u_us) < 0.25 * c_ref:
+            top = p0
+            break
+    spin_min = (start.pwm_us - pwm_min) / (pwm_max - pwm_min)
+    spin_max = (top.pwm_us - pwm_min) / (pwm_max - pwm_min)
+    expo = thst_expo(full, spin_min, spin_max, pwm_min, pwm_max) if spin_max > spin_min else None
     vmax = max((p.resting_V for p in ps if math.isfinite(p.resting_V)), default=math.nan)
     cells = opt.cells or (max(1, round(vmax / 4.0)) if math.isfinite(vmax) else None)
     out: dict[str, float] = {"MOT_PWM_MIN": pwm_min, "MOT_PWM_MAX": pwm_max,

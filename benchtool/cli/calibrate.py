@@ -72,6 +72,9 @@ def build_parser():
     p.add_argument("--cooldown", default="0s", help="idle time between sweeps")
     p.add_argument("--limit", action="append", default=[], metavar="EXPR",
                    help="stop when crossed: thrust_N<=8, current_A<=30, voltage_V>=19.8 (repeatable)")
+    p.add_argument("--motor-timeout", default="2s",
+                   help="motor-test timeout sent to the board (re-sent every 0.25 s of board time); if the "
+                        "host dies the board stops the motor after this (default 2s)")
     p.add_argument("--lever-ratio", type=float, default=1.0, help="thrust per unit force on the scale")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="s to wait for the first heartbeat")
     p.add_argument("--out", type=Path, help="output folder (raw.csv, run.json, steps.csv)")
@@ -148,6 +151,9 @@ def _run(args, plan, settle, typical_s: float) -> int:
     from benchtool.records.rawcsv import RawCsvWriter
 
     out: Path = args.out
+    motor_timeout = parse_duration(args.motor_timeout, "--motor-timeout")
+    if not 0.5 <= motor_timeout <= 10:
+        raise UsageError("--motor-timeout must be between 0.5 s and 10 s")
     out.mkdir(parents=True, exist_ok=True)
     board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
     try:
@@ -161,7 +167,8 @@ def _run(args, plan, settle, typical_s: float) -> int:
     reason = "not started"
     try:
         rates = {}
-        for msg, hz in (("HEARTBEAT", 4.0), ("SYS_STATUS", 10.0), ("BATTERY_STATUS", 10.0)):
+        for msg, hz in (("HEARTBEAT", 4.0), ("SYS_STATUS", 10.0), ("BATTERY_STATUS", 10.0),
+                        ("SERVO_OUTPUT_RAW", 20.0)):
             try:
                 rates[msg] = board.set_message_interval(msg, hz)
             except BoardError as exc:
@@ -201,7 +208,8 @@ def _run(args, plan, settle, typical_s: float) -> int:
             with guard:
                 result = run_sweep(board, scale, plan, writer, guard, settle,
                                    SweepConfig(motor=args.motor, lever_ratio=args.lever_ratio,
-                                               use_servo=args.servo), progress=bar)
+                                               motor_timeout_s=motor_timeout, use_servo=args.servo),
+                                   progress=bar)
         except SafetyStop:
             pass
         except (BoardError, ScaleError) as exc:

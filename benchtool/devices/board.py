@@ -101,6 +101,8 @@ class Board(Protocol):
     def motor_test(self, motor: int, pwm_us: float, timeout_s: float = 1.0) -> None: ...
     def stop_motors(self) -> list[str]: ...
     def battery(self) -> tuple[float, float]: ...
+    def pwm_min(self) -> float: ...
+    def output_pwm(self, channel: int) -> tuple[float, float] | None: ...
     def close(self) -> None: ...
 
 
@@ -585,6 +587,18 @@ class MavlinkBoard:
             return math.nan, math.nan
         _, v, a = max(cands, key=lambda c: c[0])
         return v, a
+
+    def output_pwm(self, channel: int) -> tuple[float, float] | None:
+        """(pwm_us, board time) the board reports driving on output `channel` (1-16), from the latest
+        SERVO_OUTPUT_RAW; None if none came yet. The echo of a motor command, so callers can time a step
+        from when the output really changed rather than from when the command was sent."""
+        m = self.latest("SERVO_OUTPUT_RAW")
+        if m is None or not 1 <= channel <= 16:
+            return None
+        pwm = getattr(m, f"servo{channel}_raw", None)
+        if pwm is None:
+            return None
+        return float(pwm), m.time_usec * 1e-6
 
     def attitude(self) -> Attitude | None:
         m = self.latest("ATTITUDE")

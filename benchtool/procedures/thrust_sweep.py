@@ -128,7 +128,7 @@ def _settled(win: list[tuple[float, float]], spec: SettleSpec, noise_N: float) -
 class SweepConfig:
     motor: int = 1
     lever_ratio: float = 1.0  # thrust per unit of force on the scale (stand geometry)
-    motor_timeout_s: float = 1.0  # the board stops the motor by itself this long after the last command
+    motor_timeout_s: float = 2.0  # the board stops the motor by itself this long after the last command
     keepalive_s: float = 0.25  # re-send the motor test this often (board time)
     tare_samples: int = 20
     use_servo: bool = False  # MAV_CMD_DO_SET_SERVO instead of the motor test
@@ -188,10 +188,15 @@ def run_sweep(
             while board.board_time_s < t_start + step.dwell_s:
                 sample("cooldown", False)
             continue
+        # time the step from when the board reports driving the new PWM (SERVO_OUTPUT_RAW), when it does:
+        # a command can reach the board late, and samples from before the change must not count as settled
+        t_start = _wait_output(board, config.motor, step.pwm_us, t_start, lambda: sample("settle", False))
         win: list[tuple[float, float]] = []
         settled = False
         while True:
             t, thrust, volts, amps = sample("settle", False)
+            if t < t_start:
+                continue
             win.append((t, thrust))
             # the window: the last window_s of board time, but never fewer than 5 samples (a slow scale)
             win = [w for i, w in enumerate(win) if w[0] >= t - settle.window_s or i >= len(win) - 5]
@@ -223,6 +228,20 @@ def run_sweep(
     command(idle)
     return {"steps": [asdict(r) for r in results], "tare_g": tare_g, "noise_N": noise_N,
             "pwm_idle_us": idle}
+
+
+def _wait_output(board: Board, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
+                 timeout_s: float = 1.0) -> float:
+    """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it."""
+    if board.output_pwm(channel) is None:
+        return t_cmd
+    while True:
+        echo = board.output_pwm(channel)
+        if echo is not None and abs(echo[0] - pwm_us) <= 1.0 and echo[1] >= t_cmd - 0.05:
+            return max(echo[1], t_cmd)
+        if board.board_time_s - t_cmd > timeout_s:
+            return t_cmd  # no echo: carry on with the command time (the settle test still applies)
+        sample()
 
 
 def _nanmean(vals: list[float]) -> float:

@@ -1,0 +1,179 @@
+"""`benchtool fit`: c_T over the linear PWM window, per battery level, from raw.csv files or Tyto CSVs.
+
+Thin: reading is `benchtool.analysis.thrust_input`, the fit `benchtool.analysis.thrust_fit`, the plots
+`benchtool.analysis.thrust_plots`. Writes calibration.json (schema-versioned), calibration.parm (ArduPilot),
+summary.md and the PNGs into --out; --json prints the summary on stdout.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+
+G0 = 9.80665
+
+
+def _range(text: str, what: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UsageError(f"{what}: {text!r} is not LO:HI") from None
+    if not lo < hi:
+        raise UsageError(f"{what}: {text!r} needs LO < HI")
+    return lo, hi
+
+
+def build_parser():
+    p = make_parser("fit", "Fit the thrust constant c_T (N per us of pulse width) over the linear PWM "
+                           "window, per battery level.")
+    p.add_argument("input", help="a raw.csv (benchtool calibrate) or Tyto CSV, or a folder of them")
+    p.add_argument("--format", choices=("benchtool", "tyto"), help="input format (default: sniffed)")
+    p.add_argument("--window", default="auto",
+                   help="LO:HI in us above the PWM offset (e.g. 100:600), or 'auto' (default)")
+    model = p.add_mutually_exclusive_group()
+    model.add_argument("--through-origin", dest="affine", action="store_false",
+                       help="T = c_T u (the thesis's model; default)")
+    model.add_argument("--affine", dest="affine", action="store_true", help="T = a + c_T u")
+    p.set_defaults(affine=False)
+    p.add_argument("--battery-bins", type=int, default=1,
+                   help="battery levels by resting voltage (default 1)")
+    p.add_argument("--battery-by", choices=("resting-voltage", "sweep"), default="resting-voltage")
+    p.add_argument("--voltage-range", help="expected battery voltage LO:HI (V) for the recommendation")
+    p.add_argument("--offset", type=float, default=1000.0, help="PWM offset in us (default 1000)")
+    p.add_argument("--arm-d", type=float, default=0.31, help="motor-to-centre distance d (m) for tau_max")
+    p.add_argument("--cells", type=int, help="battery cell count (default: from the resting voltage)")
+    p.add_argument("--tolerance", type=float, default=0.02,
+                   help="auto window: residual tolerance, relative (default 0.02)")
+    p.add_argument("--slope-tolerance", type=float, default=0.04,
+                   help="auto window: segment-slope tolerance, relative (default 0.04)")
+    p.add_argument("--out", type=Path, help="output folder (default: none written unless given)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    p.add_argument("--json", action="store_true", help="one JSON summary on stdout")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return run_verb("fit", lambda: _body(args))
+
+
+def _body(args) -> int:
+    from benchtool.analysis.thrust_fit import FitError, FitOptions, fit_thrust
+    from benchtool.analysis.thrust_input import ThrustInputError, load
+
+    window = None if args.window == "auto" else _range(args.window, "--window")
+    if args.battery_bins < 1:
+        raise UsageError("--battery-bins must be at least 1")
+    opt = FitOptions(window=window, through_origin=not args.affine, battery_by=args.battery_by,
+                     battery_bins=args.battery_bins, offset_us=args.offset, arm_d_m=args.arm_d,
+                     voltage_range=(_range(args.voltage_range, "--voltage-range")
+                                    if args.voltage_range else None),
+                     resid_tol=args.tolerance, slope_tol=args.slope_tolerance, cells=args.cells)
+    try:
+        datas = load(args.input, args.format)
+        result = fit_thrust(datas, opt)
+    except (ThrustInputError, FitError) as exc:
+        raise UsageError(str(exc)) from None
+    files = [{"path": d.source, "format": d.fmt, "sha256": d.sha256, "thrust_unit": d.thrust_unit}
+             for d in datas]
+    summary = _summary(result)
+    if args.out is not None:
+        _write(args.out, result, files, vars(args), no_plots=args.no_plots)
+        summary["out"] = str(args.out)
+    if args.json:
+        print_json(summary)
+    else:
+        print(_text(summary))
+    return 0
+
+
+def _summary(r: dict[str, Any]) -> dict[str, Any]:
+    keys = ("c_T_N_per_us", "c_T_kgf_per_us", "recommendation_reason", "window_us", "window_how", "model",
+            "c_T_vs_voltage", "sign", "zero_offset_N", "R_ohm", "hysteresis", "tau_max_N_m", "ardupilot")
+    out = {k: r[k] for k in keys}
+    out["levels"] = [{k: lv[k] for k in ("voltage_V", "loaded_voltage_V", "c_T_N_per_us", "ci95_N_per_us",
+                                          "c_T_kgf_per_us", "r2", "residual_rms_N", "n", "n_samples",
+                                          "tau_max_N_m")} for lv in r["levels"]]
+    out["plateaus"] = len(r["plateaus"])
+    return out
+
+
+def _text(s: dict[str, Any]) -> str:
+    lo, hi = s["window_us"]
+    lines = [f"c_T = {s['c_T_N_per_us']:.5g} N/us = {s['c_T_kgf_per_us']:.5g} kgf/us "
+             f"({s['model']}, window [{lo:g}, {hi:g}] us {s['window_how']}, {s['plateaus']} plateaus)",
+             f"  why: {s['recommendation_reason']}"]
+    for lv in s["levels"]:
+        lines.append(f"  level {lv['voltage_V']:.2f} V: c_T {lv['c_T_N_per_us']:.5g} "
+                     f"+/- {lv['ci95_N_per_us']:.2g}"
+                     f" N/us (95 %), R2 {lv['r2']:.4f}, rms {lv['residual_rms_N']:.3g} N, n {lv['n']}")
+    lines.append(f"  tau_max = {s['tau_max_N_m']:.4g} N.m")
+    return "\n".join(lines)
+
+
+def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:
+    from benchtool.provenance import provenance
+
+    out.mkdir(parents=True, exist_ok=True)
+    params = {k: (str(v) if isinstance(v, Path) else v) for k, v in args.items()}
+    pngs: list[str] = []
+    if not no_plots:
+        from benchtool.analysis.thrust_plots import plot_all
+
+        pngs = plot_all(r, out)
+    cal = provenance("calibration", inputs=files, parameters=params, outputs={"png": pngs,
+                     "parm": "calibration.parm", "summary": "summary.md"})
+    cal.update({k: v for k, v in r.items()})
+    (out / "calibration.json").write_text(json.dumps(cal, indent=2, default=_num))
+    parm = [f"# benchtool fit: ArduPilot motor parameters from {', '.join(f['path'] for f in files)}",
+            f"# c_T = {r['c_T_N_per_us']:.6g} N/us over u = [{r['window_us'][0]:g}, "
+            f"{r['window_us'][1]:g}] us"]
+    parm += [f"{k},{v:g}" for k, v in r["ardupilot"].items()]
+    (out / "calibration.parm").write_text("\n".join(parm) + "\n")
+    (out / "summary.md").write_text(_markdown(r, files, pngs))
+
+
+def _num(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    return str(o)
+
+
+def _fmt(x: float, spec: str = ".5g") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _markdown(r: dict[str, Any], files: list[dict], pngs: list[str]) -> str:
+    lo, hi = r["window_us"]
+    md = ["# Thrust calibration", "",
+          f"Recommended **c_T = {r['c_T_N_per_us']:.5g} N/us** ({r['c_T_kgf_per_us']:.5g} kgf/us), "
+          f"{r['model']} fit over u = [{lo:g}, {hi:g}] us above {r['offset_us']:g} us "
+          f"({r['window_how']}).", "",
+          f"Why this value: {r['recommendation_reason']}.", "",
+          f"tau_max = d c_T (u_max - u_min) = {r['tau_max_N_m']:.4g} N.m with d = {r['arm_d_m']:g} m.", "",
+          "| level | resting V | loaded V | c_T (N/us) | 95 % CI | kgf/us | R² | rms (N) | n "
+          "| tau_max (N.m) |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
+    for lv in r["levels"]:
+        md.append(f"| {lv['level']} | {_fmt(lv['voltage_V'], '.2f')} | "
+                  f"{_fmt(lv['loaded_voltage_V'], '.2f')} | "
+                  f"{_fmt(lv['c_T_N_per_us'])} | ±{_fmt(lv['ci95_N_per_us'], '.2g')} | "
+                  f"{_fmt(lv['c_T_kgf_per_us'])} | {_fmt(lv['r2'], '.4f')} | "
+                  f"{_fmt(lv['residual_rms_N'], '.3g')} | "
+                  f"{lv['n']} | {_fmt(lv['tau_max_N_m'], '.4g')} |")
+    vs = r["c_T_vs_voltage"]
+    vs_text = (f"slope {vs['slope_N_per_us_per_V']:.3g} N/us per V ({100 * vs['relative_per_V']:.2f} % per V)"
+               if vs else "one level only")
+    params = ", ".join(f"{k}={v:g}" for k, v in r["ardupilot"].items())
+    inputs = ", ".join(f"`{f['path']}` ({f['format']}, sha256 {f['sha256'][:12]})" for f in files)
+    md += ["", f"c_T against voltage: {vs_text}.",
+           f"Sign {r['sign']:+d} (negative: the scale read thrust as negative); zero offset "
+           f"{r['zero_offset_N']:.4g} N; battery R = {r['R_ohm']:.4g} ohm ({r['R_note']}).",
+           f"Hysteresis (down minus up): {json.dumps(r['hysteresis'])}.", "",
+           f"ArduPilot parameters (calibration.parm): {params}", "", f"Inputs: {inputs}", ""]
+    md += [f"![{p}]({p})" for p in pngs]
+    return "\n".join(md) + "\n"
