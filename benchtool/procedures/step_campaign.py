@@ -41,6 +41,9 @@ ATTITUDE_RATE_HZ = 50.0
 RC_ANGLE_MAX_DEG = 45.0
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
+#: How long (wall s) a hold waits for the board's ATTITUDE_TARGET echo of a new reference before timing the
+#: hold from the first send instead.
+ECHO_WAIT_S = 1.0
 
 
 class PreflightError(Exception):
@@ -269,6 +272,7 @@ class ReferenceSender:
         self.board = board
         self.via = via
         self.rc_angle_max_deg = rc_angle_max_deg
+        self.echo: EchoWatch | None = None  # the board's echo of what was sent (attach_echo_watch)
 
     def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
         if self.via == "rc":
@@ -351,8 +355,9 @@ class _Progress:
 # --- one run ----------------------------------------------------------------------------------------------
 
 def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send: ReferenceSender,
-                 guard: SafetyGuard,
-                 sidecar: dict[str, Any], write: Callable[[], None], progress: _Progress) -> None:
+                 guard: SafetyGuard, sidecar: dict[str, Any], write: Callable[[], None], progress: _Progress
+                 ) -> None:
+    echo = send.echo if send.echo is not None else EchoWatch()  # unattached: never sees an echo
     rate = campaign.reference.rate_hz
     stall = campaign.safety.link_timeout_s
     t0: float | None = None
@@ -369,45 +374,104 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
             sidecar["armed_board_time_s"] = board.board_time_s
         elif step.action == "hold_reference":
             t0 = board.board_time_s if t0 is None else t0
-            _hold(board, step, t0, send, rate, stall, guard, sidecar, progress)
+            _hold(board, step, t0, send, echo, rate, stall, guard, sidecar, progress)
         elif step.action == "level":
             guard.command(send, 0.0, 0.0, 0.0)
         elif step.action == "disarm":
             board.disarm()
 
 
-def _hold(board: MavlinkBoard, step: Step, t0: float, send: ReferenceSender, rate_hz: float, stall_s: float,
-          guard: SafetyGuard, sidecar: dict[str, Any], progress: _Progress) -> None:
+def _q_roll_pitch_deg(q: Any) -> tuple[float, float]:
+    """Roll and pitch (deg, ZYX) of a scalar-first quaternion (w, x, y, z), as MAVLink carries it."""
+    w, x, y, z = q
+    roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+    pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
+    return roll, pitch
+
+
+class EchoWatch:
+    """A pymavlink message hook (runs in the driver's receive thread, on every message): the board time of the
+    first ATTITUDE_TARGET, stamped at or after `since`, that shows the expected reference (to 0.5 deg)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._expect: tuple[float, float, float] | None = None
+        self.first_s: float | None = None
+
+    def expect(self, roll_deg: float, pitch_deg: float, since_board_s: float) -> None:
+        with self._lock:
+            self._expect = (roll_deg, pitch_deg, since_board_s)
+            self.first_s = None
+
+    def __call__(self, _conn: Any, msg: Any) -> None:
+        if msg.get_type() != "ATTITUDE_TARGET":
+            return
+        with self._lock:
+            if self._expect is None:
+                return
+            roll_deg, pitch_deg, since = self._expect
+            t = msg.time_boot_ms * 1e-3
+            roll, pitch = _q_roll_pitch_deg(msg.q)
+            if t >= since and max(abs(roll - roll_deg), abs(pitch - pitch_deg)) < 0.5:
+                self.first_s = t
+                self._expect = None
+
+
+def attach_echo_watch(board: MavlinkBoard) -> EchoWatch:
+    watch = EchoWatch()
+    board._conn.message_hooks.append(watch)  # noqa: SLF001 - pymavlink's own per-message hook list
+    return watch
+
+
+def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender, echo: EchoWatch,
+          rate_hz: float, stall_s: float, guard: SafetyGuard, sidecar: dict[str, Any], progress: _Progress
+          ) -> None:
+    """Send one reference step at `rate_hz` of board time until it has been held for `hold_s`.
+
+    The hold is timed from the moment the board's ATTITUDE_TARGET echo shows the new reference (so every step
+    lasts `hold_s` on the board, whatever the link's latency), or from the first send when no echo comes
+    within ECHO_WAIT_S of wall time (a board that does not echo)."""
     a = step.args
-    start, end = t0 + a["start_s"], t0 + a["start_s"] + a["hold_s"]
+    start = board.board_time_s
+    end = start + a["hold_s"]
     entry = {k: a[k] for k in ("roll_deg", "pitch_deg", "yaw_deg", "hold_s", "start_s")}
-    entry["board_start_s"] = board.board_time_s
+    entry.update(board_start_s=start, echo_board_start_s=None)
     sidecar["reference"]["steps"].append(entry)
     period = 1.0 / rate_hz
-    next_send = max(start, board.board_time_s)
+    next_send = start
+    echo.expect(a["roll_deg"], a["pitch_deg"], start)
+    echo_deadline: float | None = time.monotonic() + ECHO_WAIT_S
     while True:
         now = board.board_time_s
-        if now >= end:
+        if echo_deadline is not None:
+            if echo.first_s is not None:
+                entry["echo_board_start_s"] = echo.first_s
+                end = echo.first_s + a["hold_s"]
+                echo_deadline = None
+            elif time.monotonic() > echo_deadline:
+                echo_deadline = None  # no echo: the hold stays timed from the first send
+        if now >= end and echo_deadline is None:
             break
         if now >= next_send:
             guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"])
             sidecar["references_sent"] += 1
             next_send += period
-            if next_send < now:  # fell behind (a slow host): resume the rate from now, no burst
-                next_send = now + period
+            if next_send < now - period:  # fell behind (board time jumped): resume from now, no burst
+                next_send = now
         att = board.attitude()
         volts, _ = board.battery()
         if att is not None:
             guard.update(roll_deg=math.degrees(att.roll_rad), pitch_deg=math.degrees(att.pitch_rad),
                          voltage_V=volts)
-            progress.update(now - t0, math.degrees(att.roll_rad), a["roll_deg"])
+            progress.update(now - t_run0, math.degrees(att.roll_rad), a["roll_deg"])
         else:
             guard.update(voltage_V=volts)
         try:
-            # short stalls: the loop comes back to guard.check() while the link watch decides
+            # short waits: the loop comes back to the echo and to guard.check() while the link watch decides
             board.wait_board_time(min(next_send, end), stall_timeout_s=min(0.2, stall_s))
         except BoardError:
             guard.check()
+    entry["board_end_s"] = board.board_time_s
 
 
 class _Stopper:
@@ -557,6 +621,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
         try:
             board_checks = preflight_board(board, camp, echo)
             send = ReferenceSender(board, via)
+            send.echo = attach_echo_watch(board)
             if via == "rc":
                 send.rc_angle_max_deg = board_checks["rc_angle_max_deg"] = rc_reference_check(board, plan)
         except PreflightError as exc:

@@ -1,0 +1,291 @@
+"""`benchtool step` against the replay plant (accelerated): whole campaigns, refusals, faults, resume.
+
+What is checked comes from the far side of the wire wherever possible: the plant's --record (what it received,
+when it armed and disarmed, its motor outputs), and the tlogs decoded by pymavlink (the ATTITUDE_TARGET echo,
+the ETC event messages with the rule code the board ran).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from benchtool.plant.launcher import start_plant
+from benchtool.procedures.campaign import build_plan, load_campaign
+from benchtool.procedures.step_campaign import CampaignExists, run_campaign
+from benchtool.protocols.board_contract import EVENT_NAME, PARAMS_BY_NAME, RULE_NAMES
+from benchtool.records.sidecar import read_sidecar
+
+SPEED = 20.0  # board time runs 20x faster than wall time
+MOT_PWM_MIN = PARAMS_BY_NAME["MOT_PWM_MIN"].default
+
+
+def decode_tlog(path: Path) -> dict[str, list]:
+    """Every message of a tlog by type, decoded by pymavlink (the reference decoder)."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out: dict[str, list] = {}
+    try:
+        while (m := conn.recv_match()) is not None:
+            out.setdefault(m.get_type(), []).append(m)
+    finally:
+        conn.close()
+    return out
+
+
+def roll_of_q(q) -> float:
+    """Roll (deg) of a scalar-first quaternion (w, x, y, z), ZYX convention."""
+    w, x, y, z = q
+    return math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
+
+
+def events(records, what):
+    return [r for r in records if r.get("kind") == "event" and r.get("what") == what]
+
+
+def short_campaign(tmp_path: Path, body: str, name: str = "short") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'[campaign]\nname = "{name}"\n[controller]\nc_T_N_per_us = 6.536e-3\nJ1_kg_m2 = 0.0145\n'
+                    + body)
+    return path
+
+
+@pytest.fixture
+def files(tmp_path):
+    cal = tmp_path / "calibration.json"
+    cal.write_text(json.dumps({"recommended": {"c_T_N_per_us": 6.4e-3}}))
+    inertia = tmp_path / "inertia.json"
+    inertia.write_text(json.dumps({"inertia_kg_m2": [[0.0147, 0, 0], [0, 0.0147, 0], [0, 0, 0.0272]]}))
+    return cal, inertia
+
+
+@pytest.mark.slow
+def test_table5_2_end_to_end(tmp_path, files):
+    cal, inertia = files
+    out = tmp_path / "logs"
+    with start_plant(speed=SPEED) as plant:
+        summary = run_campaign(plant.mavlink_url, "table5_2", out, arm=True, calibration=cal, inertia=inertia,
+                               notes="test bench")
+        records = plant.records()
+    assert summary["ok"], summary
+    assert summary["completed"] == 6
+    folder = Path(summary["dir"])
+    assert folder.parent.parent == out and folder.name == "table5_2"
+    assert sorted(p.name for p in folder.glob("*.tlog")) == sorted(
+        f"{n}.tlog" for n in ("periodic", "3.12", "3.17-0.1", "3.17-0.01", "3.18-0.1", "3.18-0.01"))
+    plan = build_plan(load_campaign("table5_2", calibration=cal, inertia=inertia), arm=True)
+    assert len(events(records, "arm")) == 6  # armed once per run, and only because --arm was given
+
+    sat_stamps = [r["fields"]["time_boot_ms"] * 1e-3 for r in records
+                  if r.get("kind") == "rx" and r.get("msg") == "SET_ATTITUDE_TARGET"]
+    for run in plan.runs:
+        side = read_sidecar(folder / f"{run.id}.json")
+        assert side["outcome"] == "completed" and side["cause"] is None
+        assert side["notes"] == "test bench" and side["armed_by_runner"] is True
+        assert side["run"]["rule"] == run.rule and side["run"]["of"] == 6
+        # the calibration and inertia files, with their hashes, and their values in the parameters
+        hashes = {f["role"]: f["sha256"] for f in side["files"]}
+        assert hashes == {"calibration": hashlib.sha256(cal.read_bytes()).hexdigest(),
+                          "inertia": hashlib.sha256(inertia.read_bytes()).hexdigest()}
+        back = side["parameters_read_back"]
+        assert set(back) == set(run.parameters)
+        for name, value in run.parameters.items():
+            assert math.isclose(back[name], value, rel_tol=1e-6, abs_tol=1e-9), name
+        assert back["ETC_RULE"] == RULE_NAMES[run.rule]
+        assert math.isclose(back["ETC_CT"], 6.4e-3, rel_tol=1e-6)
+        assert math.isclose(back["ETC_J1"], 0.0147, rel_tol=1e-6)
+        assert side["provenance"]["versions"]["pymavlink"]
+        steps = side["reference"]["steps"]
+        assert [s["roll_deg"] for s in steps] == [0.0, -45.0, 45.0, 0.0]
+        for s in steps:  # the board echoed every step, within 0.5 s of wall time of its first send
+            assert s["echo_board_start_s"] is not None
+            assert 0 <= s["echo_board_start_s"] - s["board_start_s"] <= 0.5 * SPEED
+            # each step held hold_s on the board's clock (to a 50 Hz message period, plus the loop's)
+            assert s["board_end_s"] - s["echo_board_start_s"] == pytest.approx(s["hold_s"], abs=0.2)
+        t_plus = steps[2]["echo_board_start_s"]  # the +45 deg step reached the board here
+
+        tlog = decode_tlog(folder / f"{run.id}.tlog")
+        # the board ran this run's rule: the ETC events after the step carry its code
+        codes = {m.array_id for m in tlog["DEBUG_FLOAT_ARRAY"]
+                 if m.name == EVENT_NAME and m.time_usec * 1e-6 > t_plus}
+        assert codes == {RULE_NAMES[run.rule]}
+        # the board's echo of the reference in the tlog: -45 deg before the +45 deg step, +45 deg for 5 s
+        echo = [(m.time_boot_ms * 1e-3, roll_of_q(m.q)) for m in tlog["ATTITUDE_TARGET"]]
+        before = [r for t, r in echo if steps[1]["echo_board_start_s"] <= t < t_plus]
+        assert before and all(abs(r + 45) < 0.1 for r in before)
+        during = [r for t, r in echo if t_plus <= t < t_plus + 4.9]
+        assert len(during) >= 4.9 * 50 * 0.9 and all(abs(r - 45) < 0.1 for r in during)
+        # and the stand followed: near +45 deg at the end of the 5 s hold
+        att = [(m.time_boot_ms * 1e-3, math.degrees(m.roll)) for m in tlog["ATTITUDE"]]
+        end_of_hold = [r for t, r in att if t_plus + 4.0 < t < t_plus + 5.0]
+        assert end_of_hold and abs(sum(end_of_hold) / len(end_of_hold) - 45) < 10
+        # references re-sent at >= 10 Hz of board time: what the plant received, by its board-time stamp
+        t_first, t_last = steps[0]["board_start_s"], steps[-1]["board_end_s"]
+        sent = sorted(t for t in sat_stamps if t_first <= t <= t_last)
+        assert len(sent) / (t_last - t_first) >= 0.9 * plan.campaign.reference.rate_hz >= 10
+        gaps = sorted(b - a for a, b in zip(sent, sent[1:]))
+        # typically one period; board time moves in 20 ms message steps (and jumps when the host is loaded)
+        assert gaps[len(gaps) // 2] <= 1 / plan.campaign.reference.rate_hz + 0.02 + 1e-6
+
+
+@pytest.mark.slow
+def test_refused_parameter_is_caught_by_the_read_back(tmp_path, capsys):
+    # ETC_ALPHA is 0..1 in the board contract; the plant refuses 1.5 (it answers with the old value)
+    path = short_campaign(tmp_path, '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
+                                    '[[run]]\nrule = "3.17"\nalpha = 1.5\n')
+    from benchtool.cli.step import main
+
+    with start_plant(speed=SPEED) as plant:
+        rc = main(["--board", plant.mavlink_url, "--campaign", str(path), "--out", str(tmp_path / "logs"),
+                   "--arm", "--yes", "--no-contract-ranges", "--json"])
+        records = plant.records()
+    err = capsys.readouterr()
+    assert rc == 1
+    summary = json.loads(err.out)
+    assert summary["failed"] == 1 and not summary["ok"]
+    assert "ETC_ALPHA" in err.err and "1.5" in err.err
+    side = read_sidecar(summary["runs"][0]["sidecar"])
+    assert side["outcome"] == "failed" and "ETC_ALPHA" in side["cause"]
+    assert not events(records, "arm")  # nothing moved
+    # the plant did receive the value and kept its own: the refusal came from the board, not from us
+    sets = [r for r in records if r.get("kind") == "rx" and r.get("msg") == "PARAM_SET"
+            and r["fields"]["param_id"] == "ETC_ALPHA"]
+    assert any(math.isclose(r["fields"]["param_value"], 1.5) for r in sets)
+    assert all(r["value"] != 1.5 for r in events(records, "param") if r["name"] == "ETC_ALPHA")
+
+
+FAULT_AT_S = 60.0  # board time: well after the preflight, inside the 120 s hold
+LONG_HOLD = '[[reference.step]]\nroll_deg = -30\nhold_s = 120\n[[run]]\nrule = "periodic"\n'
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fault,cause", [
+    (f"heartbeat-stop@{FAULT_AT_S:g}", "heartbeat lost"),
+    (f"link-drop@{FAULT_AT_S:g}+20", "link silent"),
+    (f"battery-collapse@{FAULT_AT_S:g}", "limit voltage_V>=10.5 crossed"),
+])
+def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
+    path = short_campaign(tmp_path, LONG_HOLD)
+    with start_plant("--fault", fault, speed=SPEED) as plant:
+        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
+        records = plant.records()
+    assert not summary["ok"] and summary["aborted"] == 1
+    side = read_sidecar(summary["runs"][0]["sidecar"])
+    assert side["outcome"] == "aborted" and side["cause"].startswith(cause), side["cause"]
+    assert side["armed_board_time_s"] < FAULT_AT_S, "the preflight took too long for this test's timing"
+    tripped = side["stop"]["tripped_board_time_s"]
+    assert tripped > FAULT_AT_S - 0.1  # (a silent link freezes board time at the last message before it)
+    disarms = [r["t_s"] for r in events(records, "disarm") if r["t_s"] > FAULT_AT_S]
+    assert disarms, "the plant never disarmed"
+    if fault.startswith("link-drop"):
+        # nothing reaches the board while the link is down: the stop lands as soon as it is back
+        back_at = FAULT_AT_S + 20
+        assert back_at <= disarms[0] <= back_at + 0.5 * SPEED
+    else:
+        # motors stopped within 0.5 s of wall time of the trip (board time runs SPEED times faster)
+        assert disarms[0] - tripped <= 0.5 * SPEED
+    assert side["stop"]["motors_min_confirmed"] is True
+    last_out = [r for r in records if r.get("kind") == "outputs"][-1]
+    assert last_out["pwm_us"][:4] == [MOT_PWM_MIN] * 4
+
+
+@pytest.mark.slow
+def test_angle_limit_stops_the_run(tmp_path):
+    path = short_campaign(tmp_path, '[safety]\nangle_limit_deg = 30\n' + LONG_HOLD.replace("-30", "-45"))
+    with start_plant(speed=SPEED) as plant:
+        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
+        records = plant.records()
+    side = read_sidecar(summary["runs"][0]["sidecar"])
+    assert side["cause"].startswith("limit |roll_deg|<=30 crossed")
+    crossed = float(side["cause"].rsplit(":", 1)[1])
+    assert 30 < abs(crossed) < 45
+    assert events(records, "disarm")[-1]["t_s"] - side["stop"]["tripped_board_time_s"] <= 0.5 * SPEED
+
+
+@pytest.mark.slow
+def test_resume_skips_finished_runs(tmp_path):
+    body = ('[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
+            '[[run]]\nrule = "periodic"\n[[run]]\nrule = "3.18"\ndelta_e = 0.1\n')
+    path = short_campaign(tmp_path, body)
+    out = tmp_path / "logs"
+    with start_plant(speed=SPEED) as plant:
+        first = run_campaign(plant.mavlink_url, path, out, arm=True, only=["periodic"])
+        assert first["completed"] == 1
+        tlog = Path(first["runs"][0]["tlog"])
+        before = hashlib.sha256(tlog.read_bytes()).hexdigest()
+        with pytest.raises(CampaignExists):  # the same session again without --resume: refused
+            run_campaign(plant.mavlink_url, path, out, arm=True)
+        n_arms = len(events(plant.records(), "arm"))
+        second = run_campaign(plant.mavlink_url, path, out, arm=True, resume=True)
+        records = plant.records()
+    assert second["ok"] and second["skipped"] == 1 and second["completed"] == 1
+    assert [r["outcome"] for r in second["runs"]] == ["skipped", "completed"]
+    assert second["dir"] == first["dir"]
+    assert hashlib.sha256(tlog.read_bytes()).hexdigest() == before  # the finished run was not touched
+    assert len(events(records, "arm")) == n_arms + 1  # only the unfinished run ran
+    # once everything is finished, --resume has nothing to do and does not even connect
+    third = run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
+    assert third["ok"] and third["skipped"] == 2
+
+
+@pytest.mark.slow
+def test_reference_by_rc_override(tmp_path):
+    path = short_campaign(tmp_path, '[reference]\nvia = "rc"\n'
+                                    '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
+                                    '[[reference.step]]\nroll_deg = 22.5\nhold_s = 2\n'
+                                    '[[run]]\nrule = "periodic"\n')
+    with start_plant(speed=SPEED) as plant:
+        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
+        records = plant.records()
+    assert summary["ok"], summary
+    chan1 = {r["fields"]["chan1_raw"] for r in records
+             if r.get("kind") == "rx" and r.get("msg") == "RC_CHANNELS_OVERRIDE"}
+    # ANGLE_MAX 45 deg: -45 deg is full stick (1000 us), 22.5 deg half (1750 us)
+    assert {1000, 1750} <= chan1
+    refs = [math.degrees(r["roll_rad"]) for r in events(records, "reference") if r["source"] == "rc-override"]
+    assert any(abs(r + 45) < 1e-6 for r in refs) and any(abs(r - 22.5) < 1e-6 for r in refs)
+
+
+def _wait_for(predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig,rc", [(signal.SIGTERM, 1), (signal.SIGINT, 130)])
+def test_signals_stop_the_run(tmp_path, sig, rc):
+    path = short_campaign(tmp_path, LONG_HOLD)
+    out = tmp_path / "logs"
+    with start_plant(speed=SPEED) as plant:
+        proc = subprocess.Popen([sys.executable, "-m", "benchtool", "step", "--board", plant.mavlink_url,
+                                 "--campaign", str(path), "--out", str(out), "--arm", "--yes", "--json"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert _wait_for(lambda: bool(events(plant.records(), "arm")), 20), "never armed"
+            proc.send_signal(sig)
+            stdout, stderr = proc.communicate(timeout=20)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        records = plant.records()
+    assert proc.returncode == rc, stderr
+    side = read_sidecar(next(out.glob("*/short/periodic.json")))
+    assert side["outcome"] == "aborted" and side["cause"] == sig.name
+    disarm = [r["t_s"] for r in events(records, "disarm")]
+    assert disarm and disarm[-1] - side["stop"]["tripped_board_time_s"] <= 0.5 * SPEED
