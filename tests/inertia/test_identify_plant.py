@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from benchtool.analysis.identify import identify_log, identify_one_axis
+from benchtool.cli.inertia import main
 from benchtool.records.logdata import read_log
 
 from .plant_log import record_steps
@@ -18,7 +21,7 @@ def plant_run(tmp_path_factory):
     with launcher.start_plant(speed=10.0) as plant:
         truth = plant.describe()
         record_steps(plant.mavlink_url, tlog, steps=8, hold_ms=3000)
-    return read_log(tlog), truth
+    return read_log(tlog), truth, tlog
 
 
 def _calibration(truth):
@@ -35,7 +38,7 @@ def _calibration(truth):
 
 @pytest.mark.parametrize("torque", ["pwm", "event"])
 def test_plant_log_recovers_the_plants_J_within_5_percent(plant_run, torque):
-    log, truth = plant_run
+    log, truth, _ = plant_run
     res, series = identify_log(log, torque=torque, **_calibration(truth))
     J_true = truth["J_roll_kgm2"]
     assert series.clock == "board"  # the plant runs 10x faster than the host clock
@@ -66,3 +69,23 @@ def test_one_axis_stand_of_the_model():
     assert res.lag_s < 0.01  # no lag in this plant
     lo, hi = res.ci95["J_kg_m2"]
     assert lo <= 0.0145 <= hi
+
+
+def test_cli_identify_json_and_bad_logs(plant_run, tmp_path, capsys):
+    _, truth, tlog = plant_run
+    cal = _calibration(truth)
+    assert main(["--identify", str(tlog), "--json", "--ct-N-per-us", str(float(cal["c_T_N_per_us"])),
+                 "--ct-per-volt", str(float(cal["c_T_per_volt"])), "--ct-ref-V", "11.4"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["provenance"]["schema"] == "benchtool/inertia-identify"
+    assert abs(doc["J_kg_m2"] / truth["J_roll_kgm2"] - 1) < 0.05
+    lo, hi = doc["ci95"]["J_kg_m2"]
+    assert lo < doc["J_kg_m2"] < hi
+    assert doc["clock"] == "board" and "servo3" in doc["torque_source"]
+    junk = tmp_path / "junk.tlog"
+    junk.write_bytes(b"\x00" * 64)
+    assert main(["--identify", str(junk)]) == 2
+    assert main(["--identify", str(tlog), "--ct-per-volt", "0.06"]) == 2  # without its reference voltage
+    assert main(["--identify", str(tlog), "--lag", "30"]) == 2  # a lag without its unit
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and err.count("\n") == 3
