@@ -11,6 +11,7 @@ Variants (params.variant): "corrected" uses factor 2 in T_tp and T* and the cont
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -370,6 +371,11 @@ def lyapunov(q: ArrayLike, w: ArrayLike, J: ArrayLike, params: ControllerParams)
     return 0.5 * np.sum(w * Jw, axis=-1) + potential_energy(q, params)
 
 
+@functools.lru_cache(maxsize=64)
+def _exact(params: ControllerParams) -> ControllerParams:
+    return params if params.variant == "corrected" else params.replace(variant="corrected")
+
+
 def lyapunov_rate(
     q: ArrayLike, w: ArrayLike, tau: ArrayLike, J: ArrayLike | None, params: ControllerParams
 ) -> Array:
@@ -380,5 +386,27 @@ def lyapunov_rate(
     about the controller: with the thesis variant the continuous loop's V-dot is not exactly -w'Dw.
     """
     w = np.asarray(w, dtype=float)
-    exact = params if params.variant == "corrected" else params.replace(variant="corrected")
-    return np.sum(w * (np.asarray(tau, dtype=float) - artificial_torque(q, exact)), axis=-1)
+    return np.sum(w * (np.asarray(tau, dtype=float) - artificial_torque(q, _exact(params))), axis=-1)
+
+
+def lyapunov_terms(
+    q: ArrayLike, w: ArrayLike, tau: ArrayLike, J: ArrayLike, params: ControllerParams
+) -> tuple[Decomposition, Array, Array]:
+    """(decomposition, V, V-dot) with one decomposition of q: what a simulator records at every sample."""
+    p = params
+    w = np.asarray(w, dtype=float)
+    d = decompose(q)
+    e_pot = p.c_phi * ilam(d.phi, p.phi_l, p.phi_u) + d.qp**4 * p.c_th * ilam(d.theta, p.th_l, p.th_u)
+    J = np.asarray(J, dtype=float)
+    w1, w2, w3 = w[..., 0], w[..., 1], w[..., 2]
+    wJw = (
+        J[..., 0, 0] * w1 * w1
+        + J[..., 1, 1] * w2 * w2
+        + J[..., 2, 2] * w3 * w3
+        + (J[..., 0, 1] + J[..., 1, 0]) * w1 * w2
+        + (J[..., 0, 2] + J[..., 2, 0]) * w1 * w3
+        + (J[..., 1, 2] + J[..., 2, 1]) * w2 * w3
+    )
+    T = _torque(d, _exact(p), 2.0).T
+    vdot = np.sum(w * (np.asarray(tau, dtype=float) - T), axis=-1)
+    return d, 0.5 * wJw + e_pot, vdot

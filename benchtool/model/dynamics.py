@@ -26,6 +26,13 @@ def _matvec(M: Array, v: Array) -> Array:
     return M[..., 0] * v[..., 0:1] + M[..., 1] * v[..., 1:2] + M[..., 2] * v[..., 2:3]
 
 
+def _cross(a: Array, b: Array) -> Array:
+    # written out: np.cross's axis juggling costs more than the arithmetic at these sizes
+    a1, a2, a3 = a[..., 0], a[..., 1], a[..., 2]
+    b1, b2, b3 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a2 * b3 - a3 * b2, a3 * b1 - a1 * b3, a1 * b2 - a2 * b1), axis=-1)
+
+
 def rigid_body_derivative(
     q_body: ArrayLike,
     w: ArrayLike,
@@ -40,13 +47,34 @@ def rigid_body_derivative(
     Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
     rhs = np.asarray(tau, dtype=float)
     if gyroscopic:
-        rhs = np.cross(_matvec(J, w), w) + rhs
+        rhs = _cross(_matvec(J, w), w) + rhs
     return body_rate_derivative(q_body, w), _matvec(Ji, rhs)
 
 
 def _deriv(x: Array, tau: Array, J: Array, Ji: Array, gyroscopic: bool) -> Array:
-    dq, dw = rigid_body_derivative(x[..., :4], x[..., 4:], tau, J, gyroscopic, Ji)
-    return np.concatenate((dq, dw), axis=-1)
+    """d/dt [q_b, w], component by component (the inner loop of every simulation)."""
+    q1, q2, q3, q4 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
+    w1, w2, w3 = x[..., 4], x[..., 5], x[..., 6]
+    t1, t2, t3 = tau[..., 0], tau[..., 1], tau[..., 2]
+    if gyroscopic:
+        h1 = J[..., 0, 0] * w1 + J[..., 0, 1] * w2 + J[..., 0, 2] * w3
+        h2 = J[..., 1, 0] * w1 + J[..., 1, 1] * w2 + J[..., 1, 2] * w3
+        h3 = J[..., 2, 0] * w1 + J[..., 2, 1] * w2 + J[..., 2, 2] * w3
+        t1 = h2 * w3 - h3 * w2 + t1
+        t2 = h3 * w1 - h1 * w3 + t2
+        t3 = h1 * w2 - h2 * w1 + t3
+    return np.stack(
+        (
+            0.5 * (q4 * w1 + q2 * w3 - q3 * w2),
+            0.5 * (q4 * w2 + q3 * w1 - q1 * w3),
+            0.5 * (q4 * w3 + q1 * w2 - q2 * w1),
+            -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
+            Ji[..., 0, 0] * t1 + Ji[..., 0, 1] * t2 + Ji[..., 0, 2] * t3,
+            Ji[..., 1, 0] * t1 + Ji[..., 1, 1] * t2 + Ji[..., 1, 2] * t3,
+            Ji[..., 2, 0] * t1 + Ji[..., 2, 1] * t2 + Ji[..., 2, 2] * t3,
+        ),
+        axis=-1,
+    )
 
 
 def rk4_step(
@@ -104,7 +132,7 @@ class OneAxisStand:
     gravity torque m g l sin(roll) (destabilising above, restoring for a negative offset).
     """
 
-    J_roll: float
+    J_roll: float | Array
     viscous_Nms: float = 0.0
     coulomb_Nm: float = 0.0
     mass_kg: float = 0.0
@@ -113,10 +141,12 @@ class OneAxisStand:
     g: float = G_STANDARD
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.J_roll) and self.J_roll > 0):
+        # J_roll may be an array (a batch of stands with perturbed inertia)
+        J = np.asarray(self.J_roll, dtype=float)
+        if not (np.all(np.isfinite(J)) and np.all(J > 0)):
             raise ValueError(f"J_roll: must be > 0, got {self.J_roll!r}")
         for name in ("viscous_Nms", "coulomb_Nm", "mass_kg"):
-            if not getattr(self, name) >= 0:
+            if not math.isfinite(getattr(self, name)) or not getattr(self, name) >= 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)!r}")
         if not self.coulomb_smoothing_rad_s > 0:
             raise ValueError("coulomb_smoothing_rad_s: must be > 0")

@@ -1,0 +1,202 @@
+"""`benchtool simulate`: the controller and its triggering rules offline (thesis ch. 3), single or batched."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+
+RULE_CHOICES = ("periodic", "3.8", "3.12", "3.17", "3.18", "3.18-relative")
+SCENARIO_CHOICES = ("table3.2", "stand-step")
+VARIANT_CHOICES = ("corrected", "thesis")
+
+
+def _parser():
+    p = make_parser("simulate", "simulate the saturating controller and a triggering rule (thesis ch. 3)")
+    p.add_argument("--scenario", default="table3.2", help="table3.2 (default) or stand-step")
+    p.add_argument(
+        "--rule", default="periodic", help="periodic (default), 3.8, 3.12, 3.17, 3.18, 3.18-relative"
+    )
+    p.add_argument("--alpha", type=float, default=0.1, help="alpha of rules (3.8)/(3.17), in ]0, 1[ (0.1)")
+    p.add_argument("--delta-e", type=float, default=0.1, help="delta_e of rule (3.18), > 0 (0.1)")
+    p.add_argument("--relative", action="store_true", help="rule (3.18) relative: ||e|| > delta_e ||x_k||")
+    p.add_argument("--rate", type=float, default=None, help="sampling frequency in Hz (100; stand-step 50)")
+    p.add_argument("--duration", type=float, default=None, help="simulated time in s (2.5; stand-step 5)")
+    p.add_argument("--variant", default="corrected", help="corrected (default) or thesis")
+    p.add_argument("--runs", type=int, default=1, help="number of runs in one vectorised batch (1)")
+    p.add_argument(
+        "--inertia-spread",
+        type=float,
+        default=None,
+        help="|dJ_ij| <= spread J^_11 per perturbed run (default 0.1 when --runs > 1; run 0 is J^)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the inertia perturbations (0)")
+    p.add_argument("--substeps", type=int, default=None, help="RK4 steps per sample (default: steps <= 1 ms)")
+    p.add_argument(
+        "--jacobian-coords",
+        default="decomposition",
+        help="coordinates of rule (3.17)'s linearisation: decomposition (Appendix A, default) or quaternion",
+    )
+    p.add_argument("--out", default=None, help="folder for the figure (PNG), time series (CSV) and summary")
+    p.add_argument(
+        "--table", action="store_true", help="recompute Table 3.2 (both variants) beside the thesis's"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    return p
+
+
+def _validate(args) -> None:
+    if args.scenario not in SCENARIO_CHOICES:
+        raise UsageError(f"unknown scenario {args.scenario!r} (choose from {', '.join(SCENARIO_CHOICES)})")
+    if args.rule not in RULE_CHOICES:
+        raise UsageError(f"unknown rule {args.rule!r} (choose from {', '.join(RULE_CHOICES)})")
+    if args.variant not in VARIANT_CHOICES:
+        raise UsageError(f"unknown variant {args.variant!r} (choose from {', '.join(VARIANT_CHOICES)})")
+    if not (0.0 < args.alpha < 1.0):
+        raise UsageError(f"--alpha must lie in ]0, 1[, got {args.alpha}")
+    if not (args.delta_e > 0 and math.isfinite(args.delta_e)):
+        raise UsageError(f"--delta-e must be > 0, got {args.delta_e}")
+    if args.rate is not None and not (args.rate > 0 and math.isfinite(args.rate)):
+        raise UsageError(f"--rate must be a positive frequency in Hz, got {args.rate}")
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        raise UsageError(f"--duration must be > 0 s, got {args.duration}")
+    if args.runs < 1:
+        raise UsageError(f"--runs must be >= 1, got {args.runs}")
+    if args.inertia_spread is not None and not (0.0 <= args.inertia_spread <= 0.5):
+        raise UsageError(f"--inertia-spread must lie in [0, 0.5], got {args.inertia_spread}")
+    if args.substeps is not None and args.substeps < 1:
+        raise UsageError(f"--substeps must be >= 1, got {args.substeps}")
+    if args.jacobian_coords not in ("decomposition", "quaternion"):
+        raise UsageError(f"unknown --jacobian-coords {args.jacobian_coords!r} (decomposition or quaternion)")
+    if args.rate is not None and args.duration is not None and round(args.rate * args.duration) < 1:
+        raise UsageError("--duration is shorter than one sample at --rate")
+
+
+def _progress(total: int, enabled: bool):
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None, None
+    bar = tqdm(total=total, unit="sample", file=sys.stderr, disable=not enabled, leave=False)
+    return bar, bar.update
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+
+    def body() -> int:
+        _validate(args)
+        from benchtool.sim.core import summary
+        from benchtool.sim.report import batch_statistics, run_provenance, write_timeseries_csv
+        from benchtool.sim.scenarios import RunSpec, format_table, run, table_3_2
+
+        spec = RunSpec(
+            scenario=args.scenario,
+            rule=args.rule,
+            alpha=args.alpha,
+            delta_e=args.delta_e,
+            relative=args.relative or args.rule == "3.18-relative",
+            rate_hz=args.rate,
+            duration_s=args.duration,
+            variant=args.variant,
+            runs=args.runs,
+            inertia_spread=args.inertia_spread,
+            seed=args.seed,
+            substeps=args.substeps,
+            jacobian_coords=args.jacobian_coords,
+        )
+        try:
+            spec = spec.resolved()
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        show = sys.stderr.isatty() and not args.json
+        bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
+        try:
+            res = run(spec, progress=tick)
+        finally:
+            if bar is not None:
+                bar.close()
+        single = res.run(0 if spec.runs > 1 else None)
+        result: dict[str, Any] = {
+            "scenario": spec.scenario,
+            "rule": spec.rule,
+            "variant": spec.variant,
+            "rate_hz": spec.rate_hz,
+            "duration_s": spec.duration_s,
+        }
+        result.update(summary(single))
+        if spec.runs > 1:
+            per_run = summary(res)
+            per_run.pop("samples")
+            result["runs"] = spec.runs
+            result["inertia_spread"] = spec.inertia_spread
+            result["per_run"] = per_run
+            result["stats"] = batch_statistics(per_run)
+        if args.table:
+            rows = table_3_2(jacobian_coords=spec.jacobian_coords)
+            result["table"] = rows
+            result["table_markdown"] = format_table(rows)
+        if args.out:
+            out = Path(args.out)
+            try:
+                out.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+            from benchtool.sim.figures import plot_run
+
+            stem = f"{spec.scenario}_{spec.rule}_{spec.variant}_{int(spec.rate_hz)}Hz"
+            title = f"{spec.scenario}, rule {spec.rule}, {spec.variant}, {spec.rate_hz:g} Hz"
+            png = plot_run(single, out / f"{stem}.png", title)
+            header = run_provenance(spec, res, summary={k: result[k] for k in ("updates", "samples")})
+            csv = write_timeseries_csv(single.to_frame(), out / f"{stem}.csv", header)
+            files = {"png": str(png), "csv": str(csv)}
+            if args.table:
+                (out / "table-3-2.md").write_text(result["table_markdown"] + "\n", encoding="utf-8")
+                files["table"] = str(out / "table-3-2.md")
+            (out / f"{stem}.json").write_text(
+                json.dumps({**header, "result": result}, indent=1, default=str), encoding="utf-8"
+            )
+            result["files"] = files
+        if args.json:
+            print_json(result)
+        else:
+            _print_human(result)
+        return 0
+
+    return run_verb("simulate", body)
+
+
+def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
+    if v is None:
+        return "never"
+    return f"{v:.{digits}f}{unit}" if isinstance(v, float) else f"{v}{unit}"
+
+
+def _print_human(r: dict[str, Any]) -> None:
+    print(
+        f"{r['scenario']}, rule {r['rule']}, {r['variant']} variant, "
+        f"{r['rate_hz']:g} Hz, {r['duration_s']:g} s"
+    )
+    print(f"  updates          {r['updates']} of {r['samples']} samples ({100 * r['update_ratio']:.1f} %)")
+    print(
+        f"  settling time    {_fmt(r['settling_time_s'], ' s')} "
+        f"(phi < 1 deg from {_fmt(r['phi_settling_time_s'], ' s')})"
+    )
+    print(f"  max V-dot        {r['max_vdot']:.4g} W")
+    print(f"  final phi/theta  {r['final_phi_deg']:.4f} / {r['final_theta_deg']:.4f} deg")
+    if "stats" in r:
+        u = r["stats"]["updates"]
+        print(
+            f"  {r['runs']} runs (spread {r['inertia_spread']:g}): updates mean {u['mean']:.1f}, "
+            f"min {u['min']:.0f}, max {u['max']:.0f}"
+        )
+    if "table_markdown" in r:
+        print()
+        print(r["table_markdown"])
+    if "files" in r:
+        for kind, path in r["files"].items():
+            print(f"  wrote {kind}: {path}")

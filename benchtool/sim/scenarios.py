@@ -1,0 +1,261 @@
+"""The thesis's scenarios: the 3-D case of section 3.3 (Table 3.2) and the one-axis stand step (chapter 5).
+
+- table3.2: error quaternion q0 = [0.992 0.087 -0.008 0.087] (phi0 = 170 deg, theta0 = 10 deg), w0 = [0 0 1.7]
+  rad/s, Table 3.1 parameters, J = J^ (or J^ + dJ in a batch), 2.5 s.
+- stand-step: the one-axis stand at rest at -45 deg roll, the reference +45 deg from t = 0 (the 90 deg step),
+  Table 5.1 parameters with the thesis's inertia estimate J_x = 0.02, J_z = 0.032 kg m^2 (section 4.3, the
+  value its firmware and simulations used; see docs/simulate.md), 50 Hz, 5 s.
+
+The variant selects the controller's printed or corrected forms and the plant: the thesis variant drops the
+gyroscopic term as the thesis's simulation did.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from benchtool.model.dynamics import OneAxisStand
+from benchtool.model.params import TABLE_3_1, ControllerParams, table_5_1
+from benchtool.model.rules import make_rule
+from benchtool.sim.core import RigidBodyPlant, SimResult, StandPlant, simulate
+
+SCENARIOS: tuple[str, ...] = ("table3.2", "stand-step")
+
+TABLE_3_2_Q0 = np.array([0.992, 0.087, -0.008, 0.087])
+TABLE_3_2_W0 = np.array([0.0, 0.0, 1.7])
+TABLE_3_2_DURATION_S = 2.5
+
+#: Thesis's printed inertia estimate (section 4.3), used by Table 5.1 and its stand simulations.
+STAND_J1 = 0.02
+STAND_J2 = 0.032
+STAND_START_DEG = -45.0
+STAND_TARGET_DEG = 45.0
+STAND_RATE_HZ = 50.0
+STAND_DURATION_S = 5.0
+
+#: Table 3.2 as printed (updates in the first 2.5 s) and the issue's independent check of the spec.
+THESIS_TABLE_3_2: dict[int, dict[str, int]] = {
+    100: {"3.12": 204, "3.17": 103, "3.18": 99, "periodic": 250},
+    1000: {"3.12": 2019, "3.17": 152, "3.18": 145, "periodic": 2500},
+}
+INDEPENDENT_TABLE_3_2: dict[int, dict[str, int]] = {
+    100: {"3.12": 202, "3.17": 88, "3.18": 98},
+    1000: {"3.12": 2009, "3.17": 150, "3.18": 144},
+}
+#: Table 5.2 (the stand experiments, first 5 s at 50 Hz), for comparison only (real hardware).
+THESIS_TABLE_5_2: dict[str, int] = {"3.12": 160, "3.17": 163, "3.18": 69, "periodic": 250}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything that defines a simulate run (what the CLI parses, what provenance records)."""
+
+    scenario: str = "table3.2"
+    rule: str = "periodic"
+    alpha: float = 0.1
+    delta_e: float = 0.1
+    relative: bool = False
+    rate_hz: float | None = None  # None: 100 Hz (table3.2), 50 Hz (stand-step)
+    duration_s: float | None = None  # None: 2.5 s / 5 s
+    variant: str = "corrected"
+    runs: int = 1
+    inertia_spread: float | None = None  # None: 0.1 when runs > 1, else 0
+    seed: int = 0
+    substeps: int | None = None
+    jacobian_coords: str = "decomposition"
+
+    def resolved(self) -> RunSpec:
+        from dataclasses import replace
+
+        if self.scenario not in SCENARIOS:
+            raise ValueError(
+                f"scenario: unknown scenario {self.scenario!r} (choose from {', '.join(SCENARIOS)})"
+            )
+        rate = (
+            self.rate_hz
+            if self.rate_hz is not None
+            else (100.0 if self.scenario == "table3.2" else STAND_RATE_HZ)
+        )
+        dur = self.duration_s
+        if dur is None:
+            dur = TABLE_3_2_DURATION_S if self.scenario == "table3.2" else STAND_DURATION_S
+        spread = self.inertia_spread if self.inertia_spread is not None else (0.1 if self.runs > 1 else 0.0)
+        if not (isinstance(rate, int | float) and rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"rate: must be a positive number of Hz, got {rate!r}")
+        if not (isinstance(dur, int | float) and dur > 0 and math.isfinite(dur)):
+            raise ValueError(f"duration: must be > 0 s, got {dur!r}")
+        if not (isinstance(self.runs, int) and self.runs >= 1):
+            raise ValueError(f"runs: must be an integer >= 1, got {self.runs!r}")
+        if not (0.0 <= spread <= 0.5):
+            raise ValueError(f"inertia-spread: must lie in [0, 0.5], got {spread!r}")
+        return replace(self, rate_hz=float(rate), duration_s=float(dur), inertia_spread=float(spread))
+
+
+def perturbed_inertias(
+    J_hat: np.ndarray, n: int, spread: float, rng: np.random.Generator, nominal_first: bool = True
+) -> np.ndarray:
+    """n inertias J = J^ + dJ, dJ symmetric with |dJ_ij| <= spread J^_11 (uniform), J positive definite.
+
+    Draws that are not positive definite are redrawn. With nominal_first, run 0 is J^ itself.
+    """
+    J_hat = np.asarray(J_hat, dtype=float)
+    out = np.empty((n, 3, 3))
+    bound = spread * J_hat[0, 0]
+    for i in range(n):
+        if i == 0 and nominal_first or spread == 0.0:
+            out[i] = J_hat
+            continue
+        while True:
+            upper = rng.uniform(-bound, bound, (3, 3))
+            dJ = np.triu(upper) + np.triu(upper, 1).T
+            J = J_hat + dJ
+            if np.linalg.eigvalsh(J).min() > 0:
+                out[i] = J
+                break
+    return out
+
+
+def _params(spec: RunSpec) -> ControllerParams:
+    if spec.scenario == "table3.2":
+        return TABLE_3_1.replace(variant=spec.variant)
+    return table_5_1(STAND_J1, STAND_J2, variant=spec.variant)
+
+
+def run(
+    spec: RunSpec,
+    *,
+    full: bool = True,
+    counts_only: bool = False,
+    progress: Callable[[int], None] | None = None,
+) -> SimResult:
+    """Simulate a RunSpec (one run, or spec.runs runs in one vectorised batch); see core.simulate for
+    full and counts_only."""
+    spec = spec.resolved()
+    params = _params(spec)
+    n = spec.runs
+    batch = () if n == 1 else (n,)
+    rule = make_rule(
+        spec.rule,
+        params,
+        alpha=spec.alpha,
+        delta_e=spec.delta_e,
+        relative=spec.relative,
+        batch_shape=batch,
+        jacobian_coords=spec.jacobian_coords,
+    )
+    rng = np.random.default_rng(spec.seed)
+    if spec.scenario == "table3.2":
+        J = perturbed_inertias(params.J_hat, n, spec.inertia_spread, rng)
+        x0 = RigidBodyPlant.initial_state(TABLE_3_2_Q0, TABLE_3_2_W0)
+        if n == 1:
+            J = J[0]
+        else:
+            x0 = np.tile(x0, (n, 1))
+        plant: Any = RigidBodyPlant(J, gyroscopic=spec.variant == "corrected")
+    else:
+        J = perturbed_inertias(np.diag([STAND_J1, STAND_J1, STAND_J2]), n, spec.inertia_spread, rng)
+        J_roll = J[:, 0, 0] if n > 1 else float(J[0, 0, 0])
+        target = math.radians(STAND_TARGET_DEG)
+        plant = StandPlant(OneAxisStand(J_roll=J_roll), lambda t: target, STAND_J2)
+        x0 = np.array([math.radians(STAND_START_DEG), 0.0])
+        if n > 1:
+            x0 = np.tile(x0, (n, 1))
+    res = simulate(
+        plant,
+        params,
+        rule,
+        x0,
+        spec.rate_hz,
+        spec.duration_s,
+        substeps=spec.substeps,
+        full=full,
+        counts_only=counts_only,
+        progress=progress,
+    )
+    if spec.scenario == "stand-step":
+        res.extra["roll_rad"] = _stand_roll(res, target)
+    return res
+
+
+def _stand_roll(res: SimResult, target: float) -> np.ndarray:
+    """Roll angle from the recorded error (the stand's error is a pure roll: q1 = sin((ref - roll)/2))."""
+    if res.q is None:
+        return np.full_like(res.phi, np.nan)
+    err = 2.0 * np.arctan2(res.q[..., 0], res.q[..., 3])
+    return target - err
+
+
+# --- Table 3.2 -------------------------------------------------------------------------------------
+TABLE_RULES: tuple[str, ...] = ("3.12", "3.17", "3.18", "periodic")
+
+
+def table_3_2(
+    variants: tuple[str, ...] = ("thesis", "corrected"),
+    rates: tuple[int, ...] = (100, 1000),
+    *,
+    jacobian_coords: str = "decomposition",
+    substeps: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Table 3.2 recomputed: one row per (rate, rule): "printed" (the thesis), "independent" (the issue's
+    check of the spec), the count per variant and "<variant>_diff_pct" against the printed count."""
+    rows = []
+    for rate in rates:
+        for rule in TABLE_RULES:
+            row: dict[str, Any] = {
+                "rate_hz": rate,
+                "rule": rule,
+                "printed": THESIS_TABLE_3_2[rate][rule],
+                "independent": INDEPENDENT_TABLE_3_2[rate].get(rule),
+            }
+            for variant in variants:
+                spec = RunSpec(
+                    "table3.2",
+                    rule,
+                    0.1,
+                    0.1,
+                    False,
+                    float(rate),
+                    TABLE_3_2_DURATION_S,
+                    variant,
+                    jacobian_coords=jacobian_coords,
+                    substeps=substeps,
+                )
+                count = run(spec, full=False, counts_only=True, progress=progress).updates
+                row[variant] = count
+                row[f"{variant}_diff_pct"] = 100.0 * (count - row["printed"]) / row["printed"]
+            rows.append(row)
+    return rows
+
+
+def format_table(rows: list[dict[str, Any]], variants: tuple[str, ...] = ("thesis", "corrected")) -> str:
+    """Table 3.2 as a Markdown table (counts, share of the baseline, difference to the thesis)."""
+    head = ["f (Hz)", "rule", "thesis (printed)", "independent check"]
+    for v in variants:
+        head += [f"{v} variant", f"{v} vs printed"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        base = r["rate_hz"] * TABLE_3_2_DURATION_S
+        cells = [
+            str(r["rate_hz"]),
+            r["rule"],
+            f"{r['printed']} ({100 * r['printed'] / base:.0f} %)",
+            "-" if r["independent"] is None else str(r["independent"]),
+        ]
+        for v in variants:
+            if v in r:
+                cells += [f"{r[v]} ({100 * r[v] / base:.0f} %)", f"{r[f'{v}_diff_pct']:+.1f} %"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def simulation_report(out_dir: Any, fast: bool = False, **kw: Any) -> dict[str, Any]:
+    """The section-3.3 report (figures 3.1-3.5, Table 3.2): see benchtool.sim.report.simulation_report."""
+    from benchtool.sim.report import simulation_report as _report
+
+    return _report(out_dir, fast, **kw)
