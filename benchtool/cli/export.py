@@ -34,6 +34,8 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"cannot read {args.log}: permission denied") from None
         except LogReadError as exc:
             raise UsageError(str(exc)) from None
+        if log.stats.packets == 0:
+            raise UsageError(f"no MAVLink or DataFlash messages found in {args.log}")
         try:
             files = export(log, types, args.format, args.out)
         except ExportError as exc:

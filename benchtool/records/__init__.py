@@ -6,6 +6,9 @@ Public API (imported lazily, so `import benchtool.records.sidecar` does not pull
 - `read_tlog(source, types=None)`                        (benchtool.records.tlog)
 - `read_dataflash(source, types=None)`                   (benchtool.records.dataflash)
 - `export(log, types, fmt, out_dir)`                     (benchtool.records.export)
+
+`export` is imported eagerly: it shares its name with its module, and a lazily imported submodule would
+otherwise shadow the function. That module and logdata import only numpy at import time.
 """
 
 from __future__ import annotations
@@ -13,18 +16,13 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-_EXPORTS = {
-    "LogData": "logdata",
-    "LogStats": "logdata",
-    "LogReadError": "logdata",
-    "read_log": "logdata",
-    "read_tlog": "tlog",
-    "read_dataflash": "dataflash",
-    "export": "export",
-    "ExportError": "export",
-}
+from benchtool.records.export import ExportError, export
+from benchtool.records.logdata import LogData, LogReadError, LogStats, read_log
 
-__all__ = sorted(_EXPORTS)
+_EXPORTS = {"read_tlog": "tlog", "read_dataflash": "dataflash"}
+
+__all__ = ["ExportError", "LogData", "LogReadError", "LogStats", "export", "read_dataflash", "read_log",
+           "read_tlog"]
 
 
 def __getattr__(name: str) -> Any:

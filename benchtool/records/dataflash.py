@@ -192,12 +192,14 @@ def _decode_all(log: LogData, dp, pos, typ, formats: dict[int, DFFormat], types:
         rows = order[bounds[k] : bounds[k + 1]]
         frames[fmt.name] = _decode_type(dp, pos[rows], fmt)
         rows_of[fmt.name] = rows
+        log.meta.setdefault("offsets", {})[fmt.name] = pos[rows]
     _add_timestamps(frames, rows_of, typ.size)
     if "PARM" in frames and {"Name", "Value"} <= set(frames["PARM"].columns):
         parm = frames["PARM"]
         log.params = {k: float(v) for k, v in zip(parm["Name"].tolist(), parm["Value"].tolist())}
     log.units = _units(frames, formats)
     log.messages = {k: v for k, v in frames.items() if wanted is None or k in wanted}
+    log.meta["offsets"] = {k: v for k, v in log.meta.get("offsets", {}).items() if k in log.messages}
     log.units = {k: v for k, v in log.units.items() if k in log.messages}
 
 

@@ -9,17 +9,21 @@ metadata, and the head of each JSON file).
 
 from __future__ import annotations
 
+import csv
 import fnmatch
+import io
 import json
 import math
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import pandas as pd
 
 from benchtool.provenance import provenance
 from benchtool.records.logdata import LogData
+
+if TYPE_CHECKING:  # pandas is imported by the functions that use it: `import benchtool.records` stays light
+    import pandas as pd
 
 Format = Literal["csv", "parquet", "json"]
 FORMATS: tuple[str, ...] = ("csv", "parquet", "json")
@@ -63,6 +67,8 @@ def resolve_types(log: LogData, requested: list[str] | None) -> list[str]:
 
 def empty_frame(log: LogData, msg_type: str) -> pd.DataFrame:
     """A frame with the columns `msg_type` would have, for a type the log defines but never sent."""
+    import pandas as pd
+
     columns = list(log.meta.get("defined_types", {}).get(msg_type, ()))
     if log.kind == "tlog":
         from benchtool.records.tlog import column_name, layout, message_names
@@ -120,9 +126,29 @@ def _safe(name: str) -> str:
 
 
 def _write_csv(frame: pd.DataFrame, path: Path) -> None:
-    # pandas writes floats with repr (round-trip exact); bytes columns (FILE.Data) as hex
+    """Plain CSV, floats as the shortest text that reads back as the same double, bytes as hex.
+
+    pyarrow's writer (when installed) is ~5x faster than pandas' and equally exact (shortest round-trip
+    digits); pandas is the fallback.
+    """
     frame = _bytes_to_hex(frame)
-    frame.to_csv(path, index=False, lineterminator="\n")
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+    except ImportError:
+        frame.to_csv(path, index=False, lineterminator="\n")
+        return
+    try:
+        table = pa.Table.from_pandas(frame, preserve_index=False)
+    except (pa.ArrowInvalid, pa.ArrowTypeError):  # a column arrow cannot type: let pandas write it
+        frame.to_csv(path, index=False, lineterminator="\n")
+        return
+    header = io.StringIO()
+    csv.writer(header, lineterminator="\n").writerow(frame.columns)  # arrow would quote every name
+    with open(path, "wb") as fh:
+        fh.write(header.getvalue().encode())
+        options = pacsv.WriteOptions(include_header=False, quoting_style="needed")
+        pacsv.write_csv(table, fh, write_options=options)
 
 
 def _write_parquet(frame: pd.DataFrame, path: Path, meta: dict) -> None:

@@ -11,10 +11,12 @@ import io
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO, Literal
+from typing import TYPE_CHECKING, Any, BinaryIO, Literal
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported where frames are made, so `import benchtool.records` stays light
+    import pandas as pd
 
 LogKind = Literal["tlog", "dataflash", "csv"]
 Source = str | os.PathLike | BinaryIO | bytes | bytearray | memoryview
@@ -53,12 +55,15 @@ class LogData:
     stats: LogStats = field(default_factory=LogStats)
     kind: LogKind = "tlog"
     source: str = ""
+    #: reader extras: "offsets" (type -> byte offset of each message), "defined_types" (DataFlash FMTs)
     meta: dict[str, Any] = field(default_factory=dict)
 
     def get(self, msg_type: str) -> pd.DataFrame:
         """The frame of `msg_type`, or an empty frame (with a `timestamp` column) when the log has none."""
         frame = self.messages.get(msg_type)
         if frame is None:
+            import pandas as pd
+
             return pd.DataFrame({"timestamp": pd.Series([], dtype=float)})
         return frame
 
@@ -156,29 +161,33 @@ def read_log(source: Source, types: list[str] | None = None) -> LogData:
     return read_tlog(data, types=types, name=name)
 
 
+_UNIT_SUFFIXES = {"s", "ms", "us", "N", "g", "kg", "gf", "kgf", "V", "A", "mA", "mAh", "W", "J", "Hz", "rad",
+                  "deg", "rads", "Nm", "m", "mm", "pct", "C"}
+
+
 def _read_csv(source: Source, data: np.ndarray, types: list[str] | None, name: str) -> LogData:
-    """benchtool's own CSV (records.rawcsv, another module), wrapped as a LogData."""
+    """benchtool's own raw.csv (benchtool.records.rawcsv) as a LogData with one message type, "RAW"."""
+    import pandas as pd
+
+    from benchtool.records import rawcsv
+
+    text = bytes(data).decode("utf-8", errors="replace")
     try:
-        from benchtool.records import rawcsv  # written by the calibration helper; may not exist yet
-    except ImportError as exc:
-        raise LogReadError(f"{name}: reading CSV logs needs benchtool.records.rawcsv ({exc})") from None
-    reader = getattr(rawcsv, "read_log", None) or getattr(rawcsv, "read_raw_csv", None)
-    if reader is None:
-        raise LogReadError(f"{name}: benchtool.records.rawcsv has no CSV reader")
-    arg = source if isinstance(source, str | os.PathLike) else io.BytesIO(bytes(data))
-    result = reader(arg)
-    if isinstance(result, LogData):
-        return result
-    # an adapter for a reader that returns (frame, header) or a frame
-    frame, header = (result if isinstance(result, tuple) else (result, {}))
-    log = LogData(kind="csv", source=name, meta={"header": header})
-    msg_type = "RAW"
-    if "timestamp" not in frame.columns:
-        tcol = next((c for c in frame.columns if c in ("t_s", "time_s")), None)
-        frame = frame.copy()
-        frame.insert(0, "timestamp", frame[tcol] if tcol else np.arange(len(frame), dtype=float))
-    log.messages[msg_type] = frame
+        raw = rawcsv.read_rawcsv(io.StringIO(text))
+    except rawcsv.RawCsvError as exc:
+        raise LogReadError(f"{name}: {exc}") from None
+    frame = raw.frame()
+    clock = frame["t_s"] if "t_s" in frame.columns else np.arange(len(frame), dtype=float)
+    frame.insert(0, "timestamp", clock)
+    units = {"timestamp": "s"}
+    for col in frame.columns:  # benchtool's columns carry their unit after the last underscore
+        suffix = col.rsplit("_", 1)[1] if "_" in col else ""
+        if suffix in _UNIT_SUFFIXES:
+            units[col] = suffix
+    log = LogData(kind="csv", source=name, meta={"header": raw.meta, "stop": raw.stop})
+    log.messages["RAW"] = pd.DataFrame(frame)
+    log.units["RAW"] = units
     log.stats.packets = len(frame)
-    if types:
+    if types is not None:
         log.messages = {k: v for k, v in log.messages.items() if k in types}
     return log

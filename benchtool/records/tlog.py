@@ -110,9 +110,9 @@ def read_tlog(source: Source, types: list[str] | None = None, *, name: str | Non
     """
     data = source if isinstance(source, np.ndarray) else load_bytes(source)
     name = name if name is not None else source_name(source)
-    packets, stats = locate_packets(data)
+    dp = np.concatenate([data, np.zeros(_PAD + (data.size + _PAD + 1) % 2, np.uint8)])  # odd size: see x25
+    packets, stats = locate_packets(data, dp)
     log = LogData(kind="tlog", source=name, stats=stats)
-    dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
     wanted = None if types is None else set(types)
     names = {i: cls.msgname for i, cls in _tables()[3].items()}
     order = np.argsort(packets["msgid"], kind="stable")
@@ -131,69 +131,90 @@ def read_tlog(source: Source, types: list[str] | None = None, *, name: str | Non
             if wanted is not None and mname not in wanted:
                 continue
         log.messages[mname] = frame
+        log.meta.setdefault("offsets", {})[mname] = packets["pos"][rows]
         units = layout(int(msgid)).units
         log.units[mname] = {"timestamp": "s", **{column_name(k): u for k, u in units.items()}}
     return log
 
 
-def locate_packets(data: np.ndarray) -> tuple[dict[str, np.ndarray], LogStats]:
+def locate_packets(data: np.ndarray, dp: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], LogStats]:
     """Find the good packets: a dict of equal-length arrays (pos, hdr, plen, msgid, sys, comp), in file
-    order, and the counters."""
+    order, and the counters. `dp` is `data` followed by at least `_PAD` zero bytes (made when absent)."""
     n = data.size
     stats = LogStats()
-    dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
-    cand = np.flatnonzero((data == 0xFE) | (data == 0xFD))
-    cand = cand[cand >= 8]
-    is2 = dp[cand] == 0xFD
-    plen = dp[cand + 1].astype(np.int64)
-    flags = np.where(is2, dp[cand + 2], 0).astype(np.int64)
+    if dp is None:
+        dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
+    magic = data - np.uint8(0xFD) <= 1  # 0xFD or 0xFE, one pass
+    magic[: min(8, n)] = False  # a packet needs its 8-byte timestamp before it
+    cand = np.flatnonzero(magic)
+    head = np.lib.stride_tricks.sliding_window_view(dp, 10)[cand]  # one gather for all header bytes
+    is2 = head[:, 0] == 0xFD
+    plen = head[:, 1].astype(np.int64)
+    flags = np.where(is2, head[:, 2], 0)
     hdr = np.where(is2, 10, 6)
-    sig = np.where(flags & 1, 13, 0)
-    b7, b8, b9 = (dp[cand + k].astype(np.int64) for k in (7, 8, 9))
-    id2 = b7 | (b8 << 8) | (b9 << 16)
-    msgid = np.where(is2, id2, dp[cand + 5].astype(np.int64))
-    total = hdr + plen + 2 + sig
-    ids, extras, sizes, _ = _tables()
-    slot = np.clip(np.searchsorted(ids, msgid), 0, ids.size - 1)
-    known = ids[slot] == msgid
-    framed = (flags & ~1) == 0  # pymavlink rejects any incompat flag but signing
+    msgid = np.where(is2, head[:, 7].astype(np.int64) | (head[:, 8].astype(np.int64) << 8)
+                     | (head[:, 9].astype(np.int64) << 16), head[:, 5])
+    total = hdr + plen + 2 + np.where(flags & 1, 13, 0)
+    slot = _slots(msgid)
+    known = slot >= 0
+    _, extras, sizes, _ = _tables()
+    framed = (flags & 0xFE) == 0  # pymavlink rejects any incompat flag but signing
     fits = cand + total <= n
     plausible = framed & known & (plen <= sizes[slot])
     check = np.flatnonzero(plausible & fits)
     crc = x25_many(dp, cand[check] + 1, hdr[check] - 1 + plen[check], extras[slot[check]])
     at = cand[check] + hdr[check] + plen[check]
     got = dp[at].astype(np.uint16) | (dp[at + 1].astype(np.uint16) << 8)
-    good = check[crc == got]
+    ok = crc == got
+    good = check[ok]
 
     keep = _select(cand[good] - 8, cand[good] + total[good], n)
     good = good[keep]
     start, end = cand[good] - 8, cand[good] + total[good]
-    covered = int((end - start).sum())
     # counters describe what lies outside the good packets
     outside = _outside(start, end, cand)
-    bad = check[crc != got]
-    stats.bad_crc = int(outside[np.searchsorted(cand, cand[bad])].sum()) if bad.size else 0
+    stats.bad_crc = int(outside[check[~ok]].sum())
     unk = np.flatnonzero(framed & ~known & fits & outside)
     # an unknown id counts when it frames correctly: the next good packet's timestamp starts at its end
-    if unk.size and start.size:
-        nxt = np.searchsorted(start, cand[unk] + total[unk])
-        hit = (nxt < start.size) & (start[np.clip(nxt, 0, start.size - 1)] == cand[unk] + total[unk])
-        hit |= cand[unk] + total[unk] == n
-        stats.unknown_ids = int(hit.sum())
+    if unk.size:
+        stop = cand[unk] + total[unk]
+        stats.unknown_ids = int((_member(stop, start) | (stop == n)).sum()) if start.size else int(
+            (stop == n).sum())
     tail = end[-1] if end.size else 0
-    trunc = np.flatnonzero(plausible & ~fits & (cand >= tail + 8))
-    stats.truncated = int(trunc.size > 0)
+    stats.truncated = int(bool((plausible & ~fits & (cand >= tail + 8)).any()))
     stats.packets = int(good.size)
-    stats.skipped_bytes = int(n - covered)
+    stats.skipped_bytes = int(n - (end - start).sum())
+    sel = head[good]
     packets = {
         "pos": cand[good],
         "hdr": hdr[good],
         "plen": plen[good],
         "msgid": msgid[good],
-        "sys": np.where(is2[good], dp[cand[good] + 5], dp[cand[good] + 3]),
-        "comp": np.where(is2[good], dp[cand[good] + 6], dp[cand[good] + 4]),
+        "sys": np.where(is2[good], sel[:, 5], sel[:, 3]),
+        "comp": np.where(is2[good], sel[:, 6], sel[:, 4]),
     }
     return packets, stats
+
+
+def _slots(msgid: np.ndarray) -> np.ndarray:
+    """Index of each id in the dialect's tables, -1 for ids it does not define."""
+    ids = _tables()[0]
+    dense = _dense_slots()
+    if dense is not None:
+        small = msgid < dense.size
+        return np.where(small, dense[np.where(small, msgid, 0)], -1)
+    slot = np.clip(np.searchsorted(ids, msgid), 0, ids.size - 1)
+    return np.where(ids[slot] == msgid, slot, -1)
+
+
+@lru_cache(maxsize=1)
+def _dense_slots() -> np.ndarray | None:
+    ids = _tables()[0]
+    if ids.size == 0 or ids[-1] >= 1 << 20:  # a dialect with huge ids: use searchsorted instead
+        return None
+    table = np.full(int(ids[-1]) + 1, -1, dtype=np.int64)
+    table[ids] = np.arange(ids.size)
+    return table
 
 
 def _outside(start: np.ndarray, end: np.ndarray, pos: np.ndarray) -> np.ndarray:
@@ -212,10 +233,8 @@ def _select(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
     """
     if start.size == 0:
         return np.zeros(0, dtype=np.int64)
-    starts = np.unique(start)
-    ends = np.unique(end)
-    succ = np.isin(end, starts) | (end == n)
-    pred = np.isin(start, ends)
+    succ = _member(end, np.sort(start)) | (end == n)
+    pred = _member(start, np.sort(end))
     strong = np.flatnonzero(succ | pred)
     weak = np.flatnonzero(~(succ | pred))
     chosen = strong[greedy(start[strong], end[strong])]
@@ -229,6 +248,12 @@ def _select(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
         weak = weak[greedy(start[weak], end[weak])]
         chosen = np.sort(np.concatenate([chosen, weak]))
     return chosen
+
+
+def _member(values: np.ndarray, sorted_pool: np.ndarray) -> np.ndarray:
+    """values in sorted_pool (np.isin without its hashing: the pools here are sorted already)."""
+    k = np.clip(np.searchsorted(sorted_pool, values), 0, sorted_pool.size - 1)
+    return sorted_pool[k] == values
 
 
 def greedy(start: np.ndarray, end: np.ndarray) -> np.ndarray:

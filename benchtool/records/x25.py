@@ -54,13 +54,42 @@ def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.n
     if start.size == 0:
         return out
     if buf.size % 2 == 0:  # both views below need an even number of bytes
-        buf = np.concatenate([buf, np.zeros(1, np.uint8)])
+        reach = int((start + length).max()) + 1  # the last word read ends here
+        buf = buf[:-1] if reach < buf.size - 1 else np.concatenate([buf, np.zeros(1, np.uint8)])
+    # big groups of one length: contiguous, transposed word matrices (cache-friendly, 2 numpy ops a step)
+    lengths, counts = np.unique(length, return_counts=True)
+    rest = np.ones(start.size, dtype=bool)
+    for n_len, count in zip(lengths.tolist(), counts.tolist()):
+        if count >= _GROUP_MIN:
+            sel = np.flatnonzero(length == n_len)
+            out[sel] = _run_group(buf, start[sel], n_len, extra[sel])
+            rest[sel] = False
+    # the rest (a few odd lengths: false starts, corrupt data): all lengths at once, longest first
     views = (buf[: buf.size - 1].view("<u2"), buf[1:].view("<u2"))
     for parity in (0, 1):
-        sel = np.flatnonzero((start & 1) == parity)
+        sel = np.flatnonzero(rest & ((start & 1) == parity))
         if sel.size:
             out[sel] = _run(views[parity], start[sel] >> 1, length[sel], extra[sel])
     return out
+
+
+_GROUP_MIN = 256
+
+
+def _run_group(buf: np.ndarray, start: np.ndarray, n_len: int, extra: np.ndarray) -> np.ndarray:
+    """Packets of one length: gather them into a (count, length + 1) matrix, the extra byte last."""
+    t1, t2 = _tables()
+    width = n_len + 1
+    rows = np.lib.stride_tricks.sliding_window_view(buf, width)[start]  # a copy
+    rows[:, n_len] = extra
+    pairs = width // 2
+    words = np.ascontiguousarray(rows[:, : 2 * pairs].view("<u2").T)  # (pairs, count), row j = word j
+    crc = np.full(start.size, 0xFFFF, dtype=np.uint16)
+    for j in range(pairs):
+        crc = t2[crc ^ words[j]]
+    if width % 2:
+        crc = (crc >> 8) ^ t1[(crc ^ rows[:, n_len]) & 0xFF]
+    return crc
 
 
 def _run(words: np.ndarray, word_start: np.ndarray, length: np.ndarray, extra: np.ndarray) -> np.ndarray:

@@ -61,9 +61,11 @@ def make_tlog(
     v1_fraction: float = 0.2,
     systems: tuple[int, ...] = (1, 2),
     t0_us: int = 1_700_000_000_000_000,
+    repeat: int = 1,
 ) -> bytes:
     """A tlog of `n` packets written with pymavlink: random messages of many types (all of the
-    dialect by default), MAVLink 2 (first packet, always) and 1, some signed, several systems."""
+    dialect by default), MAVLink 2 (first packet, always) and 1, some signed, several systems.
+    `repeat` > 1 writes the same packets again that many times, with later timestamps (big logs, fast)."""
     mav = _dialect()
     rng = np.random.default_rng(seed)
     classes = {cls.msgname: cls for cls in mav.mavlink_map.values()}
@@ -80,7 +82,7 @@ def make_tlog(
                 link.signing.link_id = 7
                 link.signing.timestamp = 1000
             links[(sysid, signed)] = link
-    out = bytearray()
+    packets = []
     t = t0_us
     for i in range(n):
         cls = classes[names[int(rng.choice(len(names), p=p))]]
@@ -92,7 +94,12 @@ def make_tlog(
         link = links[(systems[int(rng.integers(0, len(systems)))], signed)]
         buf = msg.pack(link, force_mavlink1=v1)
         t += int(rng.integers(50, 5000))
-        out += struct.pack(">Q", t) + buf
+        packets.append((t, buf))
+    out = bytearray()
+    span = t - t0_us + 1000
+    for k in range(repeat):
+        for t, buf in packets:
+            out += struct.pack(">Q", t + k * span) + buf
     data = bytes(out)
     if path is not None:
         Path(path).write_bytes(data)
@@ -192,3 +199,175 @@ def compare_rows(frame, rows: list[dict], skip: tuple[str, ...] = ()) -> list[st
         if len(problems) > 5:
             break
     return problems
+
+
+# --- DataFlash ------------------------------------------------------------------------------------------
+_DF_STRUCT = {
+    "a": "32h", "b": "b", "B": "B", "g": "e", "h": "h", "H": "H", "i": "i", "I": "I", "f": "f", "n": "4s",
+    "N": "16s", "Z": "64s", "c": "h", "C": "H", "e": "i", "E": "I", "L": "i", "d": "d", "M": "b", "q": "q",
+    "Q": "Q",
+}
+#: (type, name, format, columns, unit ids, mult ids) of the synthetic log: every format letter, the
+#: metadata messages, stock ATT/RCOU-like messages and an event message like the board contract's
+DF_TYPES = (
+    (129, "PARM", "QNf", "TimeUS,Name,Value", None, None),
+    (130, "UNIT", "QbZ", "TimeUS,Id,Label", None, None),
+    (131, "MULT", "Qbd", "TimeUS,Id,Mult", None, None),
+    (132, "FMTU", "QBNN", "TimeUS,FmtType,UnitIds,MultIds", None, None),
+    (133, "ALL1", "QabBhHiIfnNZcCeE", "TimeUS,Arr,I8,U8,I16,U16,I32,U32,Flt,N4,N16,Text,C,CU,E,EU",
+     "s--------------d", "F---d----------0"),
+    (138, "ALL2", "QLdMqg", "TimeUS,Lat,Dbl,Mode,I64,Half", "sdd--r", "F-d--d"),
+    (134, "ATT", "QccccCCCC", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw", "sddddhh--",
+     "F--------"),
+    (135, "RCOU", "QHHHHHHHH", "TimeUS,C1,C2,C3,C4,C5,C6,C7,C8", "sYYYYYYYY", "F00000000"),
+    (136, "ETC", "QBfffff", "TimeUS,Upd,V,Vdot,TauX,Phi,Wx", "s-JWNrE", "F000000"),
+    (137, "MSG", "QZ", "TimeUS,Message", "s-", "F-"),
+)
+_UNITS = (("s", "s"), ("d", "deg"), ("h", "degheading"), ("Y", "PWM"), ("J", "J"), ("W", "W"), ("N", "Nm"),
+          ("r", "rad"), ("E", "rad/s"), ("-", ""))
+_MULTS = (("F", 1e-6), ("0", 1.0), ("-", 0.0), ("d", 0.1))
+
+
+def _df_value(ch: str, rng: np.random.Generator):
+    if ch == "a":
+        return [int(v) for v in rng.integers(-(2**15), 2**15, 32)]
+    if ch in "nNZ":
+        width = {"n": 4, "N": 16, "Z": 64}[ch]
+        return bytes(rng.integers(32, 127, int(rng.integers(0, width + 1)), dtype=np.uint8))
+    if ch == "f":
+        return float(np.float32(rng.normal(0, 100)))
+    if ch == "g":
+        return float(np.float16(rng.normal(0, 10)))
+    if ch == "d":
+        return float(rng.normal(0, 1e5))
+    code = _DF_STRUCT[ch]
+    size = struct.calcsize(code)
+    if code.isupper():
+        return int(rng.integers(0, 2 ** (8 * size), dtype=np.uint64)) if size == 8 else int(
+            rng.integers(0, 2 ** (8 * size)))
+    return int(rng.integers(-(2 ** (8 * size - 1)), 2 ** (8 * size - 1), dtype=np.int64))
+
+
+def _df_msg(mtype: int, fmt: str, values: list) -> bytes:
+    body = b""
+    for ch, v in zip(fmt, values):
+        code = _DF_STRUCT[ch]
+        body += struct.pack("<" + code, *v) if ch == "a" else struct.pack("<" + code, v)
+    return bytes([0xA3, 0x95, mtype]) + body
+
+
+def make_bin(path: Path | None, n: int = 2000, seed: int = 1) -> bytes:
+    """A DataFlash log written from scratch: FMT, UNIT, MULT, FMTU, PARM, then random data messages."""
+    rng = np.random.default_rng(seed)
+    out = bytearray()
+    fmts = ((128, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns"),) + tuple(t[:4] for t in DF_TYPES)
+    for mtype, name, fmt, cols in fmts:
+        length = 3 + struct.calcsize("<" + "".join(_DF_STRUCT[c] for c in fmt))
+        out += _df_msg(128, "BBnNZ", [mtype, length, name.encode(), fmt.encode(), cols.encode()])
+    t = 1_000_000
+    for uid, label in _UNITS:
+        out += _df_msg(130, "QbZ", [t, ord(uid), label.encode()])
+    for mid, mult in _MULTS:
+        out += _df_msg(131, "Qbd", [t, ord(mid), mult])
+    for mtype, _name, _fmt, _cols, units, mults in DF_TYPES:
+        if units:
+            out += _df_msg(132, "QBNN", [t, mtype, units.encode(), mults.encode()])
+    for i in range(40):
+        out += _df_msg(129, "QNf", [t + i, f"ETC_P{i % 30}".encode(), float(np.float32(rng.normal()))])
+    data_types = [d for d in DF_TYPES if d[1] in ("ALL1", "ALL2", "ATT", "RCOU", "ETC", "MSG")]
+    for _ in range(n):
+        mtype, _name, fmt, _cols, _u, _m = data_types[int(rng.integers(0, len(data_types)))]
+        t += int(rng.integers(100, 20000))
+        values = [t] + [_df_value(ch, rng) for ch in fmt[1:]]
+        out += _df_msg(mtype, fmt, values)
+    data = bytes(out)
+    if path is not None:
+        Path(path).write_bytes(data)
+    return data
+
+
+def pymavlink_dataflash_units(path: Path) -> dict[str, dict[str, str]]:
+    from pymavlink import DFReader
+
+    reader = DFReader.DFReader_binary(str(path))
+    out = {}
+    for fmt in reader.formats.values():
+        if fmt.units is not None:
+            out[fmt.name] = {c: fmt.get_unit(c) for c in fmt.columns if fmt.get_unit(c)}
+    reader.filehandle.close()
+    return out
+
+
+def pymavlink_dataflash_at(path: Path) -> dict[tuple[str, int], dict]:
+    """DFReader's messages keyed by (type, byte offset of the header)."""
+    from pymavlink import DFReader
+
+    reader = DFReader.DFReader_binary(str(path))
+    out = {}
+    while True:
+        m = reader.recv_msg()
+        if m is None:
+            break
+        row = m.to_dict()
+        row.pop("mavpackettype", None)
+        out[(m.get_type(), reader.offset - m.fmt.len)] = row
+    reader.filehandle.close()
+    return out
+
+
+def pymavlink_tlog_at(path: Path) -> dict[tuple[str, int], dict]:
+    """pymavlink's good tlog messages keyed by (type, byte offset of the magic byte)."""
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    mavutil.set_dialect("ardupilotmega")
+    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
+    out = {}
+    try:
+        while True:
+            m = conn.recv_msg()
+            if m is None:
+                if conn.f.tell() >= conn.filesize:
+                    break
+                continue
+            mtype = m.get_type()
+            if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
+                continue
+            row = m.to_dict()
+            row.pop("mavpackettype", None)
+            for name in ("timestamp", "srcSystem", "srcComponent"):
+                if name in row:
+                    row[f"msg_{name}"] = row.pop(name)
+            row["timestamp"] = m._timestamp
+            out[(mtype, conn.f.tell() - len(m.get_msgbuf()))] = row
+    finally:
+        conn.close()
+    return out
+
+
+def corrupt(data: bytes, rng: np.random.Generator) -> bytes:
+    """One random corruption (or two) of a log: flipped bytes, inserted or deleted runs, zeroed blocks,
+    a duplicated chunk, a truncation."""
+    buf = bytearray(data)
+    for _ in range(int(rng.integers(1, 3))):
+        kind = int(rng.integers(0, 6))
+        n = len(buf)
+        if n < 16:
+            break
+        at = int(rng.integers(0, n))
+        if kind == 0:
+            for _ in range(int(rng.integers(1, 30))):
+                buf[int(rng.integers(0, n))] = int(rng.integers(0, 256))
+        elif kind == 1:
+            buf[at:at] = bytes(rng.integers(0, 256, int(rng.integers(1, 300)), dtype=np.uint8))
+        elif kind == 2:
+            del buf[at : at + int(rng.integers(1, 300))]
+        elif kind == 3:
+            k = int(rng.integers(1, 600))
+            buf[at : at + k] = bytes(len(buf[at : at + k]))
+        elif kind == 4:
+            k = int(rng.integers(10, 500))
+            buf[at:at] = buf[max(0, at - k) : at]
+        else:
+            del buf[int(rng.integers(n // 2, n)) :]
+    return bytes(buf)

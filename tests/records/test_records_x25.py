@@ -1,0 +1,44 @@
+"""The vectorised X.25 checksum against pymavlink's own, and MAVLink's check string."""
+
+from __future__ import annotations
+
+import numpy as np
+from pymavlink.dialects.v20.ardupilotmega import x25crc
+
+from benchtool.records.x25 import x25_bytes, x25_many
+
+
+def test_check_value_of_the_crc16_mcrf4xx_catalogue():
+    # CRC-16/MCRF4XX check value for "123456789" (no extra byte: check the reference implementation)
+    assert x25_bytes(b"123456789") == 0x6F91
+    assert x25crc(b"123456789").crc == 0x6F91
+
+
+def test_many_equals_pymavlink_for_all_lengths_and_both_parities():
+    rng = np.random.default_rng(7)
+    buf = rng.integers(0, 256, 4001, dtype=np.uint8)
+    start = rng.integers(0, 3600, 1500)
+    length = np.concatenate([np.arange(300), rng.integers(0, 300, 1200)])
+    extra = rng.integers(0, 256, 1500)
+    got = x25_many(buf, start, length, extra)
+    for s, n, e, c in zip(start, length, extra, got):
+        assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
+
+
+def test_many_on_even_sized_buffer_and_empty_input():
+    buf = np.frombuffer(b"\x01\x02\x03\x04", dtype=np.uint8)
+    assert x25_many(buf, np.array([1]), np.array([3]), np.array([9]))[0] == x25crc(b"\x02\x03\x04\x09").crc
+    assert x25_many(buf, np.array([], int), np.array([], int), np.array([], int)).size == 0
+
+
+def test_many_with_large_same_length_groups_takes_the_grouped_path():
+    from benchtool.records import x25
+
+    rng = np.random.default_rng(9)
+    buf = rng.integers(0, 256, 60_001, dtype=np.uint8)
+    start = rng.integers(0, 59_000, 3 * x25._GROUP_MIN)
+    length = rng.choice([37, 38, 270], start.size)  # odd and even widths, each group big enough
+    extra = rng.integers(0, 256, start.size)
+    got = x25_many(buf, start, length, extra)
+    for s, n, e, c in zip(start, length, extra, got):
+        assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
