@@ -3,16 +3,19 @@
 From a records.LogData (tlog or DataFlash): time, roll/pitch/yaw and their rates, the reference being tracked,
 the torques (board contract's event message) or PWM (servo outputs), the event messages and the parameters.
 
-Time: t_s = 0 at the log's first message, in board seconds. A tlog's host receive time is jittery and, against
-a plant run faster than real time (--speed), not even the board's rate; so a straight line fitted from the
-host time to ATTITUDE's time_boot_ms maps host time to board time, every message whose own board time field
-(time_boot_ms / time_usec) agrees with that line is placed by it, and the rest by the mapped receive time.
-Without a usable ATTITUDE board clock, the receive time is used as is. DataFlash timestamps are board time.
+Time: t_s = 0 at the log's first message, in board seconds. A tlog's host receive time is jittery, bursty
+(a busy receiver reads buffered messages at once) and, against a plant run faster than real time (--speed),
+not even the board's rate; so ATTITUDE's (receive time, time_boot_ms) pairs map receive time to board time
+(piecewise linear), every message whose own board time field (time_boot_ms / time_usec) agrees with that map
+within 2 s is placed by its own field, and the rest by the mapped receive time. Without a usable ATTITUDE
+board clock (none, or running backwards: a reboot), receive time is used as is. DataFlash timestamps are
+board time.
 Angles are in rad in the frames, as MAVLink sends them.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,40 +76,63 @@ def _board_seconds(df: pd.DataFrame) -> np.ndarray | None:
 class _Clock:
     """Puts each message type on the run's time axis, in board seconds (see the module docstring)."""
 
+    #: a message's own board time is used when it agrees with its mapped receive time within this (s)
+    AGREE_S = 2.0
+
     def __init__(self, log: Any, is_tlog: bool):
         frames = [df for df in log.messages.values() if df is not None and len(df) and "timestamp" in df]
         self.origin = min((float(df["timestamp"].iloc[0]) for df in frames), default=0.0)
         self.end = max((float(df["timestamp"].iloc[-1]) for df in frames), default=0.0)
-        self.rate = 1.0  # board seconds per host second
-        self.intercept = 0.0  # board time at the log's first message (host time mapped)
+        self.rate = 1.0  # board seconds per host second, over the whole log
         self.shift = 0.0  # board time at t = 0
         self.fitted = False
         self.used_board: list[str] = []
+        self._host = self._board = np.zeros(0)
         att = _get(log, "ATTITUDE")
-        if is_tlog and att is not None and len(att) >= 10:
-            tb = _board_seconds(att)
-            host = att["timestamp"].to_numpy(float) - self.origin
-            if tb is not None and host[-1] > host[0]:
-                a, b = np.polyfit(host, tb, 1)
-                resid = np.abs(tb - (a * host + b))
-                # a straight line explains the board clock (no reboot, no wrap): use it
-                if a > 0 and float(np.median(resid)) < 0.05 * a:
-                    # t = 0 at the log's first message, or earlier at the first ATTITUDE sample when the
-                    # receiver read a backlog (a plant at --speed 10 fills the socket before the first read)
-                    self.rate, self.intercept, self.fitted = float(a), float(b), True
-                    self.shift = float(min(b, tb[0]))
+        if not (is_tlog and att is not None and len(att) >= 2):
+            return
+        tb = _board_seconds(att)
+        if tb is None:
+            return
+        host = att["timestamp"].to_numpy(float) - self.origin
+        order = np.argsort(host, kind="stable")
+        host, tb = host[order], tb[order]
+        # the link keeps the order: board time must not run backwards in receive order (no reboot, no wrap)
+        if not np.all(np.diff(tb) >= 0):
+            return
+        self._host, self._board, self.fitted = host, tb, True
+        span_h = host[-1] - host[0]
+        if span_h > 0:
+            self.rate = float((tb[-1] - tb[0]) / span_h)
+        # t = 0 at the log's first message mapped to board time (at or before the first ATTITUDE sample:
+        # a receiver that read a backlog first sees samples older than its first receive time)
+        self.shift = float(self._map(np.array([0.0]))[0])
+
+    def _map(self, host_rel: np.ndarray) -> np.ndarray:
+        """Receive time (s since the first message) -> board time, through ATTITUDE's (receive, board) pairs;
+        piecewise linear, so bursts of buffered messages and a plant at --speed are followed."""
+        out = np.interp(host_rel, self._host, self._board)
+        r = self.rate if math.isfinite(self.rate) and self.rate > 0 else 1.0
+        lo, hi = host_rel < self._host[0], host_rel > self._host[-1]
+        out[lo] = self._board[0] - (self._host[0] - host_rel[lo]) * r
+        out[hi] = self._board[-1] + (host_rel[hi] - self._host[-1]) * r
+        return out
 
     @property
     def duration_s(self) -> float:
-        return self.rate * (self.end - self.origin) + self.intercept - self.shift
+        if not self.fitted:
+            return self.end - self.origin
+        return float(self._map(np.array([self.end - self.origin]))[0] - self.shift)
 
     def times(self, name: str, df: pd.DataFrame) -> np.ndarray:
-        mapped = self.rate * (df["timestamp"].to_numpy(float) - self.origin) + self.intercept
-        if self.fitted:
-            tb = _board_seconds(df)
-            if tb is not None and float(np.median(np.abs(tb - mapped))) < 0.25 + 0.05 * self.rate:
-                self.used_board.append(name)
-                return tb - self.shift
+        host = df["timestamp"].to_numpy(float) - self.origin
+        if not self.fitted:
+            return host
+        mapped = self._map(host)
+        tb = _board_seconds(df)
+        if tb is not None and float(np.median(np.abs(tb - mapped))) < self.AGREE_S:
+            self.used_board.append(name)
+            return tb - self.shift
         return mapped - self.shift
 
 
@@ -203,7 +229,7 @@ def run_from_log(log: Any, path: str = "") -> Run:
     if clock.fitted:
         used = ", ".join(clock.used_board)
         time_base = f"board time for {used}, receive time mapped to board time otherwise"
-        if abs(clock.rate - 1.0) > 0.01:
+        if abs(clock.rate - 1.0) > 0.05:
             time_base += f" (the board clock ran {clock.rate:.3g}x the host clock)"
     return Run(
         path=path,

@@ -54,6 +54,7 @@ class TriggerCounts:
     update_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     vdot_at_updates: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     window_start_s: float = 0.0
+    window_from: str = "the start of the log"  # where the window opens
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
@@ -199,8 +200,12 @@ def count_from_servo(
     window_s: float,
     time_column: str = "t_s",
     channels: list[str] | None = None,
+    start_s: float | None = None,
 ) -> TriggerCounts:
-    """Updates inferred from changes of the servo outputs between consecutive messages (stock firmware)."""
+    """Updates inferred from changes of the servo outputs between consecutive messages (stock firmware).
+
+    The window is [start_s, start_s + window_s) (start_s None: the first message). Each message in it is one
+    observable sample, compared with the message before it (the log's first message has none)."""
     cols = channels or servo_columns(servo)
     res = TriggerCounts(source=SOURCE_SERVO, window_s=window_s)
     if not cols or len(servo) < 2:
@@ -210,12 +215,14 @@ def count_from_servo(
     pwm = servo[cols].to_numpy(float)
     changed = np.zeros(len(t), dtype=bool)
     changed[1:] = np.any(np.diff(pwm, axis=0) != 0, axis=1)
-    rel = t - t[0]
-    in_win = rel < window_s
+    t_start = float(t[0]) if start_s is None else float(start_s)
+    rel = t - t_start
+    in_win = (rel >= 0) & (rel < window_s)
     res.window_complete = bool(rel[-1] >= window_s - 1e-9)
-    # The first message has no predecessor: it opens the window and is not an observable update.
-    res.baseline_samples = int(np.count_nonzero(in_win)) - 1
-    res.messages_in_window = res.baseline_samples + 1
+    res.messages_in_window = int(np.count_nonzero(in_win))
+    observable = in_win.copy()
+    observable[0] = False  # the log's first message has no predecessor: not an observable update
+    res.baseline_samples = int(np.count_nonzero(observable))
     res.updates = int(np.count_nonzero(changed & in_win))
     res.total_updates = int(np.count_nonzero(changed))
     res.total_samples = len(t) - 1
@@ -231,7 +238,7 @@ def count_from_servo(
     if not res.window_complete:
         res.note += f"; the run is shorter than the {window_s:g} s window"
     res.update_times_s = t[changed]
-    res.window_start_s = float(t[0])
+    res.window_start_s = t_start
     return res
 
 
@@ -241,12 +248,38 @@ def count_triggers(
     window_s: float,
     loop_hz: float | None = None,
     time_column: str = "t_s",
+    start_s: float | None = None,
+    window_from: str = "the start of the log",
 ) -> TriggerCounts:
-    """Event messages when the log has them, else servo-output changes, else nothing (with the reason)."""
+    """Event messages when the log has them, else servo-output changes, else nothing (with the reason).
+
+    The window opens at `start_s` (on `time_column`; None = the first message), described by `window_from`.
+    Totals over the whole run, and the per-update arrays the plots draw, cover every message.
+    """
     if events is not None and len(events) > 0:
-        return count_from_events(events, window_s, loop_hz, time_column)
-    if servo is not None and len(servo) > 1:
-        return count_from_servo(servo, window_s, time_column)
-    return TriggerCounts(
-        source=SOURCE_NONE, window_s=window_s, note="the log has neither event messages nor servo outputs"
-    )
+        frame, count = events, count_from_events
+        args: tuple = (window_s, loop_hz, time_column)
+    elif servo is not None and len(servo) > 1:
+        res = count_from_servo(servo, window_s, time_column, start_s=start_s)
+        res.window_from = window_from
+        return res
+    else:
+        return TriggerCounts(
+            source=SOURCE_NONE, window_s=window_s, note="the log has neither event messages nor servo outputs"
+        )
+    full = count(frame, *args)
+    if start_s is None:
+        full.window_from = window_from
+        return full
+    part = frame[frame[time_column].to_numpy(float) >= start_s]
+    if len(part) < 2:
+        full.window_from = window_from
+        full.updates = full.percent = full.baseline_samples = None
+        full.note = f"no {full.source} after the window start ({window_from})"
+        return full
+    res = count(part.reset_index(drop=True), *args)
+    res.window_from = window_from
+    for name in ("total_updates", "total_samples", "vdot_at_updates_total", "vdot_positive_total",
+                 "update_times_s", "vdot_at_updates"):
+        setattr(res, name, getattr(full, name))
+    return res

@@ -36,6 +36,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DURATION",
         help="count control updates in the first DURATION of each run (default 5s)",
     )
+    parser.add_argument(
+        "--window-from",
+        default="main-step",
+        choices=("main-step", "first-step", "log"),
+        help="where the window opens: the largest reference step (default), the first step, or the log start",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object (the metrics) on stdout")
     args = parser.parse_args(argv)
 
@@ -44,7 +50,9 @@ def main(argv: list[str] | None = None) -> int:
 
         window_s = parse_duration_s(args.window)
         try:
-            report = build_report(args.logs, args.out, window_s=window_s, progress=not args.json)
+            report = build_report(
+                args.logs, args.out, window_s=window_s, progress=not args.json, window_from=args.window_from
+            )
         except ReportInputError as exc:
             raise UsageError(str(exc)) from None
         if args.json:

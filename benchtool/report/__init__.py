@@ -8,11 +8,17 @@ from __future__ import annotations
 from typing import Any
 
 
-def build_report(paths: list[Any], out_dir: Any, window_s: float = 5.0, progress: bool = False) -> dict:
+def build_report(
+    paths: list[Any],
+    out_dir: Any,
+    window_s: float = 5.0,
+    progress: bool = False,
+    window_from: str = "main-step",
+) -> dict:
     """Analyse the logs and write the report into out_dir: see benchtool.report.build.build_report."""
     from benchtool.report.build import build_report as _build
 
-    return _build(paths, out_dir, window_s=window_s, progress=progress)
+    return _build(paths, out_dir, window_s=window_s, progress=progress, window_from=window_from)
 
 
 __all__ = ["build_report"]

@@ -196,7 +196,29 @@ def _identify(run: Run, axis: str) -> dict[str, Any]:
     return {"status": "ok", "torque_source": source, **res.to_dict()}
 
 
-def analyse_log(path: str | Path, window_s: float = 5.0) -> RunAnalysis:
+#: Where the trigger-count window opens: at the largest step (the thesis's 90 deg step, the default), the
+#: first step, or the start of the log. Without steps it is always the start of the log.
+WINDOW_FROM = ("main-step", "first-step", "log")
+#: time_boot_ms has 1 ms resolution: a control sample stamped within half of it of the step counts as after
+STEP_TIME_TOL_S = 0.0005
+
+
+def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | None, str]:
+    """(start time on the run's axis or None for the log's start, how it was chosen)."""
+    if window_from not in WINDOW_FROM:
+        raise ReportInputError(f"window start {window_from!r}: choose from {', '.join(WINDOW_FROM)}")
+    if window_from == "log":
+        return None, "the start of the log"
+    if not steps:
+        return None, "the start of the log (no steps)"
+    m = main_step(steps) if window_from == "main-step" else steps[0]
+    assert m is not None
+    which = "the largest step" if window_from == "main-step" else "the first step"
+    note = f"{which} ({m.ref_start:.3g} -> {m.ref_end:.3g} deg at t = {m.t0_s:.3f} s)"
+    return m.t0_s - STEP_TIME_TOL_S, note
+
+
+def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step") -> RunAnalysis:
     """Everything the report shows for one log (no files written)."""
     path = Path(path)
     try:
@@ -237,7 +259,10 @@ def analyse_log(path: str | Path, window_s: float = 5.0) -> RunAnalysis:
         else:
             step_status = f"no step metrics: {note}"
 
-    trig = count_triggers(run.events, run.pwm, window_s, run.loop_hz())
+    start_s, window_note = window_start(steps, window_from)
+    trig = count_triggers(
+        run.events, run.pwm, window_s, run.loop_hz(), start_s=start_s, window_from=window_note
+    )
     rule, rule_params = rule_label(run.params, side_sum)
     etc = {k: v for k, v in sorted(run.params.items()) if k.startswith("ETC_")}
     summary: dict[str, Any] = {
@@ -365,13 +390,21 @@ def _unique_names(analyses: list[RunAnalysis]) -> None:
 LOG_SUFFIXES = (".tlog", ".bin")
 
 
+def _run_order(path: Path) -> tuple[str, float, str]:
+    """Within a folder, the runner's order (its sidecar's run index), then the name."""
+    index = sidecar_summary(load_sidecar(path)[0]).get("index")
+    return (str(path.parent), float(index) if isinstance(index, int | float) else math.inf, path.name)
+
+
 def expand_inputs(paths: list[str | Path]) -> list[tuple[Path, bool]]:
     """(log, named explicitly) for each path; a folder stands for the *.tlog and *.bin below it, sorted
     (the step runner's logs/<date>/<campaign>/<run>.tlog)."""
     out: list[tuple[Path, bool]] = []
     for p in map(Path, paths):
         if p.is_dir():
-            found = sorted(f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES)
+            found = sorted(
+                (f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES), key=_run_order
+            )
             if not found:
                 raise ReportInputError(f"{p}: a folder with no .tlog or .bin logs")
             out += [(f, False) for f in found]
@@ -383,7 +416,11 @@ def expand_inputs(paths: list[str | Path]) -> list[tuple[Path, bool]]:
 
 
 def build_report(
-    paths: list[str | Path], out_dir: str | Path, window_s: float = 5.0, progress: bool = False
+    paths: list[str | Path],
+    out_dir: str | Path,
+    window_s: float = 5.0,
+    progress: bool = False,
+    window_from: str = "main-step",
 ) -> dict[str, Any]:
     """Analyse `paths` and write the report into `out_dir` (created). Returns the metrics.json content."""
     from benchtool.report import plots, render
@@ -407,7 +444,7 @@ def build_report(
     skipped: list[dict[str, str]] = []
     for p, explicit in iterator:
         try:
-            analyses.append(analyse_log(p, window_s))
+            analyses.append(analyse_log(p, window_s, window_from))
         except ReportInputError as exc:
             if explicit:  # a log named on the command line must be readable
                 raise
@@ -463,6 +500,7 @@ def build_report(
             definitions="MATLAB stepinfo with yinit = response at the step instant, yfinal = new reference",
         ),
         "window_s": window_s,
+        "window_from": window_from,
         "runs": runs_out,
         "campaign": rows,
         "campaign_plot": campaign_plot,

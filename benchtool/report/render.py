@@ -45,7 +45,8 @@ def _trigger_lines(tr: dict[str, Any], window_s: float) -> list[str]:
         return [f"No trigger counts: {tr.get('note') or 'nothing to count'}."]
     lines = [
         f"Source: **{tr['source']}**.",
-        f"Control updates in the first {window_s:g} s: **{fmt(tr.get('updates'))}** of "
+        f"Control updates in the first {window_s:g} s from {tr.get('window_from')}: "
+        f"**{fmt(tr.get('updates'))}** of "
         f"{fmt(tr.get('baseline_samples'))} baseline samples (**{fmt(tr.get('percent'), 1)} %**); "
         f"over the whole run {fmt(tr.get('total_updates'))} of {fmt(tr.get('total_samples'))}.",
         f"Loop rate: {fmt(tr.get('loop_hz'), 2)} Hz ({tr.get('loop_hz_source') or 'unknown'}).",
@@ -64,10 +65,23 @@ def _trigger_lines(tr: dict[str, Any], window_s: float) -> list[str]:
     return lines
 
 
+def _varying(report: dict[str, Any]) -> tuple[list[str], dict[str, Any]]:
+    """Sidecar parameters that differ between the rows (shown per row) and those common to all (once)."""
+    dicts = [r.get("sidecar_parameters") or {} for r in report["campaign"]]
+    keys = sorted({k for d in dicts for k in d})
+    varying = [k for k in keys if len({repr(d.get(k)) for d in dicts}) > 1]
+    common = {k: dicts[0][k] for k in keys if k not in varying and k in dicts[0]}
+    if len(dicts) == 1:  # one run: nothing to compare, so show all of them once
+        return [], common
+    return varying, common
+
+
 def _campaign_rows(report: dict[str, Any]) -> list[list[str]]:
+    varying, _ = _varying(report)
     rows = []
     for r in report["campaign"]:
         pct = fmt(r.get("updates_pct"), 0)
+        side = r.get("sidecar_parameters") or {}
         rows.append(
             [
                 r["run"],
@@ -78,10 +92,15 @@ def _campaign_rows(report: dict[str, Any]) -> list[list[str]]:
                 fmt(r.get("overshoot_pct"), 1),
                 r["source"],
                 r.get("outcome") or "",
-                _params_text(r.get("sidecar_parameters") or {}),
+                _params_text({k: side[k] for k in varying if k in side}),
             ]
         )
     return rows
+
+
+def _common_text(report: dict[str, Any]) -> str:
+    _, common = _varying(report)
+    return f"Sidecar parameters common to every run: {_params_text(common)}." if common else ""
 
 
 CAMPAIGN_HEAD = (
@@ -93,7 +112,7 @@ CAMPAIGN_HEAD = (
     "overshoot (%)",
     "source",
     "outcome",
-    "sidecar parameters",
+    "sidecar parameters (those that differ)",
 )
 
 
@@ -123,6 +142,8 @@ def markdown(report: dict[str, Any]) -> str:
             f"## Campaign (control updates in the first {w:g} s; settling and overshoot of the largest step)",
             "",
             *_md_table(CAMPAIGN_HEAD, _campaign_rows(report)),
+            "",
+            _common_text(report),
             "",
         ]
         if report.get("campaign_plot"):
@@ -261,6 +282,7 @@ def html(report: dict[str, Any], figures: dict[str, bytes]) -> str:
             "settling time and overshoot of each run's largest step.</p>"
         )
         parts.append(_html_table(CAMPAIGN_HEAD, _campaign_rows(report)))
+        parts.append(f"<p class='note'>{_e(_common_text(report))}</p>")
         parts.append(_img(figures, report.get("campaign_plot"), "campaign"))
     for r in report["runs"]:
         parts.append(f"<h2 id='{_e(r['name'])}'>{_e(r['name'])}</h2>")

@@ -41,6 +41,7 @@ def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
     out: dict[str, Any] = {
         "campaign": campaign_name,
         "run_id": run.get("id", data.get("run_name")),
+        "index": run.get("index"),
         "rule": run.get("rule", data.get("rule")),
         "repeat": run.get("repeat"),
         "outcome": data.get("outcome"),

@@ -66,17 +66,34 @@ def test_step_metrics_from_a_tlog_match_the_analytic_response(single):
     assert steps[1]["t0_s"] - steps[0]["t0_s"] == pytest.approx(4.0, abs=1e-3)
 
 
+def _window(truth, t_start: float, window_s: float = 5.0) -> slice:
+    """Loop samples k with t_start <= k / loop_hz < t_start + window_s (the synthetic log's sample k is at
+    board time k / loop_hz after its first)."""
+    k0 = int(round(t_start * truth.loop_hz))
+    return slice(k0, k0 + int(round(window_s * truth.loop_hz)))
+
+
 def test_trigger_count_equals_the_flags_written(single):
     truth, report, _ = single
     tr = report["runs"][0]["triggers"]
-    n = int(5.0 * truth.loop_hz)
+    w = _window(truth, 5.0)  # from the largest step, -45 -> +45 at 5 s
     assert tr["source"] == "event-messages"
-    assert tr["updates"] == int(truth.updated[:n].sum())
-    assert tr["baseline_samples"] == n
-    assert tr["percent"] == pytest.approx(100 * truth.updated[:n].sum() / n)
-    assert tr["vdot_positive_window"] == int(((truth.vdot > 0) & truth.updated)[:n].sum())
+    assert tr["updates"] == int(truth.updated[w].sum())
+    assert tr["baseline_samples"] == 250
+    assert tr["percent"] == pytest.approx(100 * truth.updated[w].sum() / 250)
+    assert tr["vdot_positive_window"] == int(((truth.vdot > 0) & truth.updated)[w].sum())
     assert tr["total_updates"] == int(truth.updated.sum())
+    assert "largest step" in tr["window_from"]
     assert report["runs"][0]["rule"] == "(3.18)" and report["runs"][0]["rule_parameters"] == "delta_e = 0.1"
+
+
+@pytest.mark.parametrize("window_from,t_start", [("log", 0.0), ("first-step", 1.0)])
+def test_window_from_the_log_or_the_first_step(single, tmp_path, window_from, t_start):
+    truth, _, _ = single
+    report = build_report([truth.path], tmp_path / "out", window_s=2.0, window_from=window_from)
+    tr = report["runs"][0]["triggers"]
+    assert tr["updates"] == int(truth.updated[_window(truth, t_start, 2.0)].sum())
+    assert tr["baseline_samples"] == 100
 
 
 def test_outputs_are_written_and_self_describing(single):
@@ -119,11 +136,13 @@ def test_stock_firmware_log_infers_updates_from_servo_outputs(tmp_path):
     report = build_report([truth.path], tmp_path / "out")
     tr = report["runs"][0]["triggers"]
     assert tr["source"] == "servo-output-changes"
-    n = int(5.0 * truth.loop_hz)
-    # servo1 moves at every update; the first message has no predecessor to differ from
-    assert tr["updates"] == int(truth.updated[1:n].sum())
-    assert tr["baseline_samples"] == n - 1
+    # servo1 moves at every update, so each change is one update
+    assert tr["updates"] == int(truth.updated[_window(truth, 5.0)].sum())
+    assert tr["baseline_samples"] == 250
     assert "inferred" in tr["note"]
+    tr_log = build_report([truth.path], tmp_path / "out2", window_from="log")["runs"][0]["triggers"]
+    # from the log's start: its first message has no predecessor to differ from
+    assert tr_log["updates"] == int(truth.updated[1:250].sum()) and tr_log["baseline_samples"] == 249
 
 
 def test_campaign_table_with_sidecars(tmp_path):
@@ -153,7 +172,7 @@ def test_campaign_table_with_sidecars(tmp_path):
     assert [r["rule"] for r in rows] == ["Baseline (periodic)", "(3.17)", "(3.18)", "(3.18)"]
     assert rows[0]["updates"] == 250 and rows[0]["updates_pct"] == pytest.approx(100.0)
     for row, tr in zip(rows, truths):
-        assert row["updates"] == int(tr.updated[:250].sum())
+        assert row["updates"] == int(tr.updated[_window(tr, 5.0)].sum())
         assert row["sidecar_parameters"]["ETC_RULE"] == tr.params["ETC_RULE"]
     assert rows[1]["parameters"] == "alpha = 0.1"
     assert any("unreadable" in w for w in report["runs"][3]["warnings"])
@@ -195,7 +214,7 @@ def test_a_folder_of_runs_as_the_step_runner_writes_it(tmp_path):
     (folder / "campaign.json").write_text("{}")  # not a log: ignored
     report = build_report([tmp_path / "logs"], tmp_path / "out")
     assert [r["name"] for r in report["runs"]] == ["a-periodic", "b-318"]
-    assert [r["updates"] for r in report["campaign"]] == [250, int(b.updated[:250].sum())]
-    assert a.updated[:250].all()
+    assert [r["updates"] for r in report["campaign"]] == [250, int(b.updated[_window(b, 5.0)].sum())]
+    assert a.updated.all()
     assert len(report["skipped"]) == 1 and report["skipped"][0]["path"].endswith("c-failed.tlog")
     assert "Skipped" in (tmp_path / "out" / "report.md").read_text()

@@ -23,7 +23,8 @@ def test_json_is_one_object(tlog, tmp_path, capsys):
     assert len(out) == 1
     data = json.loads(out[0])
     assert data["window_s"] == 2.0
-    assert data["runs"][0]["triggers"]["updates"] == int(tlog.updated[:100].sum())
+    # from the largest step (-45 -> +45 at 5 s = loop sample 250), 2 s = 100 samples
+    assert data["runs"][0]["triggers"]["updates"] == int(tlog.updated[250:350].sum())
     assert data["outputs"]["html"].endswith("report.html")
 
 

@@ -59,7 +59,7 @@ def test_report_count_equals_the_plants_own(tmp_path):
             conn.mav.command_long_send(conn.target_system, conn.target_component,
                                        M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
             start = conn.recv_match(type="ATTITUDE", blocking=True, timeout=5).time_boot_ms / 1e3
-            for roll_deg, hold_s in ((-45.0, 3.0), (45.0, 5.0)):
+            for roll_deg, hold_s in ((-45.0, 3.0), (45.0, 6.0)):
                 conn.mav.set_attitude_target_send(0, conn.target_system, conn.target_component, 0,
                                                   _quat(math.radians(roll_deg)), 0, 0, 0, 0.5)
                 start += hold_s
@@ -73,12 +73,21 @@ def test_report_count_equals_the_plants_own(tmp_path):
     run = report["runs"][0]
     tr = run["triggers"]
 
-    # the plant's own count, decoded by pymavlink: its `updates` counter over the first 250 loop samples
+    # the plant's own count, decoded by pymavlink: its `updates` counter over the 250 loop samples from the
+    # -45 -> +45 step, which is where the board's reference echo (ATTITUDE_TARGET) first shows +45
     log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    ev = []
-    while (m := log.recv_match(type="DEBUG_FLOAT_ARRAY")) is not None:
-        if m.name == bc.EVENT_NAME:
-            ev.append(m.data)
+    ev, step_ms, prev_roll = [], None, None
+    while (m := log.recv_match(type=["DEBUG_FLOAT_ARRAY", "ATTITUDE_TARGET"])) is not None:
+        if m.get_type() == "ATTITUDE_TARGET":
+            w, x = m.q[0], m.q[1]
+            roll = math.degrees(2 * math.atan2(x, w))
+            if step_ms is None and prev_roll is not None and prev_roll < -44 and roll > 44:
+                step_ms = m.time_boot_ms
+            prev_roll = roll
+        elif m.name == bc.EVENT_NAME:
+            ev.append((m.time_usec, m.data))
+    assert step_ms is not None
+    ev = [d for t_us, d in ev if t_us / 1e3 >= step_ms - 0.5]
     i_upd, i_smp, i_cnt = (bc.EVENT_INDEX[k] for k in ("updated", "sample", "updates"))
     s0 = ev[0][i_smp]
     window = [d for d in ev if d[i_smp] - s0 < 250]
