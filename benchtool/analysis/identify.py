@@ -22,7 +22,6 @@ gives a J 5 % high. Use a calibrated c_T (at the log's battery voltage, see `tor
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -245,7 +244,8 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
     # the torque must cover the attitude span, and the lag's unknown initial state must have died out
     # (5 time constants) before the first window
     settle = 5.0 * (max_lag_s if lag_s is None else lag_s)
-    inside = (t >= tau_t[0] + settle) & (t <= tau_t[-1] + 1.0)
+    held = 2.0 * float(np.median(np.diff(tau_t)))  # the last torque sample is held about one interval
+    inside = (t >= tau_t[0] + settle) & (t <= tau_t[-1] + held)
     t, roll, rate = t[inside], roll[inside], rate[inside]
     if len(t) < 10:
         raise ValueError("the torque and attitude samples hardly overlap in time")
@@ -302,9 +302,6 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
 def _opt(values: dict[str, float], key: str) -> float | None:
     return float(values[key]) if key in values else None
 
-
-def relative_error(estimate: float, truth: float) -> float:
-    return abs(estimate - truth) / abs(truth) if truth else math.inf
 
 
 # --- from a log --------------------------------------------------------------------------------------------
