@@ -349,9 +349,11 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
     log's timestamp column; "auto" = board where every frame used has one."""
     if axis not in ("roll", "pitch"):
         raise ValueError(f"axis must be roll or pitch, got {axis!r}")
+    if _frame(log, "ATTITUDE") is None and _frame(log, "ATT") is not None:
+        log = _dataflash_as_mavlink(log)
     att = _frame(log, "ATTITUDE")
     if att is None:
-        raise ValueError("the log has no ATTITUDE messages")
+        raise ValueError("the log has no ATTITUDE (tlog) or ATT (DataFlash) messages")
     servo = _frame(log, "SERVO_OUTPUT_RAW")
     etc = _etc_rows(log)
     params = dict(getattr(log, "params", {}) or {})
@@ -420,6 +422,43 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
     rate = att[rate_col].to_numpy(float)[first] if rate_col in att.columns else None
     return OneAxisSeries(t_att, att[axis].to_numpy(float)[first], rate, t_tau, tau, source,
                          "board" if use_board else "host")
+
+
+@dataclass
+class _Messages:
+    messages: dict[str, Any]
+    params: dict[str, float]
+
+
+def _dataflash_as_mavlink(log: Any) -> _Messages:
+    """An ArduPilot DataFlash log's ATT (degrees), IMU (rad/s), RCOU and BAT as the MAVLink frames the
+    extraction reads; a DataFlash timestamp is already boot time, so it serves as both clocks."""
+    import pandas as pd
+
+    att = log.messages["ATT"]
+    t = att["timestamp"].to_numpy(float)
+    frames: dict[str, Any] = {}
+    a = pd.DataFrame({"timestamp": t, "time_boot_ms": t * 1e3,
+                      "roll": np.radians(att["Roll"].to_numpy(float)),
+                      "pitch": np.radians(att["Pitch"].to_numpy(float))})
+    imu = _frame(log, "IMU")
+    if imu is not None and {"GyrX", "GyrY"} <= set(imu.columns):
+        ti = imu["timestamp"].to_numpy(float)
+        a["rollspeed"] = np.interp(t, ti, imu["GyrX"].to_numpy(float))
+        a["pitchspeed"] = np.interp(t, ti, imu["GyrY"].to_numpy(float))
+    frames["ATTITUDE"] = a
+    rcou = _frame(log, "RCOU")
+    if rcou is not None:
+        tr = rcou["timestamp"].to_numpy(float)
+        servo = {"timestamp": tr, "time_usec": tr * 1e6}
+        servo.update({f"servo{k}_raw": rcou[f"C{k}"].to_numpy(float)
+                      for k in range(1, 15) if f"C{k}" in rcou})
+        frames["SERVO_OUTPUT_RAW"] = pd.DataFrame(servo)
+    bat = _frame(log, "BAT")
+    if bat is not None and "Volt" in bat.columns:
+        frames["SYS_STATUS"] = pd.DataFrame({"timestamp": bat["timestamp"].to_numpy(float),
+                                             "voltage_battery": bat["Volt"].to_numpy(float) * 1000.0})
+    return _Messages(frames, dict(getattr(log, "params", {}) or {}))
 
 
 def _voltage_scaled(log, tau, t_tau, per_volt, ref_V, to_clock) -> tuple[np.ndarray, str]:

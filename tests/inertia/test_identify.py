@@ -100,3 +100,15 @@ def test_bad_inputs_are_value_errors():
     still = np.zeros_like(d["t_s"])
     with pytest.raises(ValueError, match="motion"):
         identify_one_axis(d["t_s"], still, still, rate_rad_s=still)
+
+
+def test_dataflash_log_is_read_as_att_imu_rcou(realdata):
+    from benchtool.analysis.identify import one_axis_from_log
+    from benchtool.records.logdata import read_log
+
+    log = read_log(realdata / "ardupilot-test.BIN")
+    s = one_axis_from_log(log, torque="pwm", c_T_N_per_us=6.5e-3, arm_d_m=0.3)
+    att, rcou = log.messages["ATT"], log.messages["RCOU"]
+    np.testing.assert_allclose(s.roll_rad, np.radians(att["Roll"].to_numpy(float)))  # ATT.Roll is in degrees
+    np.testing.assert_allclose(s.tau_Nm, 0.3 * 6.5e-3 * (rcou["C3"] - rcou["C4"]).to_numpy(float))
+    assert s.clock == "board" and s.rate_rad_s is not None
