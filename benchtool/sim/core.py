@@ -220,7 +220,11 @@ def simulate(
     scalar = batch == ()
     tau = np.zeros(batch + (3,))
     t = np.arange(n) * dt
-    rec = {name: np.full((n,) + batch, np.nan) for name in ("phi", "theta", "phi_dot", "s_phi", "V", "Vdot")}
+    names = ("phi", "theta", "phi_dot", "s_phi", "V", "Vdot")
+    if counts_only:  # read-only NaN views: no memory for N runs x n samples
+        rec = {name: np.broadcast_to(np.float64(np.nan), (n,) + batch) for name in names}
+    else:
+        rec = {name: np.full((n,) + batch, np.nan) for name in names}
     updated = np.zeros((n,) + batch, dtype=bool)
     qs = np.empty((n,) + batch + (4,)) if full else None
     ws = np.empty((n,) + batch + (3,)) if full else None
