@@ -110,5 +110,8 @@ def test_dataflash_log_is_read_as_att_imu_rcou(realdata):
     s = one_axis_from_log(log, torque="pwm", c_T_N_per_us=6.5e-3, arm_d_m=0.3)
     att, rcou = log.messages["ATT"], log.messages["RCOU"]
     np.testing.assert_allclose(s.roll_rad, np.radians(att["Roll"].to_numpy(float)))  # ATT.Roll is in degrees
-    np.testing.assert_allclose(s.tau_Nm, 0.3 * 6.5e-3 * (rcou["C3"] - rcou["C4"]).to_numpy(float))
+    # RCOU's channels are unsigned: subtract as floats (as uint16, C3 - C4 < 0 wraps to ~65000)
+    c3, c4 = rcou["C3"].to_numpy(float), rcou["C4"].to_numpy(float)
+    assert np.any(c3 < c4)
+    np.testing.assert_allclose(s.tau_Nm, 0.3 * 6.5e-3 * (c3 - c4))
     assert s.clock == "board" and s.rate_rad_s is not None
