@@ -70,7 +70,7 @@ def _parser():
     )
     p.add_argument("--physics-hz", type=float, default=1000.0, help="fixed physics step rate (default 1000)")
     p.add_argument("--wait-client", action="store_true",
-                   help="hold board time at 0 until the first MAVLink client connects (TCP) or writes (udpin)")
+                   help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)")
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p

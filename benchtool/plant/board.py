@@ -461,14 +461,14 @@ class Board:
 
     # --- the control loop ----------------------------------------------------------------------
     def _control_sample(self, t: float) -> None:
-        est = self.physics.estimate()
-        sample = None
-        if self.onboard is not None:
-            sample = self.onboard.sample(est, self.reference, self.params)
-            if self.armed and self.motor_test is None:
-                self.held_pwm = list(sample.pwm_us)
-                self._apply_outputs("control")
-        if sample is not None and self.event_enabled:
+        # The controller runs while armed only: disarmed, its outputs would go nowhere, and the sample
+        # costs most of the plant's CPU at --speed 20 (calibration sweeps run disarmed, by motor test).
+        if self.onboard is None or not self.armed or self.motor_test is not None:
+            return
+        sample = self.onboard.sample(self.physics.estimate(), self.reference, self.params)
+        self.held_pwm = list(sample.pwm_us)
+        self._apply_outputs("control")
+        if self.event_enabled:
             data = sample.event_fields
             self.mav.debug_float_array_send(
                 int(t * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data

@@ -58,7 +58,7 @@ _REFERENCES = """\
 _CONTROLLER = """\
 ## The onboard controller
 
-At every control-loop sample (`ETC_LOOP_HZ`) the board builds the error quaternion from its attitude estimate
+At every control-loop sample (`ETC_LOOP_HZ`) while armed (and not in a motor test) the board builds the error quaternion from its attitude estimate
 and the reference, evaluates the rule `ETC_RULE` (shared/design/controller.md, the same code as
 `benchtool.model.rules`), recomputes the torque tau = T - D w only when the rule fires and holds it otherwise,
 and mixes the held torque (2.10)-(2.11) around the collective `ETC_U_HOVER` with the assumed `ETC_CT`,
@@ -133,7 +133,7 @@ def render_board_contract() -> str:
         "",
         "## The event message",
         "",
-        f"At every control-loop sample the board sends one {bc.EVENT_MESSAGE} (common.xml, id 350) with",
+        f"At every control-loop sample while armed the board sends one {bc.EVENT_MESSAGE} (common.xml, id 350) with",
         f'`name` = "{bc.EVENT_NAME}", `array_id` = the `ETC_RULE` code, `time_usec` = the board time of the',
         "sample, and `data` laid out as below (unused slots are 0). `updated` is 1.0 when the rule triggered a",
         "control update at that sample: counting those gives the trigger count exactly; counting the messages",

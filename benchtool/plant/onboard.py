@@ -54,6 +54,9 @@ class Onboard:
         old = getattr(self, "_key", None)
         key = (cp, code, float(params["ETC_ALPHA"]), float(params["ETC_DELTA_E"]))
         self.cp = cp
+        # V-dot is a fact about V: it uses the exact gradient (the corrected T) in both variants
+        self.cp_exact = cp if cp.variant == "corrected" else cp.replace(variant="corrected")
+        self.J_hat = np.asarray(cp.J_hat, dtype=float)
         if key != old:  # a new rule (or new constants) starts from a fresh update
             self.rule = rule
             self._key = key
@@ -76,14 +79,25 @@ class Onboard:
         w = np.array([p, q_rate, r])
         self.samples += 1
         updated = bool(self.rule.decide(q, w))
+        out = None
         if updated:
             out = ctl.control(q, w, self.cp)
             self.rule.commit(q, w, out)
             self.tau = np.asarray(out.tau, dtype=float)
             self.updates += 1
-        V = float(ctl.lyapunov(q, w, self.cp.J_hat, self.cp))
-        Vdot = float(ctl.lyapunov_rate(q, w, self.tau, None, self.cp))
-        dec = ctl.decompose(q)
+        # V and V-dot as ctl.lyapunov / ctl.lyapunov_rate define them, reusing T where it is at hand
+        V = float(0.5 * w @ self.J_hat @ w + ctl.potential_energy(q, self.cp))
+        T = (
+            out.T
+            if (out is not None and self.cp is self.cp_exact)
+            else ctl.artificial_torque(q, self.cp_exact)
+        )
+        Vdot = float(w @ (self.tau - np.asarray(T, dtype=float)))
+        if out is not None:
+            phi, theta = float(out.phi), float(out.theta)
+        else:
+            dec = ctl.decompose(q)
+            phi, theta = float(dec.phi), float(dec.theta)
         u = mixer.mix(
             self.tau,
             float(params["ETC_U_HOVER"]),
@@ -102,8 +116,8 @@ class Onboard:
             "tau_x": float(self.tau[0]),
             "tau_y": float(self.tau[1]),
             "tau_z": float(self.tau[2]),
-            "phi": float(dec.phi),
-            "theta": float(dec.theta),
+            "phi": phi,
+            "theta": theta,
             "err_roll": reference[0] - roll,
             "w_x": p,
             "w_y": q_rate,

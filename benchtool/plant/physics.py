@@ -33,6 +33,12 @@ class Physics:
         self.com_torque = st["mass_kg"] * G * st["com_offset_m"]  # N.m at 90 degrees
         self.roll_limit = math.radians(st["roll_limit_deg"])
         self.lag_a = math.exp(-dt_s / mo["lag_s"])
+        self.cT_ref, self.cT_ref_V, self.cT_per_volt = (
+            mo["cT_ref_N_per_us"],
+            mo["cT_ref_voltage_V"],
+            mo["cT_per_volt"],
+        )
+        self.u_lo, self.u_hi, self.u_dead = mo["u_lin_lo_us"], mo["u_lin_hi_us"], mo["u_dead_us"]
         self.k_power = mo["power_W_per_N15"]
         self.capacity_As = ba["capacity_mAh"] * 3.6
         self.r_int = ba["internal_resistance_ohm"]
@@ -88,13 +94,17 @@ class Physics:
         tr = self.truth
         power = 0.0
         u_eff, u_cmd, thrust, gain, failed = self.u_eff, self.u_cmd, self.thrust, self.gain, self.failed
+        c = self.cT_ref * (1.0 + self.cT_per_volt * (v - self.cT_ref_V))  # = Truth.c_T(v), inlined: hot loop
+        lo, hi = self.u_lo, self.u_hi
         for i in range(4):
             u = u_cmd[i] + (u_eff[i] - u_cmd[i]) * a
             u_eff[i] = u
-            f = 0.0 if (failed[i] or u <= 0.0) else gain[i] * tr.thrust_N(u, v)
+            if failed[i] or u <= self.u_dead:
+                thrust[i] = 0.0
+                continue
+            f = gain[i] * (c * u if lo <= u <= hi else tr.thrust_N(u, v))
             thrust[i] = f
-            if f > 0.0:
-                power += f * math.sqrt(f)
+            power += f * math.sqrt(f)
         # roll: drive torque, bearing friction (viscous + dry with stiction), centre-of-mass offset
         tau = self.d * (thrust[2] - thrust[3]) - self.com_torque * math.sin(self.roll)
         w = self.rate

@@ -68,7 +68,9 @@ class Plant:
     def __init__(self, cfg: PlantConfig):
         self.cfg = cfg
         self.closed = False
-        self.sel = selectors.DefaultSelector()
+        # select() rather than epoll: a handful of fds, and its timeout has microsecond resolution where
+        # epoll rounds up to whole milliseconds (that alone costs a 400 Hz stream ~1 ms of jitter)
+        self.sel = selectors.SelectSelector()
         self.sched = Scheduler()
         self.transports: list[Transport] = []
         self.truth = build_truth(cfg)

@@ -100,9 +100,12 @@ def test_rc_override_sets_the_reference_and_times_out_to_level():
     assert back.time_boot_ms / 1000 - timeout["t_s"] < 0.05
 
 
-def test_event_message_at_every_sample_and_its_update_count():
+def test_event_message_at_every_sample_while_armed_and_its_update_count():
     with start_plant("--wait-client", speed=SPEED) as plant:
         conn = connect(plant.mavlink_url)
+        wait_board(conn, 1500)
+        assert conn.recv_match(type="DEBUG_FLOAT_ARRAY", blocking=False) is None  # disarmed: no controller
+        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         first = recv(conn, "DEBUG_FLOAT_ARRAY")
         msgs = wait_board(conn, board_ms(first) + 1000, collect=("DEBUG_FLOAT_ARRAY",))
         ev = [m for m in msgs if board_ms(m) <= board_ms(first) + 1000]
@@ -114,9 +117,8 @@ def test_event_message_at_every_sample_and_its_update_count():
         # the heuristic rule (3.18) during a step: fewer updates, and the flags add up to the counter
         conn.mav.param_set_send(1, 1, b"ETC_RULE", float(bc.RuleCode.HEURISTIC), M.MAV_PARAM_TYPE_INT32)
         recv(conn, "PARAM_VALUE", cond=lambda m: m.param_id == "ETC_RULE" and m.param_value == 4)
-        assert command(conn, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         conn.mav.set_attitude_target_send(0, 1, 1, 0b111, euler_quat(math.radians(30)), 0, 0, 0, 0.5)
-        start = recv(conn, "DEBUG_FLOAT_ARRAY")
+        start = recv(conn, "DEBUG_FLOAT_ARRAY", cond=lambda m: m.array_id == int(bc.RuleCode.HEURISTIC))
         msgs = wait_board(conn, board_ms(start) + 3000, collect=("DEBUG_FLOAT_ARRAY",))
         conn.close()
     ev = [start] + msgs

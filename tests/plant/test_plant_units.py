@@ -226,3 +226,27 @@ def test_stand_load_history_answers_for_past_board_times():
     assert ph.stand_load_g(0.5) == before == pytest.approx(250.0)
     assert ph.stand_load_g(1.9) > 400.0
     assert ph.stand_load_g(5.0) == ph.stand_load_g()
+
+
+def test_onboard_event_values_equal_the_models_lyapunov_functions():
+    from benchtool.model import controller as ctl
+    from benchtool.model import quaternion
+
+    params = _params()
+    params["ETC_RULE"] = float(bc.RuleCode.HEURISTIC)
+    for variant in (0.0, 1.0):
+        params["ETC_VARIANT"] = variant
+        ob = Onboard(params)
+        ref = (math.radians(40), 0.0, 0.0)
+        for est in ((0.1, 0.01, -0.02, 0.3, 0.05, 0.01), (0.1005, 0.01, -0.02, 0.3, 0.05, 0.01)):
+            s = ob.sample(est, ref, params)
+            q = quaternion.error_quaternion(quaternion.from_euler(*est[:3]), quaternion.from_euler(*ref))
+            w = list(est[3:])
+            i = bc.EVENT_INDEX
+            assert s.event_fields[i["V"]] == pytest.approx(
+                float(ctl.lyapunov(q, w, ob.cp.J_hat, ob.cp)), rel=1e-12
+            )
+            vdot = float(ctl.lyapunov_rate(q, w, ob.tau, None, ob.cp))
+            assert s.event_fields[i["Vdot"]] == pytest.approx(vdot, rel=1e-9, abs=1e-15)
+            assert s.event_fields[i["phi"]] == pytest.approx(float(ctl.decompose(q).phi), rel=1e-12)
+        assert s.event_fields[i["updated"]] == 0.0  # the second state is within delta_e: held
