@@ -385,8 +385,12 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
     t_host = att["timestamp"].to_numpy(float)
     t_att = att["time_boot_ms"].to_numpy(float) / 1e3 if use_board else t_host
 
-    def to_clock(host_t: np.ndarray) -> np.ndarray:
-        return np.interp(host_t, t_host, t_att) if use_board else host_t
+    def to_clock(host_t: np.ndarray, _host=t_host, _board=t_att) -> np.ndarray:
+        """Host receive time -> the chosen clock via the ATTITUDE stamps (frames without board time)."""
+        if not use_board:
+            return host_t
+        order = np.argsort(_host, kind="stable")
+        return np.interp(host_t, _host[order], _board[order])
 
     if torque == "pwm":
         t_tau = servo["time_usec"].to_numpy(float) / 1e6 if use_board else servo["timestamp"].to_numpy(float)
