@@ -94,9 +94,8 @@ class _Clock:
         tb = _board_seconds(att)
         if tb is None:
             return
-        host = att["timestamp"].to_numpy(float) - self.origin
-        order = np.argsort(host, kind="stable")
-        host, tb = host[order], tb[order]
+        # in the log's (receive) order; a receive clock stepped back (NTP) is held instead
+        host = np.maximum.accumulate(att["timestamp"].to_numpy(float) - self.origin)
         # the link keeps the order: board time must not run backwards in receive order (no reboot, no wrap)
         if not np.all(np.diff(tb) >= 0):
             return

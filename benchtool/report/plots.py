@@ -121,7 +121,9 @@ def run_figure(
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("t (s)")
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    # fixed margins in inches (tight_layout costs as much as drawing the figure)
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.18)
     return _png(fig)
 
 

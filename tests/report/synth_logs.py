@@ -68,6 +68,8 @@ def write_step_tlog(
     seed: int = 1,
     events: bool = True,
     jitter_s: float = 0.004,
+    speed: float = 1.0,
+    burst_s: float = 0.0,
     sidecar: dict | None = None,
 ) -> SynthTruth:
     """A tlog as the replay plant streams it (ATTITUDE, ATTITUDE_TARGET, SERVO_OUTPUT_RAW, ETC events)."""
@@ -105,11 +107,17 @@ def write_step_tlog(
                 w.mav.param_value_encode(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(params), i),
             )
         boot0 = 20.0  # board time at the first sample (s)
+        last_th = 0.0
         updates = 0
         tau = 0.0
         for k in range(n):
             tb = boot0 + t[k]
-            th = T_UNIX0 + t[k] + float(rng.uniform(0, jitter_s))
+            # the host receives at board time / speed, in bursts of burst_s (a busy reader), with jitter
+            th = t[k] / speed
+            if burst_s > 0:
+                th = (math.floor(th / burst_s) + 1) * burst_s
+            th = T_UNIX0 + th + float(rng.uniform(0, jitter_s))
+            th = last_th = max(th, last_th + 1e-6)  # a receiver stamps in the order it reads
             if k % int(loop_hz) == 0:
                 w.send(
                     th,

@@ -218,3 +218,17 @@ def test_a_folder_of_runs_as_the_step_runner_writes_it(tmp_path):
     assert a.updated.all()
     assert len(report["skipped"]) == 1 and report["skipped"][0]["path"].endswith("c-failed.tlog")
     assert "Skipped" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_board_clock_of_a_fast_bursty_plant(tmp_path):
+    # board time runs 10x the host's, and the host reads in 50 ms bursts (0.5 s of board time each)
+    truth = write_step_tlog(tmp_path / "fast.tlog", speed=10.0, burst_s=0.05, jitter_s=0.0005, seed=8)
+    run = build_report([truth.path], tmp_path / "out")["runs"][0]
+    assert "board clock ran" in run["time_base"]
+    exact = exact_metrics(truth.zeta, truth.wn)
+    assert len(run["steps"]) == 2
+    for s in run["steps"]:
+        for key, value in exact.items():
+            assert s[key] == pytest.approx(value, rel=0.01), key
+    # the steps are 4 s apart on the board clock (0.4 s of host time)
+    assert run["steps"][1]["t0_s"] - run["steps"][0]["t0_s"] == pytest.approx(4.0, abs=1e-3)
