@@ -58,6 +58,9 @@ def _parser():
         default="mt-sics",
         help="hx711-lines, mt-sics, a-and-d or sartorius (default %(default)s)",
     )
+    p.add_argument("--scale-rate", type=float, metavar="HZ", help="the scale's streaming rate (10-80 Hz)")
+    p.add_argument("--scale-noise", type=float, metavar="G", help="the scale's noise, 1 sigma (g)")
+    p.add_argument("--scale-drift", type=float, metavar="G_PER_S", help="the scale's slow drift (g/s)")
     p.add_argument("--replay", metavar="LOG.tlog", help="stream a recorded tlog with its original timing")
     p.add_argument(
         "--fault", action="append", default=[], metavar="SPEC", help="a fault scenario (see below)"
@@ -69,8 +72,11 @@ def _parser():
         help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)",
     )
     p.add_argument("--physics-hz", type=float, default=1000.0, help="fixed physics step rate (default 1000)")
-    p.add_argument("--wait-client", action="store_true",
-                   help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)")
+    p.add_argument(
+        "--wait-client",
+        action="store_true",
+        help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)",
+    )
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
@@ -107,6 +113,17 @@ def config_from_args(args):
         raise UsageError(
             f"unknown scale protocol {args.scale_protocol!r} (choose from {', '.join(SCALE_PROTOCOLS)})"
         )
+    scale_options = {
+        key: value
+        for key, value in (
+            ("rate_hz", args.scale_rate),
+            ("noise_g", args.scale_noise),
+            ("drift_g_per_s", args.scale_drift),
+        )
+        if value is not None
+    }
+    if any(not (v >= 0 and v < 1e6) for v in scale_options.values()):
+        raise UsageError("--scale-rate/--scale-noise/--scale-drift must be non-negative numbers")
     return PlantConfig(
         mavlink=None if args.mavlink_pty else args.mavlink,
         mavlink_pty=args.mavlink_pty,
@@ -119,6 +136,7 @@ def config_from_args(args):
         soc=args.soc,
         scale_pty=args.scale_pty,
         scale_protocol=args.scale_protocol,
+        scale_options=scale_options,
         replay=args.replay,
         faults=[parse_fault(s) for s in args.fault],
         record=args.record,
@@ -143,12 +161,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args) -> int:
-    from benchtool.plant.server import Plant, build_truth, install_signals
+    from benchtool.plant.server import Plant, describe_config, install_signals
     from benchtool.provenance import provenance
 
     cfg = config_from_args(args)
     if args.describe:
-        truth = build_truth(cfg).describe()
+        truth = describe_config(cfg)
         if args.json:
             print_json({**provenance("plant-truth"), "truth": truth})
         else:
@@ -162,9 +180,7 @@ def _run(args) -> int:
         if args.json:
             print_json(info)
         else:
-            print(
-                f"benchtool plant: MAVLink on {info['mavlink']['endpoint']} (client {info['mavlink_url']})"
-            )
+            print(f"benchtool plant: MAVLink on {info['mavlink']['endpoint']} (client {info['mavlink_url']})")
             if info["scale_pty"]:
                 print(f"benchtool plant: scale ({info['scale_protocol']}) on {info['scale_pty']}")
             if cfg.replay:

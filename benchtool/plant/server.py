@@ -46,6 +46,7 @@ class PlantConfig:
     soc: float | None = None
     scale_pty: bool = False
     scale_protocol: str = "mt-sics"
+    scale_options: dict[str, float] = field(default_factory=dict)  # ScaleEmulator keyword options
     replay: str | None = None
     faults: list[Fault] = field(default_factory=list)
     record: str | None = None
@@ -62,6 +63,16 @@ def build_truth(cfg: PlantConfig):
     if cfg.com_offset_m is not None:
         overrides[("stand", "com_offset_m")] = cfg.com_offset_m
     return load_truth(cfg.airframe, seed=cfg.seed, overrides=overrides)
+
+
+def describe_config(cfg: PlantConfig) -> dict[str, Any]:
+    """What `--describe` prints: the truth for these options (and the scale's settings with --scale-pty)."""
+    truth = build_truth(cfg)
+    out = truth.describe()
+    if cfg.scale_pty:
+        scale = _make_scale(cfg, Physics(truth, dt_s=1.0 / cfg.physics_hz, seed=cfg.seed, soc=cfg.soc))
+        out["scale"] = {"protocol": cfg.scale_protocol, **scale_settings(scale)}
+    return out
 
 
 class Plant:
@@ -139,8 +150,15 @@ class Plant:
             "replay": self.cfg.replay,
             "signing": self.cfg.signing_key is not None,
             "faults": [f.spec() for f in self.cfg.faults],
-            "truth": self.truth.describe(),
+            "truth": self.describe(),
         }
+
+    def describe(self) -> dict[str, Any]:
+        """The truth, plus the scale's noise and rate settings when a scale is served."""
+        out = self.truth.describe()
+        if self.scale is not None:
+            out["scale"] = {"protocol": self.cfg.scale_protocol, **scale_settings(self.scale)}
+        return out
 
     # --- the loop --------------------------------------------------------------------------------
     def now(self) -> float:
@@ -319,7 +337,16 @@ def _make_scale(cfg: PlantConfig, physics: Physics):
         raise PlantConfigError(
             f"unknown scale protocol {cfg.scale_protocol!r} (choose from {', '.join(protocols)})"
         )
-    return ScaleEmulator(cfg.scale_protocol, physics.stand_load_g, seed=cfg.seed)
+    try:
+        return ScaleEmulator(cfg.scale_protocol, physics.stand_load_g, seed=cfg.seed, **cfg.scale_options)
+    except (TypeError, ValueError) as exc:
+        raise PlantConfigError(f"scale: {exc}") from None
+
+
+def scale_settings(scale: Any) -> dict[str, Any]:
+    """The emulator's declared noise, drift, latency and rate (whatever of them it exposes)."""
+    keys = ("rate_hz", "noise_g", "drift_g_per_s", "latency_s", "decimals", "unit", "capacity_g")
+    return {k: getattr(scale, k) for k in keys if isinstance(getattr(scale, k, None), int | float | str)}
 
 
 def _jsonable_cfg(cfg: PlantConfig) -> dict[str, Any]:
