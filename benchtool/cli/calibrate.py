@@ -167,8 +167,11 @@ def _run(args, plan, settle, typical_s: float) -> int:
     reason = "not started"
     try:
         rates = {}
+        # what the sweep needs, and the fast attitude/controller streams off: on an accelerated plant (or a
+        # slow host) parsing them would delay every reading (stream rates stay so until the board reboots)
         for msg, hz in (("HEARTBEAT", 4.0), ("SYS_STATUS", 10.0), ("BATTERY_STATUS", 10.0),
-                        ("SERVO_OUTPUT_RAW", 20.0)):
+                        ("SERVO_OUTPUT_RAW", 20.0), ("ATTITUDE", 0.0), ("ATTITUDE_QUATERNION", 0.0),
+                        ("ATTITUDE_TARGET", 0.0), ("DEBUG_FLOAT_ARRAY", 0.0)):
             try:
                 rates[msg] = board.set_message_interval(msg, hz)
             except BoardError as exc:
@@ -212,9 +215,9 @@ def _run(args, plan, settle, typical_s: float) -> int:
                                    progress=bar)
         except SafetyStop:
             pass
-        except (BoardError, ScaleError) as exc:
+        except Exception as exc:  # noqa: BLE001 (a disk-full or a driver error: one line, exit 1)
             # the guard has already stopped the motors and recorded "exception: ..."
-            result.setdefault("error", str(exc))
+            result.setdefault("error", f"{type(exc).__name__}: {exc}")
         finally:
             if bar is not None:
                 bar.close()
@@ -222,6 +225,8 @@ def _run(args, plan, settle, typical_s: float) -> int:
     finally:
         if guard is None or not guard.stop_times_s:
             board.stop_motors()  # a failure before the guard existed: the motor never left minimum anyway
+        if guard is not None and guard.reason:
+            reason = guard.reason  # also when a KeyboardInterrupt is on its way out
         if writer is not None:
             info = {"reason": reason, "t_s": guard.tripped_at_s if guard else None,
                     "stop_times_s": guard.stop_times_s if guard else [],

@@ -147,7 +147,8 @@ def run_sweep(
     """Run the plan inside an entered `guard`. Returns {"steps": [...], "tare_g": .., "noise_N": ..}."""
     idle = getattr(board, "pwm_min", lambda: 1000.0)()
     factor = config.lever_ratio * G0 / 1000.0  # grams on the scale -> newtons of thrust
-    state = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0, "direction": "idle"}
+    state: dict[str, Any] = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0,
+                             "direction": "idle", "tared": False}
 
     def command(pwm: float) -> None:
         if config.use_servo:
@@ -164,7 +165,10 @@ def run_sweep(
         writer.row(t_s=s.t_s, sweep=state["sweep"], direction=state["direction"], step=state["step"],
                    pwm_us=state["pwm"], raw=s.raw, raw_unit=s.unit, thrust_N=thrust, voltage_V=volts,
                    current_A=amps, settled=settled, phase=phase)
-        guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
+        if state["tared"]:
+            guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
+        else:  # before the tare the reading includes the rig's weight: not a thrust to limit
+            guard.update(current_A=amps, voltage_V=volts)
         if s.t_s - state["last_cmd_t"] >= config.keepalive_s and phase != "tare":
             command(state["pwm"])
         return s.t_s, thrust, volts, amps
@@ -176,6 +180,7 @@ def run_sweep(
     while board.board_time_s < t0 + 0.5:
         sample("tare", False)
     tare_g = scale.tare(samples=config.tare_samples)
+    state["tared"] = True
     idle_vals = [sample("tare", False)[1] for _ in range(config.tare_samples)]
     noise_N = statistics.pstdev(idle_vals) if len(idle_vals) > 1 else 0.0
 

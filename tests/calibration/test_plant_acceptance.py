@@ -1,0 +1,238 @@
+"""Acceptance against the replay plant (accelerated): c_T per battery level against the plant's truth, the
+auto window against its linear window, and every stop path ending with the motor at minimum within 0.5 s of
+board time in the plant's own command record.
+
+The truth is `describe()`: c_T(V) = cT_ref (1 + k (V - V_ref)) at the terminal voltage, times the stand
+motor's gain. A through-origin least-squares slope of F = c_T(V) u over a window is exactly c_T at the
+u²-weighted mean terminal voltage (c_T is linear in V), which the fit reports as loaded_voltage_V: that is
+what is compared.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from benchtool.plant.launcher import start_plant
+from benchtool.records.rawcsv import read_rawcsv
+
+SPEED = 10.0  # the stop paths: 0.5 s of board time is 50 ms of wall time for the host to react in
+FAST = 20.0  # the accuracy runs
+PLANT_ARGS = ("--physics-hz", "250", "--attitude-rate", "5", "--wait-client")
+PWM_MIN = 1000.0  # the plant's MOT_PWM_MIN
+
+
+def truth_c_T(truth: dict, voltage_V: float) -> float:
+    m = truth["airframe"]["motors"]
+    gain = truth["motor_gain"][truth["airframe"]["thrust_stand"]["motor"] - 1]
+    return gain * m["cT_ref_N_per_us"] * (1 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
+
+
+def calibrate_argv(plant, out: Path, *extra: str, protocol: str = "mt-sics") -> list[str]:
+    return [sys.executable, "-m", "benchtool", "calibrate", "--board", plant.mavlink_url, "--scale",
+            plant.scale_port, "--scale-protocol", protocol, "--motor", "1", "--yes", "--json",
+            "--out", str(out), "--scale-store", str(out.parent / "scales.json"), *extra]
+
+
+def run_calibrate(plant, out: Path, *extra: str, protocol: str = "mt-sics") -> subprocess.CompletedProcess:
+    return subprocess.run(calibrate_argv(plant, out, *extra, protocol=protocol), capture_output=True,
+                          text=True, timeout=120)
+
+
+def motor1_outputs(plant) -> list[tuple[float, float]]:
+    return [(r["t_s"], r["pwm_us"][0]) for r in plant.records() if r["kind"] == "outputs"]
+
+
+def assert_stopped_within(plant, t_trip: float, limit_s: float = 0.5) -> float:
+    """The motor's output is at minimum no later than t_trip + limit_s and stays there. Returns when."""
+    outs = motor1_outputs(plant)
+    assert any(p > PWM_MIN for _, p in outs), "the motor never ran"
+    last_high = max(t for t, p in outs if p > PWM_MIN)
+    t_min = min((t for t, p in outs if t >= last_high and p <= PWM_MIN), default=None)
+    assert t_min is not None, "the motor was left above minimum"
+    assert t_min <= t_trip + limit_s, f"motor at minimum {t_min - t_trip:.3f} s after the trip"
+    return t_min
+
+
+def wait_rows(raw: Path, pred, timeout_s: float = 60.0) -> list[dict]:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if raw.exists():
+            lines = [ln for ln in raw.read_text().splitlines() if ln and not ln.startswith("#")]
+            rows = list(csv.DictReader(lines))
+            if rows and pred(rows):
+                return rows
+        time.sleep(0.05)
+    raise AssertionError("the sweep never got there")
+
+
+def test_two_battery_levels_mt_sics(tmp_path):
+    """Two packs (full and ~35 %), one sweep each; fit with 2 battery bins: c_T per level within 2 % of the
+    truth, the auto window within 25 us of the plant's linear window, completion stops the motor."""
+    outs, truths = [], []
+    for k, soc in enumerate(("1.0", "0.35")):
+        with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--soc", soc, *PLANT_ARGS,
+                         speed=FAST, seed=0) as plant:
+            out = tmp_path / f"run{k}"
+            proc = run_calibrate(plant, out, "--pwm", "1050:1750:50", "--dwell", "0.5s", "--settle-window",
+                                 "0.4s")
+            assert proc.returncode == 0, proc.stderr
+            summary = json.loads(proc.stdout.strip().splitlines()[-1])
+            assert summary["reason"] == "completed"
+            stop = read_rawcsv(out / "raw.csv").stop
+            assert stop["reason"] == "completed"
+            assert_stopped_within(plant, stop["t_s"])
+            truths.append(plant.describe())
+            outs.append(out)
+    assert truths[0]["motor_gain"] == truths[1]["motor_gain"]  # same seed: the same motor on both packs
+    for out, truth in zip(outs, truths, strict=True):
+        fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out), "--window", "auto",
+                              "--json", "--out", str(out / "fit")],
+                             capture_output=True, text=True, timeout=60)
+        assert fit.returncode == 0, fit.stderr
+        r = json.loads(fit.stdout)
+        lo, hi = r["window_us"]
+        t_lo, t_hi = truth["linear_window_us"]
+        assert abs(lo - t_lo) <= 25 and abs(hi - t_hi) <= 25, r["window_us"]
+        (level,) = r["levels"]
+        want = truth_c_T(truth, level["loaded_voltage_V"])
+        assert level["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
+        assert (out / "fit" / "calibration.json").exists() and (out / "fit" / "calibration.parm").exists()
+    both = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-bins", "2",
+                           "--window", "auto", "--json"], capture_output=True, text=True, timeout=60)
+    assert both.returncode == 0, both.stderr
+    r = json.loads(both.stdout)
+    assert len(r["levels"]) == 2 and r["levels"][0]["voltage_V"] > r["levels"][1]["voltage_V"] + 0.3
+    for lv in r["levels"]:
+        assert lv["c_T_N_per_us"] == pytest.approx(truth_c_T(truths[0], lv["loaded_voltage_V"]), rel=0.02)
+    # the conservative recommendation is the lower level's c_T, and c_T grows with voltage as in the truth
+    assert r["c_T_N_per_us"] == min(lv["c_T_N_per_us"] for lv in r["levels"])
+    assert r["c_T_vs_voltage"]["slope_N_per_us_per_V"] > 0
+
+
+def test_hx711_path(tmp_path):
+    with start_plant("--scale-pty", "--scale-protocol", "hx711-lines", *PLANT_ARGS, speed=FAST) as plant:
+        out = tmp_path / "hx"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1600:100", "--dwell", "0.5s", protocol="hx711-lines")
+        assert proc.returncode == 0, proc.stderr
+        truth = plant.describe()
+    fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
+                          "100:600", "--json"], capture_output=True, text=True, timeout=60)
+    assert fit.returncode == 0, fit.stderr
+    (level,) = json.loads(fit.stdout)["levels"]
+    assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
+
+
+@pytest.mark.parametrize("how", ["SIGINT", "SIGTERM", "SIGKILL"])
+def test_signals(tmp_path, how):
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / how
+        proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s"),
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            rows = wait_rows(out / "raw.csv", lambda rs: float(rs[-1]["pwm_us"]) >= 1300)
+            t_before = float(rows[-1]["t_s"])  # board time of a sample taken before the signal
+            proc.send_signal(getattr(signal, how))
+            _, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        raw = read_rawcsv(out / "raw.csv")  # readable in every case, SIGKILL included
+        assert len(raw) > 10
+        if how == "SIGKILL":
+            assert raw.stop is None
+            fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
+                                  "100:600", "--json"], capture_output=True, text=True, timeout=60)
+            assert fit.returncode == 0, fit.stderr
+            assert json.loads(fit.stdout)["c_T_N_per_us"] > 0
+            # no one stopped it: the board's motor-test timeout did (2 s after the last keep-alive)
+            assert_stopped_within(plant, t_before, limit_s=2.0 + 1.0)
+            return
+        assert proc.returncode == (130 if how == "SIGINT" else 1), err
+        assert err.strip().count("\n") == 0  # one line
+        assert raw.stop["reason"] == how
+        assert_stopped_within(plant, t_before)
+        assert raw.stop["t_s"] - t_before < 0.5
+
+
+@pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
+                                          ("scale-silent", "scale silent")])
+def test_watchdogs(tmp_path, fault, reason):
+    t_fault = 9.0  # board time from the client's connection: the sweep starts after the tare, near 5 s
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", f"{fault}@{t_fault:g}",
+                     *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / fault
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s")
+        assert proc.returncode == 1, proc.stderr
+        assert "stopped:" in proc.stderr and proc.stderr.strip().count("\n") == 0
+        stop = read_rawcsv(out / "raw.csv").stop
+        assert stop["reason"].startswith(reason)
+        # detected within the 1 s of silence (+ one heartbeat period, + the plant's scheduling)
+        assert stop["t_s"] <= t_fault + 1.0 + 0.25 + 0.3
+        assert_stopped_within(plant, stop["t_s"])
+
+
+def test_limit(tmp_path):
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / "limit"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "0.5s",
+                             "--limit", "thrust_N<=1.5")
+        assert proc.returncode == 1
+        raw = read_rawcsv(out / "raw.csv")
+        assert raw.stop["reason"].startswith("limit thrust_N<=1.5 crossed")
+        cols = raw.columns
+        t_cross = min(t for t, f, ph in zip(cols["t_s"], cols["thrust_N"], cols["phase"], strict=True)
+                      if f > 1.5 and ph != "tare")
+        assert_stopped_within(plant, t_cross)
+
+
+def test_exception_path(tmp_path, monkeypatch):
+    """An exception inside the sweep (the disk fills up), run in-process: one line, exit 1, motor stopped."""
+    from benchtool.cli import calibrate
+    from benchtool.records import rawcsv
+
+    real_row = rawcsv.RawCsvWriter.row
+    state = {"n": 0, "t": None}
+
+    def row(self, **values):
+        state["n"] += 1
+        if float(values.get("pwm_us", 0)) >= 1300:
+            state["t"] = values["t_s"]
+            raise OSError(28, "No space left on device")
+        return real_row(self, **values)
+
+    monkeypatch.setattr(rawcsv.RawCsvWriter, "row", row)
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / "exc"
+        rc = calibrate.main(["--board", plant.mavlink_url, "--scale", plant.scale_port, "--scale-protocol",
+                             "mt-sics", "--pwm", "1100:1600:100", "--dwell", "0.5s", "--yes",
+                             "--out", str(out), "--scale-store", str(tmp_path / "s.json")])
+        assert rc == 1
+        stop = read_rawcsv(out / "raw.csv").stop
+        assert stop["reason"].startswith("exception: OSError")
+        assert_stopped_within(plant, state["t"])
+
+
+def test_no_heartbeat_and_no_scale(tmp_path):
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", "heartbeat-stop@0", *PLANT_ARGS,
+                     speed=SPEED) as plant:
+        proc = run_calibrate(plant, tmp_path / "nohb", "--heartbeat-timeout", "1")
+        assert proc.returncode == 1 and "no heartbeat" in proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", "scale-silent@0", *PLANT_ARGS,
+                     speed=SPEED) as plant:
+        proc = run_calibrate(plant, tmp_path / "noscale")
+        assert proc.returncode == 1 and "sent no reading" in proc.stderr
+        assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))  # the motor never left minimum
+
+
+if os.environ.get("BENCHTOOL_SKIP_PLANT"):
+    pytestmark = pytest.mark.skip("BENCHTOOL_SKIP_PLANT set")
