@@ -224,7 +224,7 @@ def derive(
     c_phi = 0.95 tau_xy_max / phi_l; delta_phi = 1.2 sqrt(4 J1 c_phi) (1.2 x critical damping);
     v_phi_max solves -c_phi phi_l + delta_phi v = 0.95 tau_xy_max; c_theta = 0.95 tau_z_max / theta_l.
     [29] covers the thrust direction only; delta_z and v_theta_max follow the same rules with (J2, c_theta,
-    theta_l, tau_z_max). For Table 3.1's inputs these give delta_z = 0.0938 and v_theta_max = 0.593 where
+    theta_l, tau_z_max). For Table 3.1's inputs these give delta_z = 0.0937 and v_theta_max = 0.608 where
     [28] printed 0.0961 and 0.624 (the phi values agree to the printed digits): see docs/simulate.md.
     """
     for name, value in (("tau_xy_max", tau_xy_max), ("tau_z_max", tau_z_max), ("J1", J1), ("J2", J2)):
