@@ -1,42 +1,38 @@
 """`build_report(paths, out_dir, window_s)`: analyse logs and write the report files (no argument parsing).
 
-Per log: a summary (messages, duration, rates, parameters), the steps of the reference and their metrics
-(benchtool.analysis.step_metrics, in degrees), the trigger counts in the first `window_s` seconds
-(benchtool.analysis.triggers), J where the identification module and torque/PWM are available, and a figure.
-For several logs, a campaign table shaped as the thesis's Table 5.2 and a bar chart.
-
-Writes into out_dir: report.html (self-contained), report.md (+ plots/*.png), metrics.json (provenance),
-metrics.csv (one row per step) and campaign.csv (one row per log). Returns the metrics.json content plus
-"outputs" (the paths written).
+Each log is analysed by benchtool.report.analyse (summary, steps and metrics, trigger counts, J); this module
+draws the figures, builds the campaign table shaped as the thesis's Table 5.2 for several logs, and writes
+into out_dir: report.html (self-contained), report.md (+ plots/*.png), metrics.json (provenance), metrics.csv
+(one row per step) and campaign.csv (one row per log). Returns the metrics.json content plus "outputs".
 """
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import math
 import re
 import sys
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchtool.analysis.runs import Run, run_from_log, step_axis
-from benchtool.analysis.step_metrics import StepMetrics, metrics_for_steps, segment_steps
-from benchtool.analysis.triggers import TriggerCounts, count_triggers
-from benchtool.protocols.board_contract import RULE_NAMES, RuleCode
+from benchtool.analysis.step_metrics import StepMetrics
 from benchtool.provenance import provenance
-from benchtool.report.logread import load_log
+from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's analysis API
+    HOLD_TOL_DEG,
+    MIN_HOLD_S,
+    MIN_STEP_DEG,
+    WINDOW_FROM,
+    ReportInputError,
+    RunAnalysis,
+    analyse_log,
+    main_step,
+    rule_label,
+    window_start,
+)
 from benchtool.report.sidecars import load_sidecar, sidecar_summary
-
-#: Segmentation thresholds (degrees): a step moves the reference by at least MIN_STEP_DEG between holds
-#: within HOLD_TOL_DEG of their value for at least MIN_HOLD_S.
-MIN_STEP_DEG = 1.0
-HOLD_TOL_DEG = 0.25
-MIN_HOLD_S = 0.5
 
 STEP_CSV_FIELDS = (
     "run",
@@ -75,226 +71,6 @@ CAMPAIGN_CSV_FIELDS = (
     "sidecar_parameters",
 )
 
-
-class ReportInputError(ValueError):
-    """A log that cannot be read at all (the message names the file)."""
-
-
-@dataclass
-class RunAnalysis:
-    name: str
-    run: Run
-    axis: str
-    steps: list[StepMetrics]
-    triggers: TriggerCounts
-    summary: dict[str, Any]
-    warnings: list[str] = field(default_factory=list)
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-def rule_label(params: dict[str, float], sidecar: dict[str, Any]) -> tuple[str, str]:
-    """(rule as in Table 5.2, its parameters) from ETC_RULE and friends, else from the sidecar."""
-    code = params.get("ETC_RULE")
-    rule = None
-    if code is not None and math.isfinite(code):
-        try:
-            rule = RuleCode(int(round(code)))
-        except ValueError:
-            return f"ETC_RULE={code:g}", ""
-    elif sidecar.get("rule") is not None:
-        name = str(sidecar["rule"])
-        rule = RULE_NAMES.get(name.strip("()"))
-        if rule is None:
-            return name, ""
-        sc = {k: v for k, v in sidecar.get("parameters", {}).items()}
-        params = {**{k: float(v) for k, v in sc.items() if isinstance(v, int | float)}, **params}
-    if rule is None:
-        return "unknown (no ETC_RULE parameter, no sidecar)", ""
-
-    def p(name: str, sym: str) -> str:
-        v = params.get(name)
-        return f"{sym} = {v:g}" if v is not None else f"{sym} = ?"
-
-    if rule == RuleCode.PERIODIC:
-        return "Baseline (periodic)", ""
-    if rule == RuleCode.DIRECT:
-        return "(3.8)", p("ETC_ALPHA", "alpha")
-    if rule == RuleCode.GUARANTEED:
-        return "(3.12)", ""
-    if rule == RuleCode.LINEARISED:
-        return "(3.17)", p("ETC_ALPHA", "alpha")
-    if rule == RuleCode.HEURISTIC:
-        return "(3.18)", p("ETC_DELTA_E", "delta_e")
-    return "(3.18) relative", p("ETC_DELTA_E", "delta_e")
-
-
-def _message_rates(log: Any) -> dict[str, float]:
-    rates = {}
-    for name, df in log.messages.items():
-        if df is None or len(df) < 2 or "timestamp" not in df.columns:
-            continue
-        span = float(df["timestamp"].iloc[-1] - df["timestamp"].iloc[0])
-        if span > 0:
-            rates[name] = (len(df) - 1) / span
-    return rates
-
-
-def _degrees(x: np.ndarray, axis: str) -> np.ndarray:
-    d = np.degrees(x)
-    return np.unwrap(d, period=360.0) if axis == "yaw" else d
-
-
-def _identify(run: Run, axis: str) -> dict[str, Any]:
-    """J and bearing friction (benchtool.analysis.identify) where torque, or PWM with c_T and d, is logged."""
-    if run.attitude is None or len(run.attitude) < 10:
-        return {"status": "skipped", "reason": "too few attitude samples"}
-    if run.torque is None and run.pwm is None:
-        return {"status": "skipped", "reason": "neither torque nor PWM is logged"}
-    if axis == "yaw":
-        return {"status": "skipped", "reason": "identification is for the one-axis stand (roll or pitch)"}
-    try:
-        from benchtool.analysis.identify import identify_one_axis, torque_from_pwm
-    except ImportError:
-        return {"status": "skipped", "reason": "benchtool.analysis.identify is not available"}
-    t, idx = np.unique(run.attitude["t_s"].to_numpy(float), return_index=True)
-    ang = run.attitude[f"{axis}_rad"].to_numpy(float)[idx]
-    rate = None
-    if run.rates is not None and len(run.rates) == len(run.attitude):
-        rate = run.rates[f"{axis}_rate_rad_s"].to_numpy(float)[idx]
-    if run.torque is not None:
-        col = "tau_x_Nm" if axis == "roll" else "tau_y_Nm"
-        tau_t, tau = run.torque["t_s"].to_numpy(float), run.torque[col].to_numpy(float)
-        source = f"held torque {col} of the event message"
-    else:
-        c_t, arm = run.params.get("ETC_CT"), run.params.get("ETC_ARM_D")
-        pwm = run.pwm
-        if (
-            axis != "roll"
-            or c_t is None
-            or arm is None
-            or not {"servo3_raw", "servo4_raw"} <= set(pwm.columns)
-        ):
-            return {
-                "status": "skipped",
-                "reason": "PWM logged, but no ETC_CT / ETC_ARM_D (or servo3/4 for roll) to make a torque",
-            }
-        tau_t = pwm["t_s"].to_numpy(float)
-        tau = torque_from_pwm(pwm["servo3_raw"], pwm["servo4_raw"], c_t, arm)
-        source = f"d c_T (servo3 - servo4) with ETC_CT={c_t:g} N/us, ETC_ARM_D={arm:g} m"
-    order = np.argsort(tau_t, kind="stable")
-    try:
-        res = identify_one_axis(t, ang, tau[order], rate_rad_s=rate, tau_t_s=tau_t[order])
-    except (ValueError, np.linalg.LinAlgError, FloatingPointError) as exc:
-        return {"status": "failed", "reason": str(exc), "torque_source": source}
-    return {"status": "ok", "torque_source": source, **res.to_dict()}
-
-
-#: Where the trigger-count window opens: at the largest step (the thesis's 90 deg step, the default), the
-#: first step, or the start of the log. Without steps it is always the start of the log.
-WINDOW_FROM = ("main-step", "first-step", "log")
-#: time_boot_ms has 1 ms resolution: a control sample stamped within half of it of the step counts as after
-STEP_TIME_TOL_S = 0.0005
-
-
-def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | None, str]:
-    """(start time on the run's axis or None for the log's start, how it was chosen)."""
-    if window_from not in WINDOW_FROM:
-        raise ReportInputError(f"window start {window_from!r}: choose from {', '.join(WINDOW_FROM)}")
-    if window_from == "log":
-        return None, "the start of the log"
-    if not steps:
-        return None, "the start of the log (no steps)"
-    m = main_step(steps) if window_from == "main-step" else steps[0]
-    assert m is not None
-    which = "the largest step" if window_from == "main-step" else "the first step"
-    note = f"{which} ({m.ref_start:.3g} -> {m.ref_end:.3g} deg at t = {m.t0_s:.3f} s)"
-    return m.t0_s - STEP_TIME_TOL_S, note
-
-
-def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step") -> RunAnalysis:
-    """Everything the report shows for one log (no files written)."""
-    path = Path(path)
-    try:
-        log = load_log(path)
-    except (ValueError, OSError, EOFError, IndexError, KeyError) as exc:
-        if isinstance(exc, FileNotFoundError):
-            raise
-        raise ReportInputError(f"{path}: cannot be read as a log ({exc})") from exc
-    if not any(df is not None and len(df) for df in log.messages.values()):
-        raise ReportInputError(f"{path}: no MAVLink or DataFlash messages found (not a log?)")
-    warnings: list[str] = []
-    side, warn = load_sidecar(path)
-    if warn:
-        warnings.append(warn)
-    side_sum = sidecar_summary(side)
-    run = run_from_log(log, str(path))
-    axis = step_axis(run, math.radians(MIN_STEP_DEG))
-
-    steps: list[StepMetrics] = []
-    if run.attitude is None:
-        step_status = "no step metrics: the log has no attitude (ATTITUDE or ATT)"
-    elif run.reference is None:
-        step_status = "no step metrics: the log has no reference (ATTITUDE_TARGET or ATT.DesRoll)"
-    else:
-        ref = _degrees(run.reference[f"{axis}_rad"].to_numpy(float), axis)
-        segs, note = segment_steps(
-            run.reference["t_s"].to_numpy(float),
-            ref,
-            min_step=MIN_STEP_DEG,
-            tol=HOLD_TOL_DEG,
-            min_hold_s=MIN_HOLD_S,
-            unit=" deg",
-        )
-        if segs:
-            y = _degrees(run.attitude[f"{axis}_rad"].to_numpy(float), axis)
-            steps = metrics_for_steps(run.attitude["t_s"].to_numpy(float), y, segs)
-            step_status = f"{axis}: {note}"
-        else:
-            step_status = f"no step metrics: {note}"
-
-    start_s, window_note = window_start(steps, window_from)
-    trig = count_triggers(
-        run.events, run.pwm, window_s, run.loop_hz(), start_s=start_s, window_from=window_note
-    )
-    rule, rule_params = rule_label(run.params, side_sum)
-    etc = {k: v for k, v in sorted(run.params.items()) if k.startswith("ETC_")}
-    summary: dict[str, Any] = {
-        "path": str(path),
-        "sha256": _sha256(path),
-        "kind": str(getattr(log, "kind", "") or path.suffix.lstrip(".")),
-        "duration_s": run.duration_s,
-        "time_base": run.time_base,
-        "messages": dict(sorted(run.message_counts.items())),
-        "message_rates_hz": {k: round(v, 3) for k, v in sorted(_message_rates(log).items())},
-        "n_params": len(run.params),
-        "etc_params": etc,
-        "params": dict(sorted(run.params.items())),
-        "reader_stats": _stats_dict(getattr(log, "stats", None)),
-        "rule": rule,
-        "rule_parameters": rule_params,
-        "sidecar": side_sum,
-        "axis": axis,
-        "reference_source": run.reference_source,
-        "step_status": step_status,
-        "identification": _identify(run, axis),
-        "notes": run.notes,
-    }
-    return RunAnalysis(path.stem, run, axis, steps, trig, summary, warnings)
-
-
-def _stats_dict(stats: Any) -> dict[str, Any]:
-    if stats is None:
-        return {}
-    if hasattr(stats, "as_dict"):
-        return stats.as_dict()
-    return dict(stats) if isinstance(stats, dict) else {}
 
 
 def clean_json(obj: Any) -> Any:
@@ -336,18 +112,6 @@ def step_dict(m: StepMetrics, index: int) -> dict[str, Any]:
         "n_samples": m.n_samples,
         "reasons": dict(m.reasons),
     }
-
-
-def main_step(steps: list[StepMetrics]) -> StepMetrics | None:
-    """The step a campaign row shows: the largest (the thesis's -45 -> +45), the first of equals."""
-    if not steps:
-        return None
-    return max(
-        steps,
-        key=lambda m: (
-            round(abs(m.ref_end - m.ref_start), 6) if math.isfinite(m.ref_start) else abs(m.step_size)
-        ),
-    )
 
 
 def campaign_row(a: RunAnalysis) -> dict[str, Any]:
