@@ -167,3 +167,28 @@ def test_scale_pty_answers_mt_sics_and_its_faults():
         finally:
             port.close()
             conn.close()
+
+
+def test_motor_test_thrust_reaches_the_scale_as_the_declared_truth_says():
+    with start_plant("--wait-client", "--stand-motor", "2", speed=4.0, scale_protocol="mt-sics") as plant:
+        truth = plant.describe()
+        conn = connect(plant.mavlink_url)
+        port = serial.serial_for_url(plant.scale_port, baudrate=9600, timeout=0.5)
+        try:
+            ack = command(conn, M.MAV_CMD_DO_MOTOR_TEST, 2, M.MOTOR_TEST_THROTTLE_PWM, 1400, 10.0)
+            assert ack.result == M.MAV_RESULT_ACCEPTED
+            on = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1400)
+            wait_board(conn, board_ms(on) + 1000)  # 33 motor lag constants
+            volts = recv(conn, "SYS_STATUS").voltage_battery / 1000.0
+            reply = _ask(port, b"SI\r\n")
+        finally:
+            port.close()
+            conn.close()
+    assert _SICS_WEIGHT.match(reply), reply
+    grams = float(reply.split()[2])
+    m = truth["airframe"]["motors"]
+    c_T = m["cT_ref_N_per_us"] * (1 + m["cT_per_volt"] * (volts - m["cT_ref_voltage_V"]))
+    thrust_g = truth["motor_gain"][1] * c_T * 400.0 / 9.80665 * 1000.0
+    stand = truth["thrust_stand"]
+    assert stand["motor"] == 2
+    assert grams == pytest.approx(stand["rig_mass_g"] + stand["lever_ratio"] * thrust_g, rel=0.005)
