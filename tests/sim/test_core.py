@@ -80,19 +80,20 @@ def test_torque_limits_hold_along_a_run(continuous):
 def test_batch_equals_scalar_runs():
     rng = np.random.default_rng(3)
     Js = perturbed_inertias(TABLE_3_1.J_hat, 3, 0.1, rng)
-    x0 = RigidBodyPlant.initial_state(TABLE_3_2_Q0, TABLE_3_2_W0)
+    # different inertias and different initial rates per run
+    x0 = np.stack([RigidBodyPlant.initial_state(TABLE_3_2_Q0, TABLE_3_2_W0 * s) for s in (1.0, 0.5, -1.0)])
     batch = simulate(
         RigidBodyPlant(Js),
         TABLE_3_1,
         make_rule("3.17", TABLE_3_1, batch_shape=(3,)),
-        np.tile(x0, (3, 1)),
+        x0,
         100.0,
         1.0,
         full=False,
     )
     for i in range(3):
         one = simulate(
-            RigidBodyPlant(Js[i]), TABLE_3_1, make_rule("3.17", TABLE_3_1), x0, 100.0, 1.0, full=False
+            RigidBodyPlant(Js[i]), TABLE_3_1, make_rule("3.17", TABLE_3_1), x0[i], 100.0, 1.0, full=False
         )
         assert one.updates == batch.updates[i]
         np.testing.assert_allclose(one.final_state, batch.final_state[i], rtol=1e-12, atol=1e-15)
