@@ -41,6 +41,7 @@ class Run:
     pwm: pd.DataFrame | None  # t_s + servo columns (us)
     events: pd.DataFrame | None  # event messages + t_s
     params: dict[str, float] = field(default_factory=dict)
+    clock_rate: float = 1.0  # board seconds per second of the log's timestamps
     message_counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
@@ -242,6 +243,9 @@ def run_from_log(log: Any, path: str = "") -> Run:
         pwm=pwm,
         events=events,
         params=dict(getattr(log, "params", {}) or {}),
+        clock_rate=float(clock.rate)
+        if clock.fitted and math.isfinite(clock.rate) and clock.rate > 0
+        else 1.0,
         message_counts=counts,
         notes=notes,
     )

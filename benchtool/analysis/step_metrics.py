@@ -105,7 +105,7 @@ def step_info(
     settling_band: float = 0.02,
     rise_limits: tuple[float, float] = (0.1, 0.9),
     min_hold_samples: int = 3,
-    min_hold_fraction: float = 0.05,
+    min_hold_fraction: float = 0.02,
     tail_fraction: float = 0.1,
 ) -> StepMetrics:
     """Step metrics of the response (t, y) from t[0] (the step instant) to t[-1] (the end of the step).

@@ -87,14 +87,15 @@ def rule_label(params: dict[str, float], sidecar: dict[str, Any]) -> tuple[str, 
     return "(3.18) relative", p("ETC_DELTA_E", "delta_e")
 
 
-def _message_rates(log: Any) -> dict[str, float]:
+def _message_rates(log: Any, clock_rate: float = 1.0) -> dict[str, float]:
+    """Messages per second of board time (the log's timestamps scaled by the board clock's rate)."""
     rates = {}
     for name, df in log.messages.items():
         if df is None or len(df) < 2 or "timestamp" not in df.columns:
             continue
         span = float(df["timestamp"].iloc[-1] - df["timestamp"].iloc[0])
         if span > 0:
-            rates[name] = (len(df) - 1) / span
+            rates[name] = (len(df) - 1) / (span * clock_rate)
     return rates
 
 
@@ -224,7 +225,7 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
         "duration_s": run.duration_s,
         "time_base": run.time_base,
         "messages": dict(sorted(run.message_counts.items())),
-        "message_rates_hz": {k: round(v, 3) for k, v in sorted(_message_rates(log).items())},
+        "message_rates_hz": {k: round(v, 3) for k, v in sorted(_message_rates(log, run.clock_rate).items())},
         "n_params": len(run.params),
         "etc_params": etc,
         "params": dict(sorted(run.params.items())),

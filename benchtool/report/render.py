@@ -183,7 +183,7 @@ def markdown(report: dict[str, Any]) -> str:
             "### Messages",
             "",
             *_md_table(
-                ("type", "count", "rate (Hz)"),
+                ("type", "count", "rate (Hz, board time)"),
                 [[k, str(v), fmt(r["message_rates_hz"].get(k), 1)] for k, v in r["messages"].items()],
             ),
             "",
@@ -329,7 +329,7 @@ def html(report: dict[str, Any], figures: dict[str, bytes]) -> str:
         parts.append(
             "<details><summary>Messages</summary>"
             + _html_table(
-                ("type", "count", "rate (Hz)"),
+                ("type", "count", "rate (Hz, board time)"),
                 [[k, str(v), fmt(r["message_rates_hz"].get(k), 1)] for k, v in r["messages"].items()],
             )
             + "</details>"

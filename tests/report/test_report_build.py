@@ -230,5 +230,6 @@ def test_board_clock_of_a_fast_bursty_plant(tmp_path):
     for s in run["steps"]:
         for key, value in exact.items():
             assert s[key] == pytest.approx(value, rel=0.01), key
+    assert run["message_rates_hz"]["ATTITUDE"] == pytest.approx(50.0, rel=0.02)  # per board second
     # the steps are 4 s apart on the board clock (0.4 s of host time)
     assert run["steps"][1]["t0_s"] - run["steps"][0]["t0_s"] == pytest.approx(4.0, abs=1e-3)
