@@ -84,8 +84,38 @@ class Physics:
     def advance_to(self, t_s: float) -> None:
         """Step until board time reaches t_s (to within one step)."""
         n = int((t_s - self.t_s) / self.dt_s + 1e-9)
+        if n > 1 and self._quiescent():
+            self._idle_steps(n)
+            return
         for _ in range(n):
             self.step()
+
+    def _quiescent(self) -> bool:
+        """Motors off and below the dead band, the stand at rest and held by stiction: nothing moves."""
+        return (
+            self.rate == 0.0
+            and not any(self.u_cmd)
+            and max(self.u_eff) <= self.u_dead
+            and abs(self.com_torque * math.sin(self.roll)) <= self.b_coul
+        )
+
+    def _idle_steps(self, n: int) -> None:
+        """n steps at once in closed form while quiescent (what n calls of step() would give, to rounding):
+        the lag decays geometrically, the battery drains at the idle current."""
+        dt = self.dt_s
+        decay = self.lag_a**n
+        self.u_eff = [u * decay for u in self.u_eff]
+        self.thrust = [0.0, 0.0, 0.0, 0.0]
+        self.current_A = self.idle_A
+        self.consumed_As += self.idle_A * n * dt
+        self.soc = max(self.soc - self.idle_A * n * dt / self.capacity_As, 0.0)
+        self.steps += n
+        self._ocv = self.truth.ocv_V(self.soc)
+        self.voltage_V = self._ocv - self.current_A * self.r_int
+        self.t_s = self.steps * dt
+        if self.keep_load_history:
+            self._hist_t.append(self.t_s)
+            self._hist_g.append(self.stand_load_g())
 
     def step(self) -> None:
         dt = self.dt_s

@@ -250,3 +250,21 @@ def test_onboard_event_values_equal_the_models_lyapunov_functions():
             assert s.event_fields[i["Vdot"]] == pytest.approx(vdot, rel=1e-9, abs=1e-15)
             assert s.event_fields[i["phi"]] == pytest.approx(float(ctl.decompose(q).phi), rel=1e-12)
         assert s.event_fields[i["updated"]] == 0.0  # the second state is within delta_e: held
+
+
+def test_idle_fast_path_equals_stepping():
+    a, b = Physics(load_truth()), Physics(load_truth())
+    for ph in (a, b):
+        ph.set_pwm(0, 1300.0)
+        ph.advance_to(0.2)
+        ph.set_pwm(0, 1000.0)
+    a.advance_to(0.5)  # still spinning down: stepped
+    b.advance_to(0.5)
+    a.advance_to(3.0)  # quiescent: closed form
+    for _ in range(round((3.0 - b.t_s) / b.dt_s)):
+        b.step()
+    assert a.t_s == pytest.approx(b.t_s) and a.steps == b.steps
+    assert a.soc == pytest.approx(b.soc, rel=1e-12)
+    assert a.voltage_V == pytest.approx(b.voltage_V, rel=1e-9)
+    assert a.u_eff == pytest.approx(b.u_eff, rel=1e-6, abs=1e-12)
+    assert (a.roll, a.rate) == (b.roll, b.rate)
