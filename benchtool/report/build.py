@@ -253,6 +253,7 @@ def build_report(
         "provenance": provenance(
             "report",
             window_s=window_s,
+            window_from=window_from,
             inputs=[{"path": r["path"], "sha256": r["sha256"]} for r in runs_out],
             thresholds={
                 "min_step_deg": MIN_STEP_DEG,
