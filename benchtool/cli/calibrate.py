@@ -77,6 +77,7 @@ def build_parser():
                         "host dies the board stops the motor after this (default 2s)")
     p.add_argument("--lever-ratio", type=float, default=1.0, help="thrust per unit force on the scale")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="s to wait for the first heartbeat")
+    p.add_argument("--scale-timeout", type=float, default=3.0, help="s to wait for the scale's first reading")
     p.add_argument("--out", type=Path, help="output folder (raw.csv, run.json, steps.csv)")
     p.add_argument("--yes", action="store_true", help="skip the operator's confirmation")
     p.add_argument("--dry-run", action="store_true", help="print the planned steps and expected duration")
@@ -181,7 +182,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
         scale = SerialScale(args.scale, args.scale_protocol, baud=args.scale_baud, field=args.scale_field,
                             clock=lambda: board.board_time_s, scale_id=args.scale_id)
         try:
-            scale.start(timeout_s=3.0)
+            scale.start(timeout_s=args.scale_timeout)
         except ScaleError as exc:
             raise RunFailed(str(exc)) from None
         store = CalibrationStore(args.scale_store)

@@ -229,7 +229,7 @@ def test_no_heartbeat_and_no_scale(tmp_path):
         assert proc.stderr.strip().count("\n") == 0
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", "scale-silent@0", *PLANT_ARGS,
                      speed=SPEED) as plant:
-        proc = run_calibrate(plant, tmp_path / "noscale")
+        proc = run_calibrate(plant, tmp_path / "noscale", "--scale-timeout", "1")
         assert proc.returncode == 1 and "sent no reading" in proc.stderr
         assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))  # the motor never left minimum
 
