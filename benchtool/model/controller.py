@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -48,26 +49,32 @@ def ilam(z: ArrayLike, zl: float, zu: float) -> Array:
     return np.where(z <= zl, 0.5 * z * z, np.where(z <= zu, mid, top))
 
 
+def _chi(z: Array, z1: Any, z2: Any, f1: Any, f2: Any) -> Array:
+    # callers hold np.errstate: the unused blend may divide by zero where z1 == z2
+    return np.where(z <= z1, f1, np.where(z <= z2, ((z2 - z) * f1 + (z - z1) * f2) / (z2 - z1), f2))
+
+
 def chi(z: ArrayLike, z1: ArrayLike, z2: ArrayLike, f1: ArrayLike, f2: ArrayLike) -> Array:
     """f1 for z <= z1, linear blend on ]z1, z2], f2 for z > z2."""
-    z = np.asarray(z, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        blend = ((z2 - z) * f1 + (z - z1) * f2) / (z2 - z1)
-    return np.where(z <= z1, f1, np.where(z <= z2, blend, f2))
+        return _chi(np.asarray(z, dtype=float), z1, z2, f1, f2)
+
+
+def _chi2(z: Array, z1: float, z2: float, z3: float, z4: float, f1: Any, f2: Any) -> Array:
+    return _chi(z, z1, z2, f1, _chi(z, z3, z4, f2, f1))
 
 
 def chi2(z: ArrayLike, z1: float, z2: float, z3: float, z4: float, f1: ArrayLike, f2: ArrayLike) -> Array:
     """From f1 to f2 (on [z1, z2]) and back to f1 (on [z3, z4])."""
-    return chi(z, z1, z2, f1, chi(z, z3, z4, f2, f1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return _chi2(np.asarray(z, dtype=float), z1, z2, z3, z4, f1, f2)
 
 
 def _lam_over_sin(angle: Array, s: Array, zl: float, zu: float) -> Array:
     """Lambda(angle)/sin(angle/2), with s = sin(angle/2) >= 0; the limit 2 at angle -> 0."""
-    small = s < _SMALL
-    with np.errstate(divide="ignore", invalid="ignore"):
-        direct = lam(angle, zl, zu) / s
     # angle = 2 asin(s) = 2 s + s^3/3 + ...  (small angles are in the linear region of Lambda)
-    return np.where(small, 2.0 + s * s / 3.0, direct)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(s < _SMALL, 2.0 + s * s / 3.0, lam(angle, zl, zu) / s)
 
 
 def _dratio(angle: Array, s: Array, c: Array, zl: float, zu: float) -> Array:
@@ -312,8 +319,8 @@ def control(q: ArrayLike, w: ArrayLike, params: ControllerParams) -> ControlOutp
             np.where(phi_dot > 0.0, (p.txy - T_phi) / p.v_phi, 0.0),
         )
         d_dec = -(T_phi + p.txy) / phi_dot
-        d_star = chi(phi_dot, s_phi, p.r_phi * s_phi, d_dec, d_acc)
-        d_phi = chi2(d.phi, p.phi_l, p.phi_l + p.Dphi, p.phi_u - p.Dphi, p.phi_u, p.dphi, d_star)
+        d_star = _chi(phi_dot, s_phi, p.r_phi * s_phi, d_dec, d_acc)
+        d_phi = _chi2(d.phi, p.phi_l, p.phi_l + p.Dphi, p.phi_u - p.Dphi, p.phi_u, p.dphi, d_star)
 
         Tz_abs = np.abs(tq.T_z)
         d_zacc = np.where(
@@ -329,9 +336,9 @@ def control(q: ArrayLike, w: ArrayLike, params: ControllerParams) -> ControlOutp
                 -(Tz_abs + p.tz) / theta_dot_z,
                 np.where(theta_dot_z < 0.0, -(Tz_abs + p.tz) / p.v_th, 0.0),
             )
-        dz_star = chi(theta_dot, s_th, p.r_th * s_th, d_zdec, d_zacc)
-        d_z_theta = chi2(d.theta, p.th_l, p.th_l + p.Dth, p.th_u - p.Dth, p.th_u, p.dz, dz_star)
-        d_z = chi(d.phi, p.phi_u - p.Dphi, p.phi_u, d_z_theta, p.dz)
+        dz_star = _chi(theta_dot, s_th, p.r_th * s_th, d_zdec, d_zacc)
+        d_z_theta = _chi2(d.theta, p.th_l, p.th_l + p.Dth, p.th_u - p.Dth, p.th_u, p.dz, dz_star)
+        d_z = _chi(d.phi, p.phi_u - p.Dphi, p.phi_u, d_z_theta, p.dz)
 
     # kappa_xy: ||T_xy - k u|| = tau_xy_max with u = D_xy w_xy
     ux = d_phi * w_phi * ex + p.dphi * w_perp * ey
