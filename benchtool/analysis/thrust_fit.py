@@ -129,7 +129,8 @@ def detect_sign(plateaus: list[Plateau]) -> int:
     u = np.array([p.u_us for p in plateaus])
     f = np.array([p.thrust_N for p in plateaus])
     if len(set(u.round(3))) < 2:
-        raise FitError("need plateaus at two PWM levels at least to tell the thrust's sign")
+        raise FitError(f"settled plateaus at {len(set(u.round(3)))} PWM level(s) only: a fit needs two or "
+                       "more (a ramp has no plateaus)")
     slope = np.polyfit(u, f, 1)[0]
     return 1 if slope >= 0 else -1
 
