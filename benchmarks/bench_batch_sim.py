@@ -6,7 +6,7 @@ one vectorised pass, against a straightforward scalar loop of the same model in 
 run extrapolated. Prints the time per run of each and their ratio, checks that the update counts are
 identical and the final states equal to 1e-9 relative, and reports the batch's peak memory (tracemalloc).
 
-    python benchmarks/bench_batch_sim.py [--runs 1000] [--scalar-runs 5] [--seed 0] [--json]
+    python benchmarks/bench_batch_sim.py [--runs 1000] [--scalar-runs 5] [--seed 0] [--rule periodic] [--json]
 """
 
 from __future__ import annotations
@@ -29,9 +29,9 @@ DURATION_S = 2.5
 SUBSTEPS = 1  # 1 ms RK4 at 1 kHz
 
 
-def run_batch(Js: np.ndarray, x0: np.ndarray):
+def run_batch(Js: np.ndarray, x0: np.ndarray, rule_name: str = "periodic"):
     n = len(Js)
-    rule = make_rule("periodic", TABLE_3_1, batch_shape=(n,))
+    rule = make_rule(rule_name, TABLE_3_1, batch_shape=(n,))
     return simulate(
         RigidBodyPlant(Js),
         TABLE_3_1,
@@ -44,8 +44,8 @@ def run_batch(Js: np.ndarray, x0: np.ndarray):
     )
 
 
-def run_scalar(J: np.ndarray, x0: np.ndarray):
-    rule = make_rule("periodic", TABLE_3_1)
+def run_scalar(J: np.ndarray, x0: np.ndarray, rule_name: str = "periodic"):
+    rule = make_rule(rule_name, TABLE_3_1)
     return simulate(
         RigidBodyPlant(J), TABLE_3_1, rule, x0, RATE_HZ, DURATION_S, substeps=SUBSTEPS, full=False
     )
@@ -56,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--scalar-runs", type=int, default=5, help="scalar runs timed (spread over the batch)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--rule", default="periodic", help="triggering rule (default periodic)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -63,12 +64,12 @@ def main(argv: list[str] | None = None) -> int:
     x0 = RigidBodyPlant.initial_state(TABLE_3_2_Q0, TABLE_3_2_W0)
 
     t0 = time.perf_counter()
-    batch = run_batch(Js, x0)
+    batch = run_batch(Js, x0, args.rule)
     t_batch = time.perf_counter() - t0
 
     picks = np.unique(np.linspace(0, args.runs - 1, args.scalar_runs).round().astype(int))
     t0 = time.perf_counter()
-    scalars = [run_scalar(Js[i], x0) for i in picks]
+    scalars = [run_scalar(Js[i], x0, args.rule) for i in picks]
     t_scalar = (time.perf_counter() - t0) / len(picks)
 
     counts_equal = all(s.updates == batch.updates[i] for s, i in zip(scalars, picks))
@@ -80,12 +81,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     # peak memory in a second batch pass (tracemalloc slows allocation, so it is kept out of the timing)
     tracemalloc.start()
-    run_batch(Js, x0)
+    run_batch(Js, x0, args.rule)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
 
     per_run_batch = t_batch / args.runs
     result = {
+        "rule": args.rule,
         "runs": args.runs,
         "samples_per_run": batch.samples,
         "batch_total_s": round(t_batch, 3),
