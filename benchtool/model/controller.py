@@ -249,7 +249,7 @@ def jacobian_T(q: ArrayLike, params: ControllerParams, coords: str = "decomposit
     # chain rule through qp = n, qz = q3/n, qw = q4/n, qx = qw q1 - qz q2, qy = qz q1 + qw q2
     qn = normalize_error(q)
     q1, q2 = qn[..., 0], qn[..., 1]
-    n = qp
+    n = np.where(qp > 0.0, qp, 1.0)  # phi = pi: q_z undefined, any finite value serves
     dqz = np.stack((zero, zero, qw * qw / n, -qz * qw / n), axis=-1)
     dqw = np.stack((zero, zero, -qz * qw / n, qz * qz / n), axis=-1)
     dqp = np.stack((zero, zero, qz, qw), axis=-1)

@@ -223,3 +223,41 @@ def test_thesis_d_zdec_jumps_at_minus_v_theta():
         for qm, wm, qp, wp, label in _boundary_pairs(p)
     }
     assert jumps[f"theta_dot_z={-p.v_th}"] > 1e-4
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_degenerate_states_are_finite_and_quiet(variant):
+    """Identity, phi = pi (q_z undefined), theta = pi, q4 < 0, tiny angles: finite outputs, no warnings."""
+    import warnings
+
+    p = TABLE_3_1.replace(variant=variant)
+    qs = np.array(
+        [
+            [0, 0, 0, 1],
+            [1, 0, 0, 0],
+            [0, 0, 1, 0],
+            [0, 1, 0, 0],
+            [0.6, 0, 0.8, 0],
+            [0, 0, 0, -1],
+            [1e-12, 0, 0, 1],
+            [0, 0, 1e-12, 1],
+        ],
+        dtype=float,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for w in (np.zeros(3), np.array([0.3, -0.2, 0.5])):
+            for q in qs:
+                out = C.control(q, w, p)
+                for value in (
+                    out.tau,
+                    out.D,
+                    C.t_star(q, p),
+                    C.jacobian_T(q, p),
+                    C.jacobian_T(q, p, "quaternion"),
+                    C.potential_energy(q, p),
+                    C.lyapunov_rate(q, w, out.tau, None, p),
+                ):
+                    assert np.all(np.isfinite(value)), (q, w)
+    # the identity is the equilibrium: no torque at rest
+    np.testing.assert_array_equal(C.control(qs[0], np.zeros(3), p).tau, np.zeros(3))
