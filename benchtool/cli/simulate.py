@@ -137,7 +137,13 @@ def main(argv: list[str] | None = None) -> int:
             result["per_run"] = per_run
             result["stats"] = batch_statistics(per_run)
         if args.table:
-            rows = table_3_2(jacobian_coords=spec.jacobian_coords)
+            # 4 rules x 2 variants at 100 Hz and 1 kHz, 2.5 s each
+            bar, tick = _progress(4 * 2 * (250 + 2500), show)
+            try:
+                rows = table_3_2(jacobian_coords=spec.jacobian_coords, progress=tick)
+            finally:
+                if bar is not None:
+                    bar.close()
             result["table"] = rows
             result["table_markdown"] = format_table(rows)
         if args.out:
