@@ -417,6 +417,11 @@ class Board:
         self.params[name] = float(value)
         self._param_changed(name)
 
+    def _on_command_int(self, msg) -> None:
+        from benchtool.plant import commands
+
+        self._on_command_long(commands.CommandIntAsLong(msg))
+
     def _on_command_long(self, msg) -> None:
         from benchtool.plant import commands
 

@@ -182,18 +182,43 @@ def get_message_interval(board: Board, msg) -> int:
         hz = board.params["ETC_LOOP_HZ"] if board.event_enabled else 0.0
     else:
         hz = board.stream_hz.get(name, 0.0)
-    board.mav.message_interval_send(msg_id, int(1e6 / hz) if hz > 0 else -1)
+    _after_ack(board, lambda: board.mav.message_interval_send(msg_id, int(1e6 / hz) if hz > 0 else -1))
+    return M.MAV_RESULT_ACCEPTED
+
+
+def send_autopilot_version(board: Board) -> None:
+    caps = (
+        M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+        | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    )
+    version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduCopter 4.5.0-official
+    board.mav.autopilot_version_send(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+
+def _after_ack(board: Board, fn) -> None:
+    """Send a requested message right after the COMMAND_ACK (as ArduPilot does): at the same board time."""
+    board.sched.at(board.t, lambda t: fn())
+
+
+def autopilot_capabilities(board: Board, msg) -> int:
+    _after_ack(board, lambda: send_autopilot_version(board))
     return M.MAV_RESULT_ACCEPTED
 
 
 def request_message(board: Board, msg) -> int:
     msg_id = int(msg.param1)
+    if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+        _after_ack(board, lambda: send_autopilot_version(board))
+        return M.MAV_RESULT_ACCEPTED
     name = STREAM_IDS.get(msg_id)
     if name is not None:
-        board._stream(name, board.t)
+        _after_ack(board, lambda: board._stream(name, board.t))
         return M.MAV_RESULT_ACCEPTED
-    if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and 0 <= int(msg.param2) < len(bc.ALL_PARAMS):
-        board.send_param(bc.ALL_PARAMS[int(msg.param2)].name)
+    index = int(msg.param2)
+    if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and 0 <= index < len(bc.ALL_PARAMS):
+        _after_ack(board, lambda: board.send_param(bc.ALL_PARAMS[index].name))
         return M.MAV_RESULT_ACCEPTED
     return M.MAV_RESULT_DENIED
 
@@ -217,4 +242,21 @@ _HANDLERS = {
     M.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
     M.MAV_CMD_REQUEST_MESSAGE: request_message,
     M.MAV_CMD_DO_SET_SERVO: set_servo,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: autopilot_capabilities,
 }
+
+
+class CommandIntAsLong:
+    """COMMAND_INT seen as COMMAND_LONG (x, y, z as params 5-7), for the commands above."""
+
+    def __init__(self, msg):
+        self._msg = msg
+        self.command = msg.command
+        self.param1, self.param2, self.param3, self.param4 = msg.param1, msg.param2, msg.param3, msg.param4
+        self.param5, self.param6, self.param7 = float(msg.x), float(msg.y), float(msg.z)
+
+    def get_srcSystem(self) -> int:
+        return self._msg.get_srcSystem()
+
+    def get_srcComponent(self) -> int:
+        return self._msg.get_srcComponent()

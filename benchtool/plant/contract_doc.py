@@ -34,10 +34,11 @@ _COMMANDS = """\
 | MAV_CMD_DO_MOTOR_TEST (209) | p1 motor (1-4), p2 throttle type (0 %, 1 PWM, 2 pilot = RC channel 3), p3 value, p4 timeout (s, at most 600), p5 motor count, p6 order | ArduCopter's semantics: the motor runs at the value until the timeout, then every motor goes to `MOT_PWM_MIN`; a re-send while the test runs updates the value and restarts the timer; with a count > 1 the output pauses for half the timeout and the next motor runs. PWM outside 800-2200 stops the test. Motor numbers are board outputs (servo1..4); with p6 = 1 (MOTOR_TEST_ORDER_SEQUENCE) they are quad-X test order A-D = outputs 1, 4, 2, 3. HEARTBEAT shows the motors armed during a test (as ArduCopter). Deviation: refused (FAILED) while the vehicle is armed. |
 | MAV_CMD_SET_MESSAGE_INTERVAL (511) | p1 message id, p2 interval (us; 0 default, -1 off) | for the streams below; the event message can only be switched off (-1) or on (0) since it goes with the control loop |
 | MAV_CMD_GET_MESSAGE_INTERVAL (510) | p1 message id | answered by MESSAGE_INTERVAL |
-| MAV_CMD_REQUEST_MESSAGE (512) | p1 message id (p2 = index for PARAM_VALUE) | sends one of the stream messages now |
+| MAV_CMD_REQUEST_MESSAGE (512) | p1 message id (p2 = index for PARAM_VALUE) | sends one of the stream messages, PARAM_VALUE or AUTOPILOT_VERSION right after the ACK |
+| MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520) | | AUTOPILOT_VERSION (MAVLink 2, param float, SET_ATTITUDE_TARGET, COMMAND_INT) after the ACK |
 | MAV_CMD_DO_SET_SERVO (183) | p1 output (5-8), p2 PWM (us) | outputs 1-4 are motors: refused (FAILED), as ArduPilot |
 
-Any other command: MAV_RESULT_UNSUPPORTED.
+The same commands are accepted as COMMAND_INT (x, y, z as params 5-7). Any other command: MAV_RESULT_UNSUPPORTED.
 """
 
 _REFERENCES = """\

@@ -158,3 +158,13 @@ def test_a_minus_45_to_plus_45_step_settles_on_the_stand():
     assert att[0][1] < -35.0
     late = [r for t, r in att if t >= 3000]
     assert late and all(abs(r - 45.0) < 5.0 for r in late), (min(late), max(late))
+
+
+def test_command_int_and_autopilot_version(conn):
+    conn.mav.command_int_send(1, 1, 0, M.MAV_CMD_DO_SET_SERVO, 0, 0, 7, 1234, 0, 0, 0, 0, 0)
+    ack = recv(conn, "COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_DO_SET_SERVO)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo7_raw == 1234)
+    assert command(conn, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == 0
+    ver = recv(conn, "AUTOPILOT_VERSION")
+    assert ver.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
