@@ -12,6 +12,19 @@ How to use it (the thrust sweep and the step runner both build on this)::
     board.stop_motors()                           # never raises: min PWM on every motor used, disarm
     board.close()
 
+The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
+- connect(heartbeat_timeout_s) -> None, raises NoHeartbeat (a BoardError); close(); a context manager.
+- board_time_s, wait_board_time(t_s, stall_timeout_s) -> reached; heartbeat_age_s (board time),
+  heartbeat_age_wall_s (monotonic); armed; latest(type), message_count(type), wait_message(type, timeout_s).
+- get_param(name), set_param(name, value) (PARAM_SET, then the PARAM_VALUE read back must match, else
+  ParamError), fetch_all_params() -> {name: value}.
+- command_long(cmd, *params, wait_ack=True) -> MAV_RESULT | None; set_message_interval(msg, rate_hz) ->
+  "interval" or the SRn_/MAVn_ parameter it fell back to.
+- motor_test(motor, pwm_us, timeout_s) (MAV_CMD_DO_MOTOR_TEST, PWM type, board order), set_servo(ch, pwm),
+  pwm_min() (MOT_PWM_MIN, read once), stop_motors() -> problems (never raises), arm(), disarm().
+- battery() -> (voltage_V, current_A), attitude() -> Attitude, output_pwm(ch) -> (pwm_us, t_s) from
+  SERVO_OUTPUT_RAW, send_attitude_target(q_xyzw | roll/pitch/yaw), rc_override({ch: pwm}), rc_release().
+
 Design notes:
 - A receive thread reads every message, keeps the latest of each type (`latest(type)`), and tracks the
   board's time: `board_time_s` is the `time_boot_ms` / `time_usec` of the latest message that carries one
@@ -281,7 +294,8 @@ class MavlinkBoard:
                 prev = self._params.get(name)
                 self._params[name] = (msg.param_value, msg.param_type, (prev[2] + 1) if prev else 1)
                 self._param_count = msg.param_count
-                self._param_index[msg.param_index] = name
+                if 0 <= msg.param_index < msg.param_count:  # 65535: an answer to a read by name
+                    self._param_index[msg.param_index] = name
             elif mtype == "COMMAND_ACK":
                 prev_ack = self._acks.get(msg.command)
                 self._acks[msg.command] = (msg.result, (prev_ack[1] + 1) if prev_ack else 1)
