@@ -98,6 +98,17 @@ class PlantProcess:
         return self.returncode
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Linux: SIGTERM the plant when the process that started it dies (even by SIGKILL)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _read_ready(proc: subprocess.Popen, timeout_s: float, stderr_path: Path) -> dict[str, Any]:
     assert proc.stdout is not None
     fd = proc.stdout.fileno()
@@ -180,6 +191,7 @@ def start_plant(
             stderr=err,
             env={**os.environ, **(env or {})},
             start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,
         )
     try:
         ready = _read_ready(proc, ready_timeout_s, stderr_path)
