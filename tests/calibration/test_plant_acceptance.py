@@ -116,6 +116,12 @@ def test_two_battery_levels_mt_sics(tmp_path):
     # the conservative recommendation is the lower level's c_T, and c_T grows with voltage as in the truth
     assert r["c_T_N_per_us"] == min(lv["c_T_N_per_us"] for lv in r["levels"])
     assert r["c_T_vs_voltage"]["slope_N_per_us_per_V"] > 0
+    by_sweep = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-by",
+                               "sweep", "--window", "100:600", "--json"],
+                              capture_output=True, text=True, timeout=60)
+    assert by_sweep.returncode == 0, by_sweep.stderr
+    assert [lv["c_T_N_per_us"] for lv in json.loads(by_sweep.stdout)["levels"]] == pytest.approx(
+        [lv["c_T_N_per_us"] for lv in r["levels"]], rel=0.01)
 
 
 def test_hx711_path(tmp_path):
