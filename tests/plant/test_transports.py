@@ -108,6 +108,7 @@ def test_replayed_tlog_reaches_the_client_message_for_message(tmp_path):
             msg = conn.recv_match(blocking=True, timeout=10)
             assert msg is not None, f"replay stalled after {len(got)} messages"
             got.append(bytes(msg.get_msgbuf()))
+        plant.stop()  # the record is complete once the plant has ended
         records = plant.records()
         conn.close()
     assert got == frames
