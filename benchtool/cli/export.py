@@ -21,13 +21,15 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         from benchtool.records.export import FORMATS, ExportError, export
-        from benchtool.records.logdata import LogReadError, read_log
+        from benchtool.records.logdata import LogReadError, n_rows, read_log
 
         if args.format not in FORMATS:
             raise UsageError(f"unknown format {args.format!r} (choose from {', '.join(FORMATS)})")
         types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
+        # plain names: decode only those (patterns need every type); numpy columns, no pandas
+        wanted = None if types is None or any(ch in t for t in types for ch in "*?[") else types
         try:
-            log = read_log(args.log)
+            log = read_log(args.log, types=wanted, frames=False)
         except IsADirectoryError:
             raise UsageError(f"{args.log} is a directory, not a log") from None
         except PermissionError:
@@ -40,8 +42,7 @@ def main(argv: list[str] | None = None) -> int:
             files = export(log, types, args.format, args.out)
         except ExportError as exc:
             raise UsageError(str(exc)) from None
-        counts = {p.stem: 0 for p in files}
-        counts = {t: len(log.get(t)) for t in counts}
+        counts = {p.stem: n_rows(log.messages[p.stem]) if p.stem in log.messages else 0 for p in files}
         if args.json:
             print_json({"log": args.log, "kind": log.kind, "format": args.format, "out": args.out,
                         "files": [str(p) for p in files], "counts": counts, "stats": log.stats.as_dict()})

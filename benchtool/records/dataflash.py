@@ -16,9 +16,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pandas as pd
 
-from benchtool.records.logdata import LogData, LogStats, Source, load_bytes, source_name
+from benchtool.records.logdata import (
+    Columns,
+    LogData,
+    LogStats,
+    Source,
+    find_bytes,
+    load_padded,
+    source_name,
+    to_frame,
+)
 from benchtool.records.tlog import greedy
 
 HEAD = (0xA3, 0x95)
@@ -92,7 +100,9 @@ def make_format(ftype: int, length: int, name: str, fmt: str, columns: str) -> D
 def _formats_from(bodies: np.ndarray) -> dict[int, DFFormat]:
     """FMT bodies (in file order) -> formats, the last definition of a type winning."""
     formats = {FMT_TYPE: make_format(FMT_TYPE, FMT_LENGTH, "FMT", "BBnNZ", "Type,Length,Name,Format,Columns")}
-    for rec in bodies:
+    # only the last definition of each type matters (a log may repeat its FMTs many times)
+    _, last = np.unique(bodies["Type"][::-1], return_index=True)
+    for rec in bodies[np.sort(bodies.size - 1 - last)]:
         formats[int(rec["Type"])] = make_format(
             int(rec["Type"]), int(rec["Length"]), _null_term(bytes(rec["Name"])),
             _null_term(bytes(rec["Format"])), _null_term(bytes(rec["Columns"])),
@@ -105,13 +115,16 @@ def _fmt_bodies(dp: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return windows[pos + 3].view(_FMT_BODY).reshape(-1)
 
 
-def read_dataflash(source: Source, types: list[str] | None = None, *, name: str | None = None) -> LogData:
-    """Read a DataFlash .bin (path, binary file object, bytes or uint8 array) into a `LogData`."""
-    data = source if isinstance(source, np.ndarray) else load_bytes(source)
+def read_dataflash(
+    source: Source, types: list[str] | None = None, *, name: str | None = None, frames: bool = True
+) -> LogData:
+    """Read a DataFlash .bin (path, binary file object, bytes or uint8 array) into a `LogData`.
+
+    `frames=False` leaves each type as a dict of numpy columns (no pandas: the export path)."""
+    dp, n = load_padded(source, 512)
+    data = dp[:n]
     name = name if name is not None else source_name(source)
-    n = data.size
-    dp = np.concatenate([data, np.zeros(512, np.uint8)])
-    heads = np.flatnonzero((data[:-1] == HEAD[0]) & (data[1:] == HEAD[1])) if n > 1 else np.zeros(0, np.int64)
+    heads = find_bytes(data, HEAD[0], HEAD[1])
     heads = heads[heads + 3 <= n]
     mtype = dp[heads + 2].astype(np.int64)
     fmt_pos = heads[(mtype == FMT_TYPE) & (heads + FMT_LENGTH <= n)]
@@ -126,7 +139,9 @@ def read_dataflash(source: Source, types: list[str] | None = None, *, name: str 
     stats = LogStats()
     pos, typ = heads[kept], mtype[kept]
     ends = pos + lengths[kept]
-    emit = np.array([formats[int(t)].usable for t in typ], dtype=bool) if typ.size else np.zeros(0, bool)
+    usable = np.zeros(256, dtype=bool)
+    usable[[t for t, f in formats.items() if f.usable]] = True
+    emit = usable[typ]
     usable_types = {t for t, f in formats.items() if f.usable}
     stats.bad_format = sum(1 for f in formats.values() if not f.usable)
     stats.packets = int(emit.sum())
@@ -140,7 +155,7 @@ def read_dataflash(source: Source, types: list[str] | None = None, *, name: str 
     pos, typ = pos[emit], typ[emit]
     log = LogData(kind="dataflash", source=name, stats=stats)
     log.meta["defined_types"] = {f.name: _columns(f) for f in formats.values() if f.usable}
-    _decode_all(log, dp, pos, typ, formats, types)
+    _decode_all(log, dp, pos, typ, formats, types, frames)
     return log
 
 
@@ -176,37 +191,39 @@ def _outside(start: np.ndarray, end: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return ~((k >= 0) & (pos < end[np.clip(k, 0, None)]))
 
 
-def _decode_all(log: LogData, dp, pos, typ, formats: dict[int, DFFormat], types: list[str] | None) -> None:
+def _decode_all(log: LogData, dp, pos, typ, formats: dict[int, DFFormat], types: list[str] | None,
+                frames: bool) -> None:
     wanted = None if types is None else set(types)
     always = {"PARM", "FMTU", "UNIT", "MULT"}  # parameters and units describe the whole log
-    order = np.argsort(typ, kind="stable")
+    order = np.argsort(typ.astype(np.uint8), kind="stable")  # radix sort on bytes
     typ_sorted = typ[order]
     uniq, first = np.unique(typ_sorted, return_index=True)
     bounds = list(first) + [typ_sorted.size]
-    frames: dict[str, pd.DataFrame] = {}
+    decoded: dict[str, Columns] = {}
     rows_of: dict[str, np.ndarray] = {}
     for k, t in enumerate(uniq):
         fmt = formats[int(t)]
         if wanted is not None and fmt.name not in wanted and fmt.name not in always:
             continue
         rows = order[bounds[k] : bounds[k + 1]]
-        frames[fmt.name] = _decode_type(dp, pos[rows], fmt)
+        decoded[fmt.name] = _decode_type(dp, pos[rows], fmt)
         rows_of[fmt.name] = rows
         log.meta.setdefault("offsets", {})[fmt.name] = pos[rows]
-    _add_timestamps(frames, rows_of, typ.size)
-    if "PARM" in frames and {"Name", "Value"} <= set(frames["PARM"].columns):
-        parm = frames["PARM"]
+    decoded = _add_timestamps(decoded, rows_of, typ.size)
+    parm = decoded.get("PARM", {})
+    if "Name" in parm and "Value" in parm:
         log.params = {k: float(v) for k, v in zip(parm["Name"].tolist(), parm["Value"].tolist())}
-    log.units = _units(frames, formats)
-    log.messages = {k: v for k, v in frames.items() if wanted is None or k in wanted}
+    log.units = _units(decoded, formats)
+    keep = [k for k in decoded if wanted is None or k in wanted]
+    log.messages = {k: to_frame(decoded[k]) if frames else decoded[k] for k in keep}
     log.meta["offsets"] = {k: v for k, v in log.meta.get("offsets", {}).items() if k in log.messages}
     log.units = {k: v for k, v in log.units.items() if k in log.messages}
 
 
-def _decode_type(dp: np.ndarray, pos: np.ndarray, fmt: DFFormat) -> pd.DataFrame:
+def _decode_type(dp: np.ndarray, pos: np.ndarray, fmt: DFFormat) -> Columns:
     size = fmt.dtype.itemsize
     rec = np.lib.stride_tricks.sliding_window_view(dp, size)[pos + 3].view(fmt.dtype).reshape(-1)
-    cols: dict[str, object] = {}
+    cols: Columns = {}
     for i, (ch, col_name) in enumerate(zip(fmt.format, fmt.columns)):
         col = rec[f"f{i}"]
         divisor = FORMAT_TO_NUMPY[ch][1]
@@ -221,7 +238,7 @@ def _decode_type(dp: np.ndarray, pos: np.ndarray, fmt: DFFormat) -> pd.DataFrame
             cols[col_name] = col.astype(np.float64)
         else:
             cols[col_name] = col
-    return pd.DataFrame(cols, copy=False)
+    return cols
 
 
 def _strings(col: np.ndarray) -> np.ndarray:
@@ -247,20 +264,21 @@ def _raw_bytes(col: np.ndarray) -> np.ndarray:
     return np.array([bytes(v).ljust(width, b"\0") for v in col], dtype=object)
 
 
-def _add_timestamps(frames: dict[str, pd.DataFrame], rows_of: dict[str, np.ndarray], total: int) -> None:
+def _add_timestamps(
+    decoded: dict[str, Columns], rows_of: dict[str, np.ndarray], total: int
+) -> dict[str, Columns]:
     """timestamp = TimeUS / 1e6; types without TimeUS take the last TimeUS before them in the file."""
     clock = np.full(total, np.nan)
-    for name, frame in frames.items():
-        if "TimeUS" in frame.columns:
-            clock[rows_of[name]] = frame["TimeUS"].to_numpy(dtype=np.float64) / 1e6
+    for name, cols in decoded.items():
+        if "TimeUS" in cols:
+            clock[rows_of[name]] = cols["TimeUS"].astype(np.float64) / 1e6
     have = ~np.isnan(clock)
     last = np.maximum.accumulate(np.where(have, np.arange(total), -1)) if total else np.zeros(0, np.int64)
     filled = np.where(last >= 0, clock[np.clip(last, 0, None)], np.nan)
-    for name, frame in frames.items():
-        frame.insert(0, "timestamp", filled[rows_of[name]])
+    return {name: {"timestamp": filled[rows_of[name]], **cols} for name, cols in decoded.items()}
 
 
-def _units(frames: dict[str, pd.DataFrame], formats: dict[int, DFFormat]) -> dict[str, dict[str, str]]:
+def _units(frames: dict[str, Columns], formats: dict[int, DFFormat]) -> dict[str, dict[str, str]]:
     """Field units per type from FMTU + UNIT + MULT, as DFReader's set_unit_ids / set_mult_ids."""
     unit_lookup: dict[str, str] = {}
     mult_lookup: dict[str, float] = {}
@@ -273,10 +291,11 @@ def _units(frames: dict[str, pd.DataFrame], formats: dict[int, DFFormat]) -> dic
     by_type = {f.type: f for f in formats.values()}
     out: dict[str, dict[str, str]] = {f.name: {"timestamp": "s"} for f in formats.values() if f.usable}
     fmtu = frames.get("FMTU")
-    if fmtu is None or "FmtType" not in fmtu.columns:
+    if fmtu is None or "FmtType" not in fmtu:
         return out
-    unit_ids = fmtu["UnitIds"].tolist() if "UnitIds" in fmtu.columns else [None] * len(fmtu)
-    mult_ids = fmtu["MultIds"].tolist() if "MultIds" in fmtu.columns else [None] * len(fmtu)
+    count = len(fmtu["FmtType"])
+    unit_ids = fmtu["UnitIds"].tolist() if "UnitIds" in fmtu else [None] * count
+    mult_ids = fmtu["MultIds"].tolist() if "MultIds" in fmtu else [None] * count
     for ftype, uids, mids in zip(fmtu["FmtType"].tolist(), unit_ids, mult_ids):
         fmt = by_type.get(int(ftype))
         if fmt is None or not fmt.usable or uids is None:

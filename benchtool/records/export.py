@@ -20,10 +20,10 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from benchtool.provenance import provenance
-from benchtool.records.logdata import LogData
+from benchtool.records.logdata import Columns, LogData, n_rows
 
 if TYPE_CHECKING:  # pandas is imported by the functions that use it: `import benchtool.records` stays light
-    import pandas as pd
+    pass
 
 Format = Literal["csv", "parquet", "json"]
 FORMATS: tuple[str, ...] = ("csv", "parquet", "json")
@@ -65,10 +65,8 @@ def resolve_types(log: LogData, requested: list[str] | None) -> list[str]:
     return out
 
 
-def empty_frame(log: LogData, msg_type: str) -> pd.DataFrame:
-    """A frame with the columns `msg_type` would have, for a type the log defines but never sent."""
-    import pandas as pd
-
+def empty_columns(log: LogData, msg_type: str) -> Columns:
+    """The (empty) columns `msg_type` would have, for a type the log defines but never sent."""
     columns = list(log.meta.get("defined_types", {}).get(msg_type, ()))
     if log.kind == "tlog":
         from benchtool.records.tlog import column_name, layout, message_names
@@ -79,7 +77,7 @@ def empty_frame(log: LogData, msg_type: str) -> pd.DataFrame:
             name = column_name(fname)
             columns += [f"{name}[{i}]" for i in range(n)] if n and ctype != "char" else [name]
         columns += ["srcSystem", "srcComponent"]
-    return pd.DataFrame({c: pd.Series([], dtype=float) for c in columns or ["timestamp"]})
+    return {c: np.zeros(0) for c in columns or ["timestamp"]}
 
 
 def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Path) -> list[Path]:
@@ -96,26 +94,27 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
     written: list[Path] = []
     counts: dict[str, int] = {}
     for msg_type in chosen:
-        frame = log.messages.get(msg_type)
-        if frame is None:
-            frame = empty_frame(log, msg_type)
+        cols = _as_columns(log.messages.get(msg_type))
+        if cols is None:
+            cols = empty_columns(log, msg_type)
+        cols = _bytes_to_hex(cols)
         path = out / f"{_safe(msg_type)}.{fmt}"
         units = log.units.get(msg_type, {"timestamp": "s"})
         if fmt == "csv":
-            _write_csv(frame, path)
+            _write_csv(cols, path)
         elif fmt == "parquet":
-            _write_parquet(frame, path, {"type": msg_type, "units": units, "provenance": block})
+            _write_parquet(cols, path, {"type": msg_type, "units": units, "provenance": block})
         else:
-            _write_json(frame, path, {"type": msg_type, "units": units, "provenance": block})
+            _write_json(cols, path, {"type": msg_type, "units": units, "provenance": block})
         written.append(path)
-        counts[msg_type] = len(frame)
+        counts[msg_type] = n_rows(cols)
     manifest = {
         **block,
         "files": {t: p.name for t, p in zip(chosen, written)},
         "counts": counts,
         "units": {t: log.units.get(t, {"timestamp": "s"}) for t in chosen},
         "stats": log.stats.as_dict(),
-        "params": log.params,
+        "params": {k: (v if math.isfinite(v) else None) for k, v in log.params.items()},
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1, default=_plain) + "\n", encoding="utf-8")
     return written
@@ -125,72 +124,102 @@ def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "_-." else "_" for ch in name) or "_"
 
 
-def _write_csv(frame: pd.DataFrame, path: Path) -> None:
+def _as_columns(frame) -> Columns | None:
+    """A DataFrame or a dict of columns, as a dict of numpy arrays (no copies for numeric columns)."""
+    if frame is None or isinstance(frame, dict):
+        return frame
+    return {str(c): frame[c].to_numpy() for c in frame.columns}
+
+
+def _arrow_table(cols: Columns):
+    """Columns as an arrow table, built from the numpy buffers (pa.array would import pandas: slow)."""
+    import pyarrow as pa
+
+    arrays = []
+    for values in cols.values():
+        if values.dtype == object:  # str (decoded by the readers)
+            arrays.append(_arrow_strings(values))
+        elif values.dtype.kind in "iuf":
+            flat = np.ascontiguousarray(values)
+            kind = pa.from_numpy_dtype(flat.dtype)
+            arrays.append(pa.Array.from_buffers(kind, flat.size, [None, pa.py_buffer(flat)]))
+        else:
+            raise TypeError(f"no arrow column for {values.dtype}")
+    return pa.Table.from_arrays(arrays, names=list(cols))
+
+
+def _arrow_strings(values: np.ndarray):
+    import pyarrow as pa
+
+    encoded = [v.encode() if isinstance(v, str) else str(v).encode() for v in values.tolist()]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(e) for e in encoded], out=offsets[1:])
+    data = b"".join(encoded)
+    return pa.Array.from_buffers(pa.string(), len(encoded), [None, pa.py_buffer(offsets), pa.py_buffer(data)])
+
+
+def _write_csv(cols: Columns, path: Path) -> None:
     """Plain CSV, floats as the shortest text that reads back as the same double, bytes as hex.
 
     pyarrow's writer (when installed) is ~5x faster than pandas' and equally exact (shortest round-trip
     digits); pandas is the fallback.
     """
-    frame = _bytes_to_hex(frame)
     try:
-        import pyarrow as pa
         import pyarrow.csv as pacsv
-    except ImportError:
-        frame.to_csv(path, index=False, lineterminator="\n")
-        return
-    try:
-        table = pa.Table.from_pandas(frame, preserve_index=False)
-    except (pa.ArrowInvalid, pa.ArrowTypeError):  # a column arrow cannot type: let pandas write it
-        frame.to_csv(path, index=False, lineterminator="\n")
+
+        table = _arrow_table(cols)
+    except (ImportError, TypeError, ValueError):  # no pyarrow, or a column it cannot type: pandas writes it
+        import pandas as pd
+
+        pd.DataFrame(cols).to_csv(path, index=False, lineterminator="\n")
         return
     header = io.StringIO()
-    csv.writer(header, lineterminator="\n").writerow(frame.columns)  # arrow would quote every name
+    csv.writer(header, lineterminator="\n").writerow(list(cols))  # arrow would quote every name
     with open(path, "wb") as fh:
         fh.write(header.getvalue().encode())
-        options = pacsv.WriteOptions(include_header=False, quoting_style="needed")
-        pacsv.write_csv(table, fh, write_options=options)
+        if table.num_rows:
+            options = pacsv.WriteOptions(include_header=False, quoting_style="needed")
+            pacsv.write_csv(table, fh, write_options=options)
 
 
-def _write_parquet(frame: pd.DataFrame, path: Path, meta: dict) -> None:
+def _write_parquet(cols: Columns, path: Path, meta: dict) -> None:
     try:
-        import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError:
         raise ExportError("parquet export needs pyarrow (pip install 'benchtool[parquet]')") from None
-    table = pa.Table.from_pandas(frame, preserve_index=False)
+    table = _arrow_table(cols)
     extra = {b"benchtool": json.dumps(meta, default=_plain).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra})
     pq.write_table(table, path)
 
 
-def _write_json(frame: pd.DataFrame, path: Path, meta: dict) -> None:
+def _write_json(cols: Columns, path: Path, meta: dict) -> None:
     """{"type", "units", "provenance", "columns", "rows": [[...], ...]}: exact floats, NaN as null."""
-    frame = _bytes_to_hex(frame)
-    columns = list(frame.columns)
-    lists = [_column_values(frame[c]) for c in columns]
+    columns = list(cols)
+    lists = [_column_values(cols[c]) for c in columns]
     with open(path, "w", encoding="utf-8") as fh:
-        head = json.dumps({**meta, "count": len(frame), "columns": columns}, default=_plain)
+        head = json.dumps({**meta, "count": n_rows(cols), "columns": columns}, default=_plain)
         fh.write(head[:-1] + ', "rows": [')
         for i, row in enumerate(zip(*lists)):
             fh.write(("," if i else "") + "\n" + json.dumps(row, allow_nan=False))
         fh.write("\n]}\n")
 
 
-def _column_values(col: pd.Series) -> list:
+def _column_values(col: np.ndarray) -> list:
     values = col.tolist()  # python ints/floats/str, exact
     if col.dtype.kind == "f":
         values = [None if math.isnan(v) or math.isinf(v) else v for v in values]
     return values
 
 
-def _bytes_to_hex(frame: pd.DataFrame) -> pd.DataFrame:
-    obj = [c for c in frame.columns if len(frame) and isinstance(frame[c].iat[0], bytes)]
-    if not obj:
-        return frame
-    frame = frame.copy()
-    for c in obj:
-        frame[c] = [v.hex() if isinstance(v, bytes) else v for v in frame[c]]
-    return frame
+def _bytes_to_hex(cols: Columns) -> Columns:
+    hexed = {c: v for c, v in cols.items() if v.dtype == object and len(v) and isinstance(v[0], bytes)}
+    if not hexed:
+        return cols
+    out = dict(cols)
+    for c, v in hexed.items():
+        out[c] = np.array([x.hex() if isinstance(x, bytes) else x for x in v], dtype=object)
+    return out
 
 
 def _plain(o):

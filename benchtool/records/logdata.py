@@ -19,6 +19,8 @@ if TYPE_CHECKING:  # pandas is imported where frames are made, so `import bencht
     import pandas as pd
 
 LogKind = Literal["tlog", "dataflash", "csv"]
+#: one message type as numpy columns, in frame order (what the readers build before any pandas)
+Columns = dict[str, np.ndarray]
 Source = str | os.PathLike | BinaryIO | bytes | bytearray | memoryview
 
 
@@ -65,17 +67,29 @@ class LogData:
             import pandas as pd
 
             return pd.DataFrame({"timestamp": pd.Series([], dtype=float)})
-        return frame
+        return to_frame(frame) if isinstance(frame, dict) else frame
 
     @property
     def types(self) -> list[str]:
         return sorted(self.messages)
 
     def counts(self) -> dict[str, int]:
-        return {name: len(frame) for name, frame in sorted(self.messages.items())}
+        return {name: n_rows(frame) for name, frame in sorted(self.messages.items())}
 
     def __contains__(self, msg_type: object) -> bool:
         return msg_type in self.messages
+
+
+def to_frame(cols: Columns) -> pd.DataFrame:
+    import pandas as pd
+
+    return pd.DataFrame(cols, copy=False)
+
+
+def n_rows(frame: pd.DataFrame | Columns) -> int:
+    if isinstance(frame, dict):
+        return len(next(iter(frame.values()))) if frame else 0
+    return len(frame)
 
 
 class LogReadError(ValueError):
@@ -104,6 +118,57 @@ def load_bytes(source: Source) -> np.ndarray:
             raise LogReadError("file object is in text mode; open the log with 'rb'")
         return np.frombuffer(bytes(data), dtype=np.uint8)
     raise LogReadError(f"cannot read a log from a {type(source).__name__}")
+
+
+_CHUNK = 1 << 18  # bytes scanned per step: the temporaries stay in cache and are reused
+
+
+def find_bytes(data: np.ndarray, first: int, second: int | None = None, *, span: int = 1) -> np.ndarray:
+    """Offsets i where data[i] is in [first, first + span) (and data[i + 1] == second, if given),
+    scanned in cache-sized chunks: 5x less work than one whole-file expression, whose 40 MB temporaries
+    are fresh memory every time."""
+    n = data.size
+    tmp = np.empty(_CHUNK, np.uint8)
+    hit = np.empty(_CHUNK, bool)
+    nxt = np.empty(_CHUNK, bool)
+    out = []
+    for s in range(0, n, _CHUNK):
+        chunk = data[s : s + _CHUNK]
+        k = chunk.size
+        np.subtract(chunk, np.uint8(first), out=tmp[:k])
+        np.less(tmp[:k], span, out=hit[:k])
+        if second is not None:
+            follow = data[s + 1 : s + k + 1]
+            np.equal(follow, second, out=nxt[: follow.size])
+            if follow.size < k:  # the last byte has no successor
+                nxt[follow.size : k] = False
+            hit[:k] &= nxt[:k]
+        found = np.flatnonzero(hit[:k])
+        if found.size:
+            out.append(found + s)
+    return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
+
+
+def load_padded(source: Source, pad: int) -> tuple[np.ndarray, int]:
+    """The source's bytes followed by `pad` or `pad + 1` zero bytes (an odd total, for x25's word views),
+    read straight into one buffer; and the number of real bytes."""
+    if isinstance(source, np.ndarray):
+        n = source.size
+        buf = np.zeros(n + pad + (n + pad + 1) % 2, dtype=np.uint8)
+        buf[:n] = source
+        return buf, n
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if path.is_dir():
+            raise LogReadError(f"{path} is a directory, not a log")
+        with open(path, "rb") as fh:
+            n = os.fstat(fh.fileno()).st_size
+            buf = np.zeros(n + pad + (n + pad + 1) % 2, dtype=np.uint8)
+            got = fh.readinto(memoryview(buf)[:n])
+        if got == n:
+            return buf, n
+        return load_padded(buf[:got].copy(), pad)  # the file shrank while being read
+    return load_padded(load_bytes(source), pad)
 
 
 def sniff_kind(data: np.ndarray, name: str = "") -> LogKind:
@@ -141,24 +206,38 @@ def _looks_like_text(head: bytes) -> bool:
     return all(b >= 9 for b in sample[:512])
 
 
-def read_log(source: Source, types: list[str] | None = None) -> LogData:
-    """Read a tlog, a DataFlash .bin or a benchtool CSV, deciding by content (then extension)."""
+def read_log(source: Source, types: list[str] | None = None, *, frames: bool = True) -> LogData:
+    """Read a tlog, a DataFlash .bin or a benchtool CSV, deciding by content (then extension).
+
+    `frames=False`: each type as a dict of numpy columns instead of a DataFrame (skips pandas)."""
     name = source_name(source)
-    if isinstance(source, str | os.PathLike) and not Path(source).exists():
-        raise FileNotFoundError(2, "no such file", os.fspath(source))
-    data = load_bytes(source)
-    if data.size == 0:
-        raise LogReadError(f"{name} is empty")
-    kind = sniff_kind(data, name)
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if not path.exists():
+            raise FileNotFoundError(2, "no such file", os.fspath(source))
+        if path.is_dir():
+            raise LogReadError(f"{path} is a directory, not a log")
+        with open(path, "rb") as fh:  # the head decides; the reader then reads the file itself
+            data = np.frombuffer(fh.read(4096), dtype=np.uint8)
+        if data.size == 0:
+            raise LogReadError(f"{name} is empty")
+        kind = sniff_kind(data, name)
+        if kind != "csv":
+            data = source  # type: ignore[assignment]
+    else:
+        data = load_bytes(source)
+        if data.size == 0:
+            raise LogReadError(f"{name} is empty")
+        kind = sniff_kind(data, name)
     if kind == "dataflash":
         from benchtool.records.dataflash import read_dataflash
 
-        return read_dataflash(data, types=types, name=name)
+        return read_dataflash(data, types=types, name=name, frames=frames)
     if kind == "csv":
-        return _read_csv(source, data, types, name)
+        return _read_csv(source, load_bytes(source) if data is source else data, types, name)
     from benchtool.records.tlog import read_tlog
 
-    return read_tlog(data, types=types, name=name)
+    return read_tlog(data, types=types, name=name, frames=frames)
 
 
 _UNIT_SUFFIXES = {"s", "ms", "us", "N", "g", "kg", "gf", "kgf", "V", "A", "mA", "mAh", "W", "J", "Hz", "rad",

@@ -19,9 +19,17 @@ from dataclasses import dataclass
 from functools import cache, lru_cache
 
 import numpy as np
-import pandas as pd
 
-from benchtool.records.logdata import LogData, LogStats, Source, load_bytes, source_name
+from benchtool.records.logdata import (
+    Columns,
+    LogData,
+    LogStats,
+    Source,
+    find_bytes,
+    load_padded,
+    source_name,
+    to_frame,
+)
 from benchtool.records.x25 import x25_many
 
 _CTYPES = {
@@ -102,20 +110,30 @@ def message_names() -> dict[str, int]:
     return {cls.msgname: i for i, cls in _tables()[3].items()}
 
 
-def read_tlog(source: Source, types: list[str] | None = None, *, name: str | None = None) -> LogData:
+def read_tlog(
+    source: Source, types: list[str] | None = None, *, name: str | None = None, frames: bool = True
+) -> LogData:
     """Read a tlog (path, binary file object, bytes or uint8 array) into a `LogData`.
 
-    `types` limits the DataFrames built (all packets are still located and checked, so `stats` and
-    `params` describe the whole log).
+    `types` limits the frames built. Their packets (and PARAM_VALUE's, for `params`) have their checksums
+    verified; packets of the other types are only framed (located by structure: a header of a known id
+    whose end is where the next packet's timestamp starts) and counted in `stats.packets`, which saves
+    most of the checksum work when a few types are wanted. `frames=False` leaves each type as a dict of
+    numpy columns (no pandas: the export path).
     """
-    data = source if isinstance(source, np.ndarray) else load_bytes(source)
+    dp, n = load_padded(source, _PAD)
+    data = dp[:n]
     name = name if name is not None else source_name(source)
-    dp = np.concatenate([data, np.zeros(_PAD + (data.size + _PAD + 1) % 2, np.uint8)])  # odd size: see x25
-    packets, stats = locate_packets(data, dp)
+    verify = None
+    if types is not None:
+        by_name = message_names()
+        verify = np.array(sorted({by_name[t] for t in types if t in by_name} | {by_name["PARAM_VALUE"]}))
+    packets, stats = locate_packets(data, dp, verify)
     log = LogData(kind="tlog", source=name, stats=stats)
     wanted = None if types is None else set(types)
     names = {i: cls.msgname for i, cls in _tables()[3].items()}
-    order = np.argsort(packets["msgid"], kind="stable")
+    ids = packets["msgid"]
+    order = np.argsort(ids.astype(np.uint16) if ids.size and ids.max() < 1 << 16 else ids, kind="stable")
     ids_sorted = packets["msgid"][order]
     uniq, first = np.unique(ids_sorted, return_index=True)
     bounds = list(first) + [ids_sorted.size]
@@ -125,28 +143,30 @@ def read_tlog(source: Source, types: list[str] | None = None, *, name: str | Non
         if wanted is not None and mname not in wanted and not need_params:
             continue
         rows = order[bounds[k] : bounds[k + 1]]
-        frame = decode_group(dp, {key: arr[rows] for key, arr in packets.items()}, layout(int(msgid)))
+        cols = decode_group(dp, {key: arr[rows] for key, arr in packets.items()}, layout(int(msgid)))
         if need_params:
-            log.params = _params(frame)
+            log.params = _params(cols)
             if wanted is not None and mname not in wanted:
                 continue
-        log.messages[mname] = frame
+        log.messages[mname] = to_frame(cols) if frames else cols
         log.meta.setdefault("offsets", {})[mname] = packets["pos"][rows]
         units = layout(int(msgid)).units
         log.units[mname] = {"timestamp": "s", **{column_name(k): u for k, u in units.items()}}
     return log
 
 
-def locate_packets(data: np.ndarray, dp: np.ndarray | None = None) -> tuple[dict[str, np.ndarray], LogStats]:
+def locate_packets(
+    data: np.ndarray, dp: np.ndarray | None = None, verify: np.ndarray | None = None
+) -> tuple[dict[str, np.ndarray], LogStats]:
     """Find the good packets: a dict of equal-length arrays (pos, hdr, plen, msgid, sys, comp), in file
-    order, and the counters. `dp` is `data` followed by at least `_PAD` zero bytes (made when absent)."""
+    order, and the counters. `dp` is `data` followed by at least `_PAD` zero bytes (made when absent).
+    `verify`: the message ids to checksum and return (None: all); others are framed and counted only."""
     n = data.size
     stats = LogStats()
     if dp is None:
         dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
-    magic = data - np.uint8(0xFD) <= 1  # 0xFD or 0xFE, one pass
-    magic[: min(8, n)] = False  # a packet needs its 8-byte timestamp before it
-    cand = np.flatnonzero(magic)
+    cand = find_bytes(data, 0xFD, span=2)  # 0xFD or 0xFE
+    cand = cand[cand >= 8]  # a packet needs its 8-byte timestamp before it
     head = np.lib.stride_tricks.sliding_window_view(dp, 10)[cand]  # one gather for all header bytes
     is2 = head[:, 0] == 0xFD
     plen = head[:, 1].astype(np.int64)
@@ -162,15 +182,29 @@ def locate_packets(data: np.ndarray, dp: np.ndarray | None = None) -> tuple[dict
     fits = cand + total <= n
     plausible = framed & known & (plen <= sizes[slot])
     check = np.flatnonzero(plausible & fits)
+    unverified = np.zeros(0, dtype=np.int64)
+    if verify is not None:
+        wanted = _member(msgid[check], verify) if verify.size else np.zeros(check.size, dtype=bool)
+        check, unverified = check[wanted], check[~wanted]
     crc = x25_many(dp, cand[check] + 1, hdr[check] - 1 + plen[check], extras[slot[check]])
     at = cand[check] + hdr[check] + plen[check]
     got = dp[at].astype(np.uint16) | (dp[at + 1].astype(np.uint16) << 8)
     ok = crc == got
     good = check[ok]
 
-    keep = _select(cand[good] - 8, cand[good] + total[good], n)
+    us, ue = cand[unverified] - 8, cand[unverified] + total[unverified]
+    keep = _select(cand[good] - 8, cand[good] + total[good], n, np.sort(us), np.sort(ue))
     good = good[keep]
     start, end = cand[good] - 8, cand[good] + total[good]
+    framed_only = np.zeros(0, dtype=np.int64)
+    if unverified.size:  # the types not wanted: chained headers in the gaps between the good packets
+        chained = _member(ue, np.sort(np.concatenate([start, us]))) | (ue == n)
+        idx = np.flatnonzero(chained)
+        framed_only = idx[_fill(start, end, us[idx], ue[idx], n)]
+        start = np.concatenate([start, us[framed_only]])
+        end = np.concatenate([end, ue[framed_only]])
+        order = np.argsort(start, kind="stable")
+        start, end = start[order], end[order]
     # counters describe what lies outside the good packets
     outside = _outside(start, end, cand)
     stats.bad_crc = int(outside[check[~ok]].sum())
@@ -182,7 +216,7 @@ def locate_packets(data: np.ndarray, dp: np.ndarray | None = None) -> tuple[dict
             (stop == n).sum())
     tail = end[-1] if end.size else 0
     stats.truncated = int(bool((plausible & ~fits & (cand >= tail + 8)).any()))
-    stats.packets = int(good.size)
+    stats.packets = int(good.size + framed_only.size)
     stats.skipped_bytes = int(n - (end - start).sum())
     sel = head[good]
     packets = {
@@ -225,29 +259,44 @@ def _outside(start: np.ndarray, end: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return ~((k >= 0) & (pos < end[np.clip(k, 0, None)]))
 
 
-def _select(start: np.ndarray, end: np.ndarray, n: int) -> np.ndarray:
+def _select(start: np.ndarray, end: np.ndarray, n: int, other_starts: np.ndarray | None = None,
+            other_ends: np.ndarray | None = None) -> np.ndarray:
     """Indices (sorted) of a non-overlapping subset of checksum-good packets [start, end).
 
-    Packets that chain (their end is another good packet's start, or the end of the file, or their start
-    is another's end) are taken first, greedily by position; the isolated ones fill the gaps.
+    Packets that chain (their end is another packet's start, or the end of the file, or their start is
+    another's end; `other_*`, sorted, are framed packets that count as neighbours) are taken first,
+    greedily by position; the isolated ones fill the gaps.
     """
     if start.size == 0:
         return np.zeros(0, dtype=np.int64)
-    succ = _member(end, np.sort(start)) | (end == n)
-    pred = _member(start, np.sort(end))
+    starts, ends = np.sort(start), np.sort(end)
+    if other_starts is not None and other_starts.size:
+        starts = np.sort(np.concatenate([starts, other_starts]))
+        ends = np.sort(np.concatenate([ends, other_ends]))
+    succ = _member(end, starts) | (end == n)
+    pred = _member(start, ends)
     strong = np.flatnonzero(succ | pred)
     weak = np.flatnonzero(~(succ | pred))
     chosen = strong[greedy(start[strong], end[strong])]
     if weak.size:
-        free = _outside(start[chosen], end[chosen], start[weak])
-        # a weak packet must not run into a chosen one either
-        nxt = np.searchsorted(start[chosen], start[weak], side="right")
-        room = np.where(nxt < chosen.size, start[chosen][np.clip(nxt, 0, max(chosen.size - 1, 0))], n) \
-            if chosen.size else np.full(weak.size, n)
-        weak = weak[free & (end[weak] <= room)]
-        weak = weak[greedy(start[weak], end[weak])]
+        weak = weak[_fill(start[chosen], end[chosen], start[weak], end[weak], n)]
         chosen = np.sort(np.concatenate([chosen, weak]))
     return chosen
+
+
+def _fill(taken_start: np.ndarray, taken_end: np.ndarray, start: np.ndarray, end: np.ndarray, n: int):
+    """Indices of the intervals [start, end) that fit, greedily, in the gaps between the sorted, disjoint
+    intervals already taken."""
+    if start.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    free = _outside(taken_start, taken_end, start)
+    if taken_start.size:  # and must not run into the next one taken
+        nxt = np.searchsorted(taken_start, start, side="right")
+        room = np.where(nxt < taken_start.size, taken_start[np.clip(nxt, 0, taken_start.size - 1)], n)
+    else:
+        room = np.full(start.size, n)
+    fit = np.flatnonzero(free & (end <= room))
+    return fit[greedy(start[fit], end[fit])]
 
 
 def _member(values: np.ndarray, sorted_pool: np.ndarray) -> np.ndarray:
@@ -262,7 +311,8 @@ def greedy(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     m = start.size
     if m == 0:
         return np.zeros(0, dtype=np.int64)
-    order = np.argsort(start, kind="stable")
+    ordered = bool((start[1:] >= start[:-1]).all())  # callers usually pass them sorted already
+    order = np.arange(m) if ordered else np.argsort(start, kind="stable")
     s, e = start[order], end[order]
     reach = np.maximum.accumulate(e)
     sure = np.ones(m, dtype=bool)
@@ -282,8 +332,8 @@ def greedy(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     return order[keep]
 
 
-def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) -> pd.DataFrame:
-    """DataFrame of one message id's packets (columns: timestamp, fields, srcSystem, srcComponent)."""
+def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) -> Columns:
+    """Columns of one message id's packets: timestamp, the fields, srcSystem, srcComponent."""
     pos, hdr, plen = pk["pos"], pk["hdr"], pk["plen"]
     size = lay.size
     windows = np.lib.stride_tricks.sliding_window_view(dp, size)
@@ -294,7 +344,7 @@ def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) 
     rec = np.ascontiguousarray(buf).view(lay.dtype).reshape(-1)
     stamps = np.lib.stride_tricks.sliding_window_view(dp, 8)[pos - 8]
     tusec = stamps.view(">u8").reshape(-1)
-    cols: dict[str, object] = {"timestamp": tusec * 1.0e-6}
+    cols: Columns = {"timestamp": tusec * 1.0e-6}
     for wire_name, ctype, n in lay.fields:
         col = rec[wire_name]
         fname = column_name(wire_name)
@@ -308,7 +358,7 @@ def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) 
             cols[fname] = col.astype(np.float64) if col.dtype.kind == "f" else col
     cols["srcSystem"] = pk["sys"].astype(np.uint8)
     cols["srcComponent"] = pk["comp"].astype(np.uint8)
-    return pd.DataFrame(cols, copy=False)
+    return cols
 
 
 #: our own columns; a message field of the same name (ISBD_LINK_STATUS.timestamp...) gets a `msg_` prefix
@@ -328,8 +378,8 @@ def _strings(col: np.ndarray) -> np.ndarray:
     return decoded[inverse.reshape(-1)]
 
 
-def _params(frame: pd.DataFrame) -> dict[str, float]:
+def _params(cols: Columns) -> dict[str, float]:
     out: dict[str, float] = {}
-    for pid, value in zip(frame["param_id"].tolist(), frame["param_value"].tolist()):
+    for pid, value in zip(cols["param_id"].tolist(), cols["param_value"].tolist()):
         out[pid] = float(value)
     return out

@@ -42,3 +42,18 @@ def test_many_with_large_same_length_groups_takes_the_grouped_path():
     got = x25_many(buf, start, length, extra)
     for s, n, e, c in zip(start, length, extra, got):
         assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
+
+
+def test_find_bytes_chunked_scan_equals_whole_file_expression():
+    from benchtool.records.logdata import _CHUNK, find_bytes
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 2, 1000, _CHUNK + 1, 3 * _CHUNK):
+        data = rng.integers(0, 256, n, dtype=np.uint8)
+        if n >= 2:
+            data[-2:] = [0xA3, 0x95]  # a pair across nothing: at the very end
+        if n > _CHUNK:
+            data[_CHUNK - 1 : _CHUNK + 1] = [0xA3, 0x95]  # a pair across a chunk boundary
+        assert np.array_equal(find_bytes(data, 0xFD, span=2), np.flatnonzero((data == 0xFD) | (data == 0xFE)))
+        pairs = np.flatnonzero((data[:-1] == 0xA3) & (data[1:] == 0x95)) if n > 1 else np.zeros(0, int)
+        assert np.array_equal(find_bytes(data, 0xA3, 0x95), pairs)

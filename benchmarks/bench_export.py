@@ -1,0 +1,218 @@
+"""Benchmark: `benchtool export` against pymavlink's own tools, whole processes, in the same run.
+
+1. tlog (~40 MB, generated with pymavlink's encoder: the board contract's streams at their rates):
+   ATTITUDE and SERVO_OUTPUT_RAW to CSV, `benchtool export` vs `python -m pymavlink.tools.mavlogdump
+   --format csv --types ATTITUDE,SERVO_OUTPUT_RAW`. Target >= 20x.
+2. DataFlash .bin (~40 MB, the real ardupilot-test.BIN repeated; a synthetic log when it is absent):
+   a) ATT to CSV, `benchtool export --types ATT` vs `mavlogdump --format csv --types ATT` (DFReader);
+   b) every message type, `benchtool export` vs a DFReader script that reads every message and writes
+      one CSV per type. Target >= 10x.
+Values are compared after each pair: every row and field of benchtool's CSV against the peer's.
+Reported per process: wall time, CPU time (user + sys, steadier on a shared machine) and peak RSS.
+
+    python benchmarks/bench_export.py [--mb 40] [--work DIR] [--keep]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "tests" / "records"))  # the pymavlink-based log generators of the tests
+
+PY = sys.executable
+STREAMS = {  # message -> Hz, as benchtool.protocols.board_contract.STREAMS plus parameters and text
+    "HEARTBEAT": 1, "SYS_STATUS": 2, "BATTERY_STATUS": 2, "ATTITUDE": 50, "ATTITUDE_QUATERNION": 50,
+    "ATTITUDE_TARGET": 50, "SERVO_OUTPUT_RAW": 50, "SYSTEM_TIME": 1, "DEBUG_FLOAT_ARRAY": 50,
+    "PARAM_VALUE": 0.5, "STATUSTEXT": 0.2,
+}
+
+DFREADER_PEER = r"""
+import csv, sys
+from pymavlink import DFReader
+log = DFReader.DFReader_binary(sys.argv[1])
+out, writers = sys.argv[2], {}
+files = []
+while True:
+    m = log.recv_msg()
+    if m is None:
+        break
+    t = m.get_type()
+    w = writers.get(t)
+    if w is None:
+        f = open(f"{out}/{t}.csv", "w", newline="")
+        files.append(f)
+        w = writers[t] = csv.writer(f)
+        w.writerow(m.get_fieldnames())
+    w.writerow([getattr(m, c) for c in m.get_fieldnames()])
+for f in files:
+    f.close()
+"""
+
+
+def run(argv: list[str], stdout_path: Path | None = None) -> dict[str, float]:
+    """Run one process; wall time, CPU (user + sys) and peak RSS of that process alone (os.wait4)."""
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    with open(stdout_path or os.devnull, "wb") as out:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.DEVNULL, env=env)
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"failed ({status}): {' '.join(argv)}")
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "rss_MB": usage.ru_maxrss / 1024}
+
+
+def make_logs(work: Path, mb: float) -> tuple[Path, Path]:
+    from records_ref import make_bin, make_tlog
+
+    tlog = work / "bench.tlog"
+    if not tlog.exists():
+        names = list(STREAMS)
+        base = 20_000
+        kw = dict(n=base, seed=42, msg_names=names, weights=STREAMS, signed_fraction=0.0, v1_fraction=0.0)
+        probe = make_tlog(None, **kw)
+        make_tlog(tlog, repeat=max(1, round(mb * 1e6 / len(probe))), **kw)
+    binlog = work / "bench.bin"
+    if not binlog.exists():
+        real = REPO.parent / "shared" / "realdata" / "ardupilot-test.BIN"
+        chunk = real.read_bytes() if real.is_file() else make_bin(None, n=3000, seed=4)
+        binlog.write_bytes(chunk * max(1, round(mb * 1e6 / len(chunk))))
+    return tlog, binlog
+
+
+def _num(text: str):
+    if text in ("", "nan"):
+        return math.nan
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def compare_tlog(mavlogdump_csv: Path, ours: Path, types: list[str]) -> int:
+    """Every mavlogdump row of each type equals benchtool's row (fields exactly, timestamp to its 8
+    decimals). Returns the number of values compared."""
+    with open(mavlogdump_csv, newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    compared = 0
+    for mtype in types:
+        cols = [(i, h.split(".", 1)[1]) for i, h in enumerate(header) if h.startswith(mtype + ".")]
+        theirs = [r for r in body if r[cols[0][0]] != ""]
+        with open(ours / f"{mtype}.csv", newline="") as fh:
+            mine = list(csv.reader(fh))
+        names, mine = mine[0], mine[1:]
+        if len(theirs) != len(mine):
+            raise SystemExit(f"{mtype}: {len(mine)} rows, mavlogdump {len(theirs)}")
+        index = {n: i for i, n in enumerate(names)}
+        for a, b in zip(theirs, mine):
+            if a[0] != f"{float(b[index['timestamp']]):.8f}":
+                raise SystemExit(f"{mtype}: timestamp {b[index['timestamp']]} vs {a[0]}")
+            for i, field in cols:
+                if not _same(_num(a[i]), _num(b[index[field]])):
+                    raise SystemExit(f"{mtype}.{field}: {b[index[field]]} vs mavlogdump {a[i]}")
+                compared += 1
+    return compared
+
+
+def compare_df(theirs_csv: Path, ours_csv: Path, skip_header_repeats: bool) -> int:
+    """benchtool's CSV of a .bin type against DFReader's rows (the time column apart: DFReader's is GPS
+    time, benchtool's boot time). mavlogdump repeats its header at every FMT of the type."""
+    with open(theirs_csv, newline="") as fh:
+        theirs = list(csv.reader(fh))
+    head = theirs[0]
+    theirs = [r for r in theirs[1:] if not (skip_header_repeats and r == head)]
+    with open(ours_csv, newline="") as fh:
+        mine = list(csv.reader(fh))
+    names, mine = mine[0], mine[1:]
+    fields = [h for h in head if h != "timestamp"]
+    if len(theirs) != len(mine):
+        raise SystemExit(f"{ours_csv.name}: {len(mine)} rows, peer {len(theirs)}")
+    ti = {n: i for i, n in enumerate(head)}
+    mi = {n: i for i, n in enumerate(names)}
+    compared = 0
+    for a, b in zip(theirs, mine):
+        for f in fields:
+            if f not in mi:  # an int16[32] 'a' field: benchtool has f[0]..f[31]
+                continue
+            if not _same(_num(a[ti[f]]), _num(b[mi[f]])):
+                raise SystemExit(f"{ours_csv.stem}.{f}: {b[mi[f]]} vs peer {a[ti[f]]}")
+            compared += 1
+    return compared
+
+
+def report(name: str, ours: dict, peer: dict, target: float, values: int) -> dict:
+    ratio_wall = peer["wall_s"] / ours["wall_s"]
+    ratio_cpu = peer["cpu_s"] / ours["cpu_s"]
+    print(f"{name}:")
+    for who, r in (("benchtool", ours), ("pymavlink", peer)):
+        print(f"  {who}  wall {r['wall_s']:7.2f} s  cpu {r['cpu_s']:7.2f} s  peak {r['rss_MB']:7.0f} MB")
+    verdict = "ok" if min(ratio_wall, ratio_cpu) >= target else "BELOW TARGET"
+    print(f"  speed-up   wall {ratio_wall:6.1f}x  cpu {ratio_cpu:6.1f}x  (target {target:.0f}x: {verdict}); "
+          f"{values} values identical")
+    return {"wall_x": ratio_wall, "cpu_x": ratio_cpu}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--mb", type=float, default=40.0, help="size of each generated log (MB)")
+    parser.add_argument("--work", default=None, help="folder for the logs and outputs (default: a temp dir)")
+    parser.add_argument("--keep", action="store_true", help="keep the work folder")
+    parser.add_argument("--skip-all-types", action="store_true", help="skip the (slow) every-type .bin pair")
+    args = parser.parse_args(argv)
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_export_"))
+    work.mkdir(parents=True, exist_ok=True)
+    try:
+        tlog, binlog = make_logs(work, args.mb)
+        print(f"tlog {tlog.stat().st_size / 1e6:.1f} MB, bin {binlog.stat().st_size / 1e6:.1f} MB, in {work}")
+        bt = [PY, "-m", "benchtool", "export"]
+        mld = [PY, "-m", "pymavlink.tools.mavlogdump", "--format", "csv"]
+        types = ["ATTITUDE", "SERVO_OUTPUT_RAW"]
+
+        out = work / "tlog_bt"
+        ours = run(bt + [str(tlog), "--types", ",".join(types), "--out", str(out)])
+        peer = run(mld + ["--types", ",".join(types), str(tlog)], work / "tlog_mavlogdump.csv")
+        n = compare_tlog(work / "tlog_mavlogdump.csv", out, types)
+        report("tlog ATTITUDE+SERVO_OUTPUT_RAW -> CSV (40 MB target >= 20x)", ours, peer, 20, n)
+
+        out = work / "bin_bt_att"
+        ours = run(bt + [str(binlog), "--types", "ATT", "--out", str(out)])
+        peer = run(mld + ["--types", "ATT", str(binlog)], work / "bin_mavlogdump_att.csv")
+        n = compare_df(work / "bin_mavlogdump_att.csv", out / "ATT.csv", skip_header_repeats=True)
+        report(".bin ATT -> CSV vs mavlogdump/DFReader (target >= 10x)", ours, peer, 10, n)
+
+        if not args.skip_all_types:
+            out, peer_out = work / "bin_bt_all", work / "bin_dfreader_all"
+            peer_out.mkdir(exist_ok=True)
+            ours = run(bt + [str(binlog), "--out", str(out)])
+            peer = run([PY, "-c", DFREADER_PEER, str(binlog), str(peer_out)])
+            peer_files = sorted(peer_out.glob("*.csv"))
+            n = sum(compare_df(p, out / p.name, skip_header_repeats=False) for p in peer_files)
+            report(".bin every type -> CSV vs a DFReader script (target >= 10x)", ours, peer, 10, n)
+    finally:
+        if not args.keep and not args.work:
+            shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
