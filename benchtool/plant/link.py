@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import fcntl
 import os
 import selectors
 import socket
+import struct
 import termios
 import tty
 from collections.abc import Callable
@@ -20,6 +22,7 @@ from benchtool.plant.errors import PlantConfigError
 #: on_data(channel_id, data)
 DataCallback = Callable[[int, bytes], None]
 
+_PTY_STALE_BYTES = 8192  # unread bytes in a pty beyond which we assume no client has it open
 _TCP_BACKLOG_LIMIT = 1 << 20  # a client that stops reading loses data beyond 1 MiB rather than stall us
 
 
@@ -270,6 +273,14 @@ class Pty(Transport):
         termios.tcsetattr(self.slave, termios.TCSANOW, attrs)
         os.set_blocking(self.master, False)
         self.path = os.ttyname(self.slave)
+        self._sends = 0
+
+    def _pending(self) -> int:
+        """Bytes written but not yet read by the client."""
+        try:
+            return struct.unpack("i", fcntl.ioctl(self.slave, termios.FIONREAD, b"\0\0\0\0"))[0]
+        except OSError:
+            return 0
 
     def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
         super().register(sel, on_data)
@@ -286,6 +297,12 @@ class Pty(Transport):
             self.on_data(0, data)
 
     def send(self, data: bytes) -> None:
+        self._sends += 1
+        if self._sends % 50 == 0 and self._pending() > _PTY_STALE_BYTES:
+            # nobody is reading (no client has the port open): a USB board's output is lost then too,
+            # and a client that opens the port later must not first read seconds-old messages
+            with contextlib.suppress(OSError):
+                termios.tcflush(self.slave, termios.TCIFLUSH)
         try:
             n = os.write(self.master, data)
             if n < len(data):
