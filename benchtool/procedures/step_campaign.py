@@ -439,8 +439,10 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
     sidecar["reference"]["steps"].append(entry)
     period = 1.0 / rate_hz
     next_send = start
+    last_sent = -math.inf
     echo.expect(a["roll_deg"], a["pitch_deg"], start)
     echo_deadline: float | None = time.monotonic() + ECHO_WAIT_S
+    sent_before = sidecar["references_sent"]
     while True:
         now = board.board_time_s
         if echo_deadline is not None:
@@ -452,12 +454,14 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
                 echo_deadline = None  # no echo: the hold stays timed from the first send
         if now >= end and echo_deadline is None:
             break
-        if now >= next_send:
+        # never twice at one board time, to the 1 ms of a time_boot_ms stamp (no catch-up bursts)
+        if now >= next_send and now >= last_sent + 1.5e-3:
             guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"])
             sidecar["references_sent"] += 1
+            last_sent = board.board_time_s  # read after: at least the stamp the message carried
             next_send += period
-            if next_send < now - period:  # fell behind (board time jumped): resume from now, no burst
-                next_send = now
+            if next_send <= now - period:  # board time jumped (a loaded host): resume the rate from now
+                next_send = now + period
         att = board.attitude()
         volts, _ = board.battery()
         if att is not None:
@@ -472,6 +476,8 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
         except BoardError:
             guard.check()
     entry["board_end_s"] = board.board_time_s
+    entry["sent"] = sent_here = sidecar["references_sent"] - sent_before
+    entry["rate_hz"] = round(sent_here / max(entry["board_end_s"] - start, 1e-9), 2)
 
 
 class _Stopper:
