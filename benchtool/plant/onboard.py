@@ -34,6 +34,8 @@ class Onboard:
         self.samples = 0
         self.updates = 0
         self.tau = np.zeros(3)
+        self._ref_key: tuple[float, float, float] | None = None
+        self._q_d = None
         err = self.set_params(params)
         if err:
             raise ValueError(err)
@@ -74,7 +76,9 @@ class Onboard:
     ) -> Sample:
         roll, pitch, yaw, p, q_rate, r = est
         q_b = quaternion.from_euler(roll, pitch, yaw)
-        q_d = quaternion.from_euler(*reference)
+        if reference != self._ref_key:  # the reference changes rarely: convert it once
+            self._ref_key, self._q_d = reference, quaternion.from_euler(*reference)
+        q_d = self._q_d
         q = quaternion.error_quaternion(q_b, q_d)
         w = np.array([p, q_rate, r])
         self.samples += 1

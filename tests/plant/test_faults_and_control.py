@@ -132,11 +132,19 @@ def test_event_message_at_every_sample_while_armed_and_its_update_count():
 _SICS_WEIGHT = re.compile(rb"^S [SD] +-?[0-9.]+ g\r\n$")
 
 
-def _ask(port, cmd: bytes, wait_s: float = 0.2) -> bytes:
+def _ask(port, cmd: bytes, *, line: bool = True, wait_s: float = 0.3) -> bytes:
+    """Write a command; with line=True read up to the first CRLF (at most 3 s of wall time), otherwise
+    whatever arrives within wait_s."""
     port.reset_input_buffer()
     port.write(cmd)
-    time.sleep(wait_s)
-    return port.read(port.in_waiting)
+    if not line:
+        time.sleep(wait_s)
+        return port.read(port.in_waiting)
+    out = b""
+    deadline = time.monotonic() + 3.0
+    while not out.endswith(b"\r\n") and time.monotonic() < deadline:
+        out += port.read(1)
+    return out
 
 
 def test_scale_pty_answers_mt_sics_and_its_faults():
@@ -158,11 +166,11 @@ def test_scale_pty_answers_mt_sics_and_its_faults():
             assert grams == pytest.approx(plant.describe()["thrust_stand"]["rig_mass_g"], abs=1.0)
             assert _ask(port, b"Z\r\n") == b"Z A\r\n"
             wait_board(conn, 4300)
-            assert _ask(port, b"SI\r\n") == b""
+            assert _ask(port, b"SI\r\n", line=False) == b""
             wait_board(conn, 7300)
             assert _SICS_WEIGHT.match(_ask(port, b"SI\r\n"))
             wait_board(conn, 9300)
-            junk = _ask(port, b"SI\r\n")
+            junk = _ask(port, b"SI\r\n", line=False)
             assert junk and not _SICS_WEIGHT.match(junk)
         finally:
             port.close()
