@@ -528,8 +528,8 @@ def read_calibration_file(path: Path) -> FileRef:
 
 def read_inertia_file(path: Path) -> FileRef:
     """J1 (roll) and J2 (yaw) from an inertia JSON: `inertia_kg_m2` (3x3, diagonal list or {x,y,z}), or
-    `J_roll_kg_m2` (the one-axis stand's identified value, with `J_yaw_kg_m2` if present); or from a parts
-    file (TOML)."""
+    `J_roll_kg_m2` (the one-axis stand's identified value, with `J_yaw_kg_m2` if present), or `J_kg_m2` of an
+    identification or pendulum about the roll (or pitch) axis; or from a parts file (TOML)."""
     if path.suffix == ".toml":
         return _inertia_from_parts(path)
     data, digest = _read_json(path, "inertia")
@@ -542,6 +542,8 @@ def read_inertia_file(path: Path) -> FileRef:
         values = {"J1_kg_m2": diag[0], "J2_kg_m2": diag[2]}
     else:
         J_roll = _find_number(data, "J_roll_kg_m2")
+        if J_roll is None and str(data.get("axis", "roll")).lower() in ("roll", "pitch", "x", "y"):
+            J_roll = _find_number(data, "J_kg_m2")  # `benchtool inertia --identify` or `--pendulum`
         if J_roll is not None:
             values = {"J1_kg_m2": J_roll}
             J_yaw = _find_number(data, "J_yaw_kg_m2")

@@ -135,6 +135,12 @@ def test_inertia_file_forms(tmp_path):
     b = tmp_path / "b.json"
     b.write_text(json.dumps({"inertia_kg_m2": [0.01, 0.011, 0.02]}))
     assert read_inertia_file(b).values == {"J1_kg_m2": 0.01, "J2_kg_m2": 0.02}
+    e = tmp_path / "e.json"
+    e.write_text(json.dumps({"method": "identification", "axis": "roll", "J_kg_m2": 0.0152}))
+    assert read_inertia_file(e).values == {"J1_kg_m2": 0.0152}
+    e.write_text(json.dumps({"method": "identification", "axis": "yaw", "J_kg_m2": 0.03}))
+    with pytest.raises(CampaignError, match="inertia"):
+        read_inertia_file(e)
     c = tmp_path / "c.json"
     c.write_text(json.dumps({"J": 1}))
     with pytest.raises(CampaignError, match="inertia_kg_m2"):
