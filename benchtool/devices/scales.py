@@ -2,8 +2,9 @@
 (``/dev/ttyUSB0``, a pty path, ``loop://``, ``spy://...``, ``socket://host:port``, ``rfc2217://...``) speaking
 one of the four protocols of `benchtool.protocols.scales` (the grammar shared with the emulators).
 
-The transport (bytes: pyserial) is separate from the protocol (commands and parsing: the grammar module) and
-from the driver (a reader thread, samples, tare, calibration):
+The transport (bytes: `benchtool.devices.transports`, pyserial unless one is passed) is separate from the
+protocol (commands and parsing: the grammar module) and from the driver (a reader thread, samples, tare,
+calibration):
 
 - `start()` puts the scale in streaming mode: MT-SICS ``@`` (its answer carries the serial number), then
   ``SIR``; A&D ``?SN`` then ``SIR``; Sartorius ``ESC x2_`` and then one ``ESC P`` after every answer
@@ -33,6 +34,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from benchtool.devices.transports import SerialTransport, Transport, TransportError
 from benchtool.protocols import scales as grammar
 
 PROTOCOLS = grammar.PROTOCOLS
@@ -75,11 +77,14 @@ class Scale(Protocol):
 
 
 class SerialScale:
+    """A scale on a byte transport: `url` opens a pyserial one (`SerialTransport`), or pass `transport`."""
+
     def __init__(
         self,
         url: str,
         protocol: str,
         *,
+        transport: Transport | None = None,
         baud: int = 9600,
         field: int = -1,
         clock: Callable[[], float] | None = None,
@@ -100,7 +105,7 @@ class SerialScale:
         self._scale_id = scale_id
         self.offset_g = 0.0
         self.bad_lines = 0
-        self._port: Any = None
+        self._port: Transport | None = transport
         self._cond = threading.Condition()
         self._latest: Sample | None = None
         self._seq = 0
@@ -119,17 +124,16 @@ class SerialScale:
 
     # -- transport ------------------------------------------------------------------------------------
     def open(self) -> None:
-        import serial  # pyserial
-
         try:
-            self._port = serial.serial_for_url(self.url, baudrate=self.baud, timeout=0.02)
-        except (serial.SerialException, ValueError, OSError) as exc:
-            raise ScaleError(f"cannot open scale {self.url!r}: {exc}") from exc
+            self._port = SerialTransport(self.url, self.baud)
+        except TransportError as exc:
+            raise ScaleError(f"scale: {exc}") from exc
 
     def write(self, data: bytes) -> None:
+        if self._port is None:
+            raise ScaleError("scale not open")
         with self._write_lock:
             self._port.write(data)
-            self._port.flush()
 
     def close(self) -> None:
         self._running = False
@@ -200,7 +204,7 @@ class SerialScale:
         buf = b""
         while self._running:
             try:
-                data = self._port.read(max(1, self._port.in_waiting or 1))
+                data = self._port.read(4096) if self._port is not None else b""
             except Exception:
                 time.sleep(0.02)
                 continue

@@ -26,6 +26,7 @@ def board(fake, tmp_path):
 
 def test_board_time_params_battery(board, fake, tmp_path):
     assert board.target_system == 1
+    board.wait_message("SYSTEM_TIME")  # the heartbeat carries no time: the next message does
     t0 = board.board_time_s
     assert t0 >= 1.0  # fake boots at 1000 ms
     reached = board.wait_board_time(t0 + 0.5)
