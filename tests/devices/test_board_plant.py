@@ -15,7 +15,8 @@ KEY = bytes(range(32))
 
 
 def rx(plant, msg: str) -> list[dict]:
-    return [r["fields"] for r in plant.records() if r["kind"] == "rx" and r["msg"] == msg and not r.get("ignored")]
+    return [r["fields"] for r in plant.records()
+            if r["kind"] == "rx" and r["msg"] == msg and not r.get("ignored")]
 
 
 def test_signed_link_tlog_and_commands(tmp_path):
