@@ -23,7 +23,6 @@ Relative file paths in a campaign resolve against the campaign file's folder.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import re
 import tomllib
@@ -32,6 +31,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from benchtool.procedures.campaign_inputs import (
+    FileRef,
+    InputFileError,
+    read_calibration_file,
+    read_inertia_file,
+)
 from benchtool.protocols.board_contract import (
     ETC_PARAMS,
     PARAMS_BY_NAME,
@@ -89,16 +94,6 @@ class SafetyLimits:
     heartbeat_timeout_s: float = 2.0
     link_timeout_s: float = 1.0
     min_attitude_rate_hz: float = 40.0
-
-
-@dataclass(frozen=True)
-class FileRef:
-    """A calibration or inertia file the campaign took a value from, with its hash for the sidecar."""
-
-    role: str
-    path: str
-    sha256: str
-    values: dict[str, float]
 
 
 @dataclass(frozen=True)
@@ -353,7 +348,7 @@ def _parse_controller(t: _Table, base: Path, calibration: str | Path | None, ine
     t.used.add("calibration")
     c_T = t.number("c_T_N_per_us", positive=True)
     if cal_file is not None:
-        ref = read_calibration_file(_resolve(cal_file, base))
+        ref = _input(read_calibration_file, _resolve(cal_file, base))
         files.append(ref)
         c_T = ref.values["c_T_N_per_us"]
     if c_T is None:
@@ -364,7 +359,7 @@ def _parse_controller(t: _Table, base: Path, calibration: str | Path | None, ine
     J1 = t.number("J1_kg_m2", positive=True)
     J2 = t.number("J2_kg_m2", positive=True)
     if in_file is not None:
-        ref = read_inertia_file(_resolve(in_file, base))
+        ref = _input(read_inertia_file, _resolve(in_file, base))
         files.append(ref)
         J1 = ref.values["J1_kg_m2"]
         J2 = ref.values.get("J2_kg_m2", J2)
@@ -489,101 +484,16 @@ def _parse_run(item: Any, i: int, check_ranges: bool) -> RunSpec:
     return RunSpec(name=name, rule=rule, alpha=alpha, delta_e=delta_e, params=params, notes=notes)
 
 
+def _input(read: Any, path: Path) -> FileRef:
+    try:
+        return read(path)
+    except InputFileError as exc:
+        raise CampaignError(f"controller.{exc.field}", exc.problem) from None
+
+
 def _resolve(path: str | Path, base: Path) -> Path:
     p = Path(path).expanduser()
     return p if p.is_absolute() or p.exists() else base / p
-
-
-# --- calibration and inertia files ------------------------------------------------------------------------
-
-def _read_json(path: Path, role: str) -> tuple[dict[str, Any], str]:
-    raw = path.read_bytes()
-    try:
-        data = json.loads(raw)
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CampaignError(role, f"{path} is not valid JSON ({exc})") from exc
-    if not isinstance(data, dict):
-        raise CampaignError(role, f"{path} must hold a JSON object")
-    return data, hashlib.sha256(raw).hexdigest()
-
-
-def _find_number(data: dict[str, Any], key: str) -> float | None:
-    """`key` at the top level, or inside a `recommended`/`result`/`fit` object (calibration layouts vary)."""
-    for holder in (data, data.get("recommended"), data.get("result"), data.get("fit")):
-        if isinstance(holder, dict) and isinstance(holder.get(key), int | float) and \
-                not isinstance(holder.get(key), bool):
-            return float(holder[key])
-    return None
-
-
-def read_calibration_file(path: Path) -> FileRef:
-    """c_T (N per us of pulse width) from a calibration JSON: `c_T_N_per_us`, top level or under
-    `recommended`."""
-    data, digest = _read_json(path, "calibration")
-    c_T = _find_number(data, "c_T_N_per_us")
-    if c_T is None or not c_T > 0:
-        raise CampaignError("calibration", f"{path} has no positive c_T_N_per_us")
-    return FileRef(role="calibration", path=str(path), sha256=digest, values={"c_T_N_per_us": c_T})
-
-
-def read_inertia_file(path: Path) -> FileRef:
-    """J1 (roll) and J2 (yaw) from an inertia JSON: `inertia_kg_m2` (3x3, diagonal list or {x,y,z}), or
-    `J_roll_kg_m2` (the one-axis stand's identified value, with `J_yaw_kg_m2` if present), or `J_kg_m2` of an
-    identification or pendulum about the roll (or pitch) axis; or from a parts file (TOML)."""
-    if path.suffix == ".toml":
-        return _inertia_from_parts(path)
-    data, digest = _read_json(path, "inertia")
-    values: dict[str, float] = {}
-    J = data.get("inertia_kg_m2")
-    if J is None and isinstance(data.get("result"), dict):
-        J = data["result"].get("inertia_kg_m2")
-    diag = _diagonal(J)
-    if diag is not None:
-        values = {"J1_kg_m2": diag[0], "J2_kg_m2": diag[2]}
-    else:
-        J_roll = _find_number(data, "J_roll_kg_m2")
-        if J_roll is None and str(data.get("axis", "roll")).lower() in ("roll", "pitch", "x", "y"):
-            J_roll = _find_number(data, "J_kg_m2")  # `benchtool inertia --identify` or `--pendulum`
-        if J_roll is not None:
-            values = {"J1_kg_m2": J_roll}
-            J_yaw = _find_number(data, "J_yaw_kg_m2")
-            if J_yaw is not None:
-                values["J2_kg_m2"] = J_yaw
-    if not values or not all(v > 0 for v in values.values()):
-        raise CampaignError("inertia", f"{path} has no positive inertia_kg_m2 or J_roll_kg_m2")
-    return FileRef(role="inertia", path=str(path), sha256=digest, values=values)
-
-
-def _inertia_from_parts(path: Path) -> FileRef:
-    """A parts file (TOML, benchtool.records.parts_file): the summed tensor's diagonal about the centre of
-    mass."""
-    from benchtool.model.inertia import mass_properties
-    from benchtool.records.parts_file import PartsFileError, load_parts
-
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    try:
-        J = mass_properties(load_parts(path).parts).inertia_kg_m2
-    except (PartsFileError, ValueError) as exc:
-        raise CampaignError("inertia", str(exc)) from None
-    return FileRef(role="inertia", path=str(path), sha256=digest,
-                   values={"J1_kg_m2": float(J[0][0]), "J2_kg_m2": float(J[2][2])})
-
-
-def _diagonal(J: Any) -> tuple[float, float, float] | None:
-    try:
-        if isinstance(J, dict):
-            keys = [("x", "y", "z"), ("Jx", "Jy", "Jz"), ("xx", "yy", "zz"), ("Jxx", "Jyy", "Jzz")]
-            for kx, ky, kz in keys:
-                if kx in J:
-                    return float(J[kx]), float(J[ky]), float(J[kz])
-            return None
-        if isinstance(J, list) and len(J) == 3:
-            if all(isinstance(r, list) for r in J):
-                return float(J[0][0]), float(J[1][1]), float(J[2][2])
-            return float(J[0]), float(J[1]), float(J[2])
-    except (KeyError, TypeError, ValueError, IndexError):
-        return None
-    return None
 
 
 # --- the plan ---------------------------------------------------------------------------------------------

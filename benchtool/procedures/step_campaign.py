@@ -21,24 +21,29 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import shutil
-import struct
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
-from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
+from benchtool.devices.board import BoardError, MavlinkBoard
 from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
-from benchtool.protocols.board_contract import ETC_PARAMS, PARAMS_BY_NAME, STOCK_PARAMS
-from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
+from benchtool.procedures.step_board import (
+    EchoWatch,
+    LinkWatch,
+    PreflightError,
+    ReferenceSender,
+    attach_echo_watch,
+    attach_switchable_log,
+    motors_at_minimum_since,
+    preflight_board,
+    rc_reference_check,
+    set_and_verify,
+)
+from benchtool.records.sidecar import is_finished, new_sidecar, sidecar_path, write_sidecar
 
-#: ATTITUDE is asked for at this rate (the contract's default); the preflight measures what arrives.
-ATTITUDE_RATE_HZ = 50.0
-#: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
-RC_ANGLE_MAX_DEG = 45.0
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
 #: How long (wall s) a hold waits for the board's ATTITUDE_TARGET echo of a new reference before timing the
@@ -46,55 +51,8 @@ STOP_CONFIRM_TIMEOUT_S = 10.0
 ECHO_WAIT_S = 1.0
 
 
-class PreflightError(Exception):
-    """The board is not fit for the campaign; the message says what is off."""
-
-
 class CampaignExists(ValueError):
     """The output folder already holds runs of this campaign and --resume was not given."""
-
-
-# --- tlog per run on one connection ------------------------------------------------------------------------
-
-class SwitchableLog:
-    """A file-like object for pymavlink's `logfile`: writes go to the current run's tlog, switched atomically.
-
-    pymavlink writes each received message's 8-byte timestamp + frame from the driver's receive thread; the
-    lock makes a switch land between two messages, never inside one.
-    """
-
-    def __init__(self, fh: BinaryIO | None = None) -> None:
-        self._fh = fh
-        self._lock = threading.Lock()
-
-    def write(self, data: bytes) -> int:
-        with self._lock:
-            if self._fh is None:
-                return len(data)
-            return self._fh.write(data)
-
-    def switch(self, path: Path | None) -> None:
-        new = open(path, "wb") if path is not None else None  # noqa: SIM115 - owned until the next switch
-        with self._lock:
-            old, self._fh = self._fh, new
-        if old is not None:
-            old.close()
-
-    def flush(self) -> None:
-        with self._lock:
-            if self._fh is not None:
-                self._fh.flush()
-
-    def close(self) -> None:
-        self.switch(None)
-
-
-def attach_switchable_log(board: MavlinkBoard) -> SwitchableLog:
-    """Put a SwitchableLog in place of the driver's tlog (a helper over the driver's pymavlink connection)."""
-    conn = board._conn  # noqa: SLF001 - the driver opens one tlog per connection; runs need one each
-    log = SwitchableLog(conn.logfile)
-    conn.logfile = log
-    return log
 
 
 # --- output folders ---------------------------------------------------------------------------------------
@@ -121,200 +79,6 @@ def _archive_attempt(folder: Path, run_id: str) -> None:
         n += 1
     for p in old:
         shutil.move(str(p), attempts / f"{run_id}.{n}{p.suffix}")
-
-
-# --- preflight --------------------------------------------------------------------------------------------
-
-def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str], None]) -> dict[str, Any]:
-    """Board-level checks (once per campaign): what was measured, or PreflightError naming what is off."""
-    out: dict[str, Any] = {"heartbeat_age_s": board.heartbeat_age_s}
-    limits = campaign.safety
-    try:
-        offered = board.fetch_all_params(timeout_s=10.0)
-    except BoardError as exc:
-        raise PreflightError(f"cannot read the board's parameter list: {exc}") from exc
-    missing = [p.name for p in ETC_PARAMS if p.name not in offered]
-    if missing:
-        raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
-                             f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
-    out["params_offered"] = len(offered)
-    out["mot_pwm_min_us"] = board.pwm_min()  # read now: the stop path must not wait for a round trip
-    out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
-
-    streams: dict[str, str] = {}
-    for message in ("ATTITUDE", "ATTITUDE_TARGET", "SYS_STATUS"):
-        rate = ATTITUDE_RATE_HZ if message.startswith("ATTITUDE") else 2.0
-        try:
-            streams[message] = board.set_message_interval(message, rate)
-        except BoardError as exc:  # the measured rate below decides whether that matters
-            streams[message] = f"not set: {exc}"
-    out["streams"] = streams
-
-    out["attitude_rate_hz"] = rate_hz = measure_rate(board, "ATTITUDE", window_s=1.0,
-                                                     stall_s=limits.link_timeout_s * 2)
-    if not rate_hz >= limits.min_attitude_rate_hz:
-        raise PreflightError(f"ATTITUDE arrives at {rate_hz:.1f} Hz (board time), below the "
-                             f"{limits.min_attitude_rate_hz:g} Hz the campaign needs")
-    volts = _wait_battery(board, timeout_s=max(2.0, limits.link_timeout_s * 2))
-    out["battery_V"] = volts
-    if not volts >= limits.min_battery_V:
-        raise PreflightError(f"battery at {volts:.2f} V, below the {limits.min_battery_V:g} V threshold")
-    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, battery {volts:.2f} V")
-    return out
-
-
-def measure_rate(board: MavlinkBoard, message: str, *, window_s: float, stall_s: float) -> float:
-    """Messages of `message` per second of board time over `window_s` of board time."""
-    try:
-        board.wait_message(message, timeout_s=stall_s)
-        n0, t0 = board.message_count(message), board.board_time_s
-        t1 = board.wait_board_time(t0 + window_s, stall_timeout_s=stall_s)
-    except BoardError as exc:
-        raise PreflightError(f"no {message} stream: {exc}") from exc
-    return (board.message_count(message) - n0) / max(t1 - t0, 1e-9)
-
-
-def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        volts, _ = board.battery()
-        if not math.isnan(volts):
-            return volts
-        time.sleep(0.02)
-    raise PreflightError(f"no battery voltage (SYS_STATUS/BATTERY_STATUS) within {timeout_s:g} s")
-
-
-def _f32(x: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
-
-
-def _wire_value(name: str, value: float) -> tuple[float, bool]:
-    """The REAL32 a PARAM_SET carries for `name`, and whether the contract types it as an integer."""
-    spec = PARAMS_BY_NAME.get(name)
-    integer = bool(spec and spec.integer)
-    return _f32(round(value) if integer else value), integer
-
-
-def _pipelined(board: MavlinkBoard, names: list[str], send: Callable[[str], None], timeout_s: float
-               ) -> dict[str, float | None]:
-    """Send one request per name back to back, then collect each name's next PARAM_VALUE.
-
-    One round trip for the lot instead of one per parameter (an accelerated plant answers between bursts of
-    simulation, a real board over a radio link has tens of ms of latency). Built on the driver's parameter
-    bookkeeping (receipt counts per name, kept by its receive thread)."""
-    before = {n: board._param_receipts(n) for n in names}  # noqa: SLF001 - see the docstring
-    for n in names:
-        send(n)
-    deadline = time.monotonic() + timeout_s
-    out: dict[str, float | None] = {}
-    for n in names:
-        got = board._wait_param(n, before[n], deadline)  # noqa: SLF001
-        out[n] = None if got is None else float(got[0])
-    return out
-
-
-def set_and_verify(board: MavlinkBoard, parameters: dict[str, float], timeout_s: float = 3.0
-                   ) -> dict[str, float]:
-    """Set every parameter (PARAM_SET), then read each back afresh (PARAM_REQUEST_READ) and compare at REAL32
-    precision. Returns the values read back; PreflightError names the first parameter the board refused or
-    reads back differently. A parameter whose PARAM_SET went unanswered or came back different is tried once
-    more on its own (the driver's set_param, with retries) before it counts as refused."""
-    mav = board._mavlink  # noqa: SLF001 - the dialect pymavlink selected at connect time
-    names = list(parameters)
-
-    def send_set(n: str) -> None:
-        want, integer = _wire_value(n, parameters[n])
-        ptype = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
-        board._send("param_set", board.target_system, board.target_component, n.encode(), want, ptype)  # noqa: SLF001
-
-    def same(n: str, got: float | None) -> bool:
-        want = _wire_value(n, parameters[n])[0]
-        return got is not None and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)
-
-    answers = _pipelined(board, names, send_set, timeout_s)
-    for n in names:
-        if not same(n, answers[n]):
-            try:
-                board.set_param(n, parameters[n])
-            except ParamError as exc:
-                spec = PARAMS_BY_NAME.get(n)
-                rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec \
-                    else ""
-                raise PreflightError(f"board refused {n} = {parameters[n]:g}: {exc}{rng}") from exc
-
-    def send_read(n: str) -> None:
-        board._send("param_request_read", board.target_system, board.target_component, n.encode(), -1)  # noqa: SLF001
-
-    read_back = _pipelined(board, names, send_read, timeout_s)
-    for n in names:
-        if read_back[n] is None:
-            try:
-                read_back[n] = board.get_param(n)
-            except ParamError as exc:
-                raise PreflightError(f"cannot read back {n}: {exc}") from exc
-        if not same(n, read_back[n]):
-            raise PreflightError(f"parameter {n}: set {parameters[n]:g}, board reads back {read_back[n]:g}")
-    return {n: float(v) for n, v in read_back.items() if v is not None}
-
-
-# --- references -------------------------------------------------------------------------------------------
-
-def rc_pwm(angle_deg: float, angle_max_deg: float = RC_ANGLE_MAX_DEG) -> int:
-    """RC stick PWM for an angle: 1500 us level, +-500 us at +-angle_max_deg (board's ANGLE_MAX), clamped."""
-    return int(round(1500 + 500 * max(-1.0, min(1.0, angle_deg / angle_max_deg))))
-
-
-class ReferenceSender:
-    """Sends one attitude reference: SET_ATTITUDE_TARGET, or RC_CHANNELS_OVERRIDE sticks 1 (roll), 2 (pitch)
-    scaled by the board's ANGLE_MAX (yaw is a rate stick in ArduPilot, so RC references carry no yaw)."""
-
-    def __init__(self, board: MavlinkBoard, via: str, rc_angle_max_deg: float = RC_ANGLE_MAX_DEG) -> None:
-        self.board = board
-        self.via = via
-        self.rc_angle_max_deg = rc_angle_max_deg
-        self.echo: EchoWatch | None = None  # the board's echo of what was sent (attach_echo_watch)
-
-    def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
-        if self.via == "rc":
-            self.board.rc_override({1: rc_pwm(roll_deg, self.rc_angle_max_deg),
-                                    2: rc_pwm(pitch_deg, self.rc_angle_max_deg)})
-        else:
-            self.board.send_attitude_target(roll=math.radians(roll_deg), pitch=math.radians(pitch_deg),
-                                            yaw=math.radians(yaw_deg))
-
-
-def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:
-    """ANGLE_MAX of the board in degrees; PreflightError if a reference cannot be sent as RC sticks."""
-    try:
-        angle_max = board.get_param("ANGLE_MAX") / 100.0
-    except BoardError:
-        angle_max = RC_ANGLE_MAX_DEG  # ArduPilot boards all have it; assume the thesis's 45 deg otherwise
-    for run in plan.runs:
-        for s in run.reference:
-            if max(abs(s.roll_deg), abs(s.pitch_deg)) > angle_max + 1e-9:
-                raise PreflightError(f"run {run.id}: reference {s.roll_deg:g}/{s.pitch_deg:g} deg is beyond "
-                                     f"the board's ANGLE_MAX ({angle_max:g} deg), the RC stick's full travel")
-            if s.yaw_deg != 0:
-                raise PreflightError(f"run {run.id}: yaw reference {s.yaw_deg:g} deg cannot be sent by RC "
-                                     "override (a yaw stick commands a rate); use --reference-via "
-                                     "attitude_target")
-    return angle_max
-
-
-class _LinkWatch:
-    """Wall time since the last ATTITUDE arrived (the 50 Hz stream is the link's pulse)."""
-
-    def __init__(self, board: MavlinkBoard) -> None:
-        self.board = board
-        self.count = board.message_count("ATTITUDE")
-        self.when = time.monotonic()
-
-    def age_s(self) -> float:
-        n = self.board.message_count("ATTITUDE")
-        now = time.monotonic()
-        if n != self.count:
-            self.count, self.when = n, now
-        return now - self.when
 
 
 def _wall_utc() -> str:
@@ -379,48 +143,6 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
             guard.command(send, 0.0, 0.0, 0.0)
         elif step.action == "disarm":
             board.disarm()
-
-
-def _q_roll_pitch_deg(q: Any) -> tuple[float, float]:
-    """Roll and pitch (deg, ZYX) of a scalar-first quaternion (w, x, y, z), as MAVLink carries it."""
-    w, x, y, z = q
-    roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
-    pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
-    return roll, pitch
-
-
-class EchoWatch:
-    """A pymavlink message hook (runs in the driver's receive thread, on every message): the board time of the
-    first ATTITUDE_TARGET, stamped at or after `since`, that shows the expected reference (to 0.5 deg)."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._expect: tuple[float, float, float] | None = None
-        self.first_s: float | None = None
-
-    def expect(self, roll_deg: float, pitch_deg: float, since_board_s: float) -> None:
-        with self._lock:
-            self._expect = (roll_deg, pitch_deg, since_board_s)
-            self.first_s = None
-
-    def __call__(self, _conn: Any, msg: Any) -> None:
-        if msg.get_type() != "ATTITUDE_TARGET":
-            return
-        with self._lock:
-            if self._expect is None:
-                return
-            roll_deg, pitch_deg, since = self._expect
-            t = msg.time_boot_ms * 1e-3
-            roll, pitch = _q_roll_pitch_deg(msg.q)
-            if t >= since and max(abs(roll - roll_deg), abs(pitch - pitch_deg)) < 0.5:
-                self.first_s = t
-                self._expect = None
-
-
-def attach_echo_watch(board: MavlinkBoard) -> EchoWatch:
-    watch = EchoWatch()
-    board._conn.message_hooks.append(watch)  # noqa: SLF001 - pymavlink's own per-message hook list
-    return watch
 
 
 def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender, echo: EchoWatch,
@@ -504,17 +226,6 @@ class _Stopper:
         if reason != "completed" or (self.armed_by_runner and self.board.armed):
             problems.extend(self.board.stop_motors())
         return problems
-
-
-def motors_at_minimum_since(board: MavlinkBoard, t_board_s: float) -> bool:
-    """True when a SERVO_OUTPUT_RAW stamped after `t_board_s` shows every motor output at or below MOT_PWM_MIN
-    (the board's own account of its outputs, not what was commanded)."""
-    m = board.latest("SERVO_OUTPUT_RAW")
-    if m is None or m.time_usec * 1e-6 < t_board_s:
-        return False
-    pmin = board.pwm_min()
-    outs = [getattr(m, f"servo{i}_raw") for i in range(1, board.motor_count + 1)]
-    return all(o <= pmin for o in outs)
 
 
 def confirm_stopped(board: MavlinkBoard, stopper: _Stopper, since_board_s: float, timeout_s: float
@@ -714,7 +425,7 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
     stopper = _Stopper(board, send)
     guard = SafetyGuard(stops=[stopper], clock=lambda: board.board_time_s)
     stopper.guard = guard
-    link = _LinkWatch(board)
+    link = LinkWatch(board)
     guard.watch("heartbeat", lambda: board.heartbeat_age_s, camp.safety.heartbeat_timeout_s)
     guard.watch("link", link.age_s, camp.safety.link_timeout_s)
     lim = camp.safety.angle_limit_deg
@@ -752,8 +463,3 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
     if interrupted is not None:
         raise interrupted
     return _run_entry(run, data["outcome"], data["cause"], folder)
-
-
-def load_run(sidecar: str | Path) -> dict[str, Any]:
-    """A run's sidecar (for callers that only hold the tlog path, use records.sidecar.sidecar_path)."""
-    return read_sidecar(sidecar)

@@ -17,6 +17,7 @@ from benchtool.procedures.campaign import (
     read_calibration_file,
     read_inertia_file,
 )
+from benchtool.procedures.campaign_inputs import InputFileError
 from benchtool.protocols.board_contract import ETC_PARAMS, RULE_NAMES
 
 MINIMAL = """
@@ -139,15 +140,15 @@ def test_inertia_file_forms(tmp_path):
     e.write_text(json.dumps({"method": "identification", "axis": "roll", "J_kg_m2": 0.0152}))
     assert read_inertia_file(e).values == {"J1_kg_m2": 0.0152}
     e.write_text(json.dumps({"method": "identification", "axis": "yaw", "J_kg_m2": 0.03}))
-    with pytest.raises(CampaignError, match="inertia"):
+    with pytest.raises(InputFileError, match="inertia"):
         read_inertia_file(e)
     c = tmp_path / "c.json"
     c.write_text(json.dumps({"J": 1}))
-    with pytest.raises(CampaignError, match="inertia_kg_m2"):
+    with pytest.raises(InputFileError, match="inertia_kg_m2"):
         read_inertia_file(c)
     d = tmp_path / "d.json"
     d.write_text(json.dumps({"c_T_N_per_us": -1}))
-    with pytest.raises(CampaignError, match="c_T_N_per_us"):
+    with pytest.raises(InputFileError, match="c_T_N_per_us"):
         read_calibration_file(d)
 
 
@@ -221,3 +222,11 @@ def test_plan_values_survive_float32(tmp_path):
     for name, value in build_plan(load_campaign("table5_2")).runs[0].parameters.items():
         f32 = struct.unpack("<f", struct.pack("<f", value))[0]
         assert math.isclose(f32, value, rel_tol=1e-6, abs_tol=1e-12), name
+
+
+def test_bad_calibration_file_in_a_campaign_names_the_field(tmp_path):
+    cal = tmp_path / "cal.json"
+    cal.write_text('{"c_T": 1}')
+    with pytest.raises(CampaignError) as info:
+        load_campaign(write(tmp_path, MINIMAL), calibration=cal)
+    assert info.value.field == "controller.calibration" and "cal.json" in str(info.value)
