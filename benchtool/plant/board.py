@@ -117,7 +117,6 @@ class Board:
         self.scale_fault: Callable[[str | None], None] | None = None
         self.stream_hz: dict[str, float] = {}
         self.event_enabled = True
-        self.status_queue: list[tuple[int, str]] = []
         self._apply_outputs("boot")
 
     # --- time and startup ----------------------------------------------------------------------
@@ -136,7 +135,7 @@ class Board:
             self.sched.at(fault.at_s, lambda t, f=fault: self._fault(f, True))
             if fault.duration_s is not None:
                 self.sched.at(fault.at_s + fault.duration_s, lambda t, f=fault: self._fault(f, False))
-        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: replay board ready")
+        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
 
     def set_stream(self, name: str, hz: float) -> None:
         """Stream `name` at hz (0 stops it). Phase: the next tick is one period from now."""
@@ -167,10 +166,6 @@ class Board:
     def statustext(self, severity: int, text: str) -> None:
         self.mav.statustext_send(severity, text.encode()[:50])
         self.rec.write("event", self.t, what="statustext", severity=severity, text=text)
-
-    @property
-    def boot_ms(self) -> int:
-        return int(self.t * 1000.0 + 1e-6) & 0xFFFFFFFF
 
     def _stream(self, name: str, t: float) -> None:
         ms = int(t * 1000.0 + 1e-6) & 0xFFFFFFFF
