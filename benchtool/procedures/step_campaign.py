@@ -95,8 +95,16 @@ class _Progress:
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=1.0, file=sys.stderr, unit="s", bar_format="{desc} {bar} {postfix}",
-                            dynamic_ncols=True, leave=False)
+            self.bar = tqdm(total=1.0, file=sys.stderr, unit="s", dynamic_ncols=True, leave=False,
+                            bar_format="{desc} |{bar}| {n:.1f}/{total:.0f} s{postfix}")
+
+    def wrap(self, echo: Callable[[str], None]) -> Callable[[str], None]:
+        """Messages go above the bar (tqdm.write) while it is shown."""
+        if self.bar is None:
+            return echo
+        from tqdm import tqdm
+
+        return lambda line: tqdm.write(line, file=sys.stderr)
 
     def start(self, run: PlannedRun, k: int, duration_s: float) -> None:
         if self.bar is not None:
@@ -334,6 +342,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     board.connect(heartbeat_timeout_s=heartbeat_timeout_s)
     log = attach_switchable_log(board)
     bar = _Progress(progress, len(plan.runs))
+    echo = bar.wrap(echo)
     try:
         try:
             board_checks = preflight_board(board, camp, echo)
