@@ -121,6 +121,11 @@ class Board:
 
     # --- time and startup ----------------------------------------------------------------------
     def start(self) -> None:
+        # faults first: at equal board times they take effect before that instant's messages
+        for fault in self.opt.faults:
+            self.sched.at(fault.at_s, lambda t, f=fault: self._fault(f, True))
+            if fault.duration_s is not None:
+                self.sched.at(fault.at_s + fault.duration_s, lambda t, f=fault: self._fault(f, False))
         rate = self.opt.attitude_rate_hz
         for name, (hz, _) in bc.STREAMS.items():
             if name == bc.EVENT_MESSAGE:
@@ -131,10 +136,6 @@ class Board:
                 hz = self.params["SR0_EXTRA3"]
             self.set_stream(name, hz)
         self._schedule_control()
-        for fault in self.opt.faults:
-            self.sched.at(fault.at_s, lambda t, f=fault: self._fault(f, True))
-            if fault.duration_s is not None:
-                self.sched.at(fault.at_s + fault.duration_s, lambda t, f=fault: self._fault(f, False))
         self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
 
     def set_stream(self, name: str, hz: float) -> None:

@@ -160,3 +160,12 @@ def test_sigterm_stops_cleanly_motors_to_minimum_and_the_port_closes():
     last_out = [r for r in records if r["kind"] == "outputs"][-1]
     assert last_out["reason"] == "shutdown" and last_out["pwm_us"][:4] == [1000] * 4
     assert records[-1]["kind"] == "end"
+
+
+def test_a_fault_at_zero_precedes_the_first_heartbeat_on_a_pty():
+    with start_plant("--mavlink-pty", "--fault", "heartbeat-stop@0", speed=5.0, mavlink=None) as plant:
+        conn = mavutil.mavlink_connection(plant.mavlink_url, source_system=255)
+        msgs = wait_board(conn, 2500, collect=("HEARTBEAT", "ATTITUDE"))
+        conn.close()
+    assert not [m for m in msgs if m.get_type() == "HEARTBEAT"]
+    assert [m for m in msgs if m.get_type() == "ATTITUDE"]
