@@ -64,6 +64,10 @@ and the reference, evaluates the rule `ETC_RULE` (shared/design/controller.md, t
 `benchtool.model.rules`), recomputes the torque tau = T - D w only when the rule fires and holds it otherwise,
 and mixes the held torque (2.10)-(2.11) around the collective `ETC_U_HOVER` with the assumed `ETC_CT`,
 `ETC_CD`, `ETC_ARM_D`, clipped to the linear window [`ETC_U_MIN`, `ETC_U_MAX`] us above `MOT_PWM_MIN`.
+Outputs servo1..4 are motors 1-4 as numbered in the thesis's figure 2.1: tau_x = d c_T (u3 - u4),
+tau_y = d c_T (u2 - u1), tau_z = c_D (u3 + u4 - u1 - u2); on the one-axis stand motors 3 and 4 drive roll
+(positive roll, right side down, needs u3 > u4). Disarmed, and between motor tests, every motor output is
+`MOT_PWM_MIN`.
 Every ETC_ parameter can be set at any time (PARAM_SET); a change of the rule, alpha, delta_e or a controller
 constant starts the rule from a fresh update. A PARAM_SET out of range (or one the model rejects, e.g. alpha
 >= 1) is refused: the board answers PARAM_VALUE with the unchanged value and a STATUSTEXT warning.
