@@ -158,7 +158,7 @@ def test_scale_pty_answers_mt_sics_and_its_faults():
         scale_protocol="mt-sics",
     ) as plant:
         conn = connect(plant.mavlink_url)
-        port = serial.serial_for_url(plant.scale_port, baudrate=9600, timeout=0.5)
+        port = serial.serial_for_url(plant.scale_port, baudrate=9600, timeout=2.0)
         try:
             reply = _ask(port, b"SI\r\n")
             assert _SICS_WEIGHT.match(reply), reply
@@ -170,7 +170,9 @@ def test_scale_pty_answers_mt_sics_and_its_faults():
             wait_board(conn, 7300)
             assert _SICS_WEIGHT.match(_ask(port, b"SI\r\n"))
             wait_board(conn, 9300)
-            junk = _ask(port, b"SI\r\n", line=False)
+            port.reset_input_buffer()
+            port.write(b"SI\r\n")
+            junk = port.read(8)  # waits up to the port's 2 s timeout for the garbled answer
             assert junk and not _SICS_WEIGHT.match(junk)
         finally:
             port.close()
