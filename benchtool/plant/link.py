@@ -89,6 +89,7 @@ class TcpServer(Transport):
         self.lsock.setblocking(False)
         self.port = self.lsock.getsockname()[1]
         self.clients: dict[int, socket.socket] = {}  # channel id -> socket
+        self._next_chan = 0
         self.pending: dict[int, bytearray] = {}
 
     def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
@@ -102,7 +103,8 @@ class TcpServer(Transport):
             return
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        chan = conn.fileno()
+        self._next_chan += 1  # never reuse an id: a new client must not inherit an old parser's bytes
+        chan = self._next_chan
         self.clients[chan] = conn
         self.pending[chan] = bytearray()
         assert self.sel is not None
