@@ -124,7 +124,7 @@ class Physics:
         tr = self.truth
         power = 0.0
         u_eff, u_cmd, thrust, gain, failed = self.u_eff, self.u_cmd, self.thrust, self.gain, self.failed
-        c = self.cT_ref * (1.0 + self.cT_per_volt * (v - self.cT_ref_V))  # = Truth.c_T(v), inlined: hot loop
+        c = max(self.cT_ref * (1.0 + self.cT_per_volt * (v - self.cT_ref_V)), 0.0)  # Truth.c_T, inlined
         lo, hi = self.u_lo, self.u_hi
         for i in range(4):
             u = u_cmd[i] + (u_eff[i] - u_cmd[i]) * a

@@ -38,7 +38,8 @@ class Truth:
     def c_T(self, voltage_V: float) -> float:
         """True slope of the thrust curve in the linear window (N/us) at a terminal voltage."""
         m = self.airframe["motors"]
-        return m["cT_ref_N_per_us"] * (1.0 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
+        c = m["cT_ref_N_per_us"] * (1.0 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
+        return max(c, 0.0)  # a collapsed pack gives no thrust, never negative thrust
 
     def thrust_N(self, u_us: float, voltage_V: float) -> float:
         """True static thrust of a nominal motor (gain 1) at pulse width u above 1000 us."""
@@ -82,7 +83,7 @@ class Truth:
             "linear_window_us": [m["u_lin_lo_us"], m["u_lin_hi_us"]],
             "motor_lag_s": m["lag_s"],
             "motor_gain": self.motor_gain,
-            "c_T_model": "c_T(V) = cT_ref * (1 + cT_per_volt * (V - cT_ref_voltage)), V = terminal voltage",
+            "c_T_model": "c_T(V) = max(0, cT_ref (1 + cT_per_volt (V - cT_ref_voltage_V)))",
             "c_T_vs_voltage": [{"voltage_V": v, "c_T_N_per_us": self.c_T(v)} for v in volts],
             "thrust_curve": (
                 "F = 0 for u <= u_dead; c_T lo ((u - dead)/(lo - dead))^2 below lo; c_T u in [lo, hi]; "
