@@ -202,3 +202,24 @@ def test_motor_test_thrust_reaches_the_scale_as_the_declared_truth_says():
     stand = truth["thrust_stand"]
     assert stand["motor"] == 2
     assert grams == pytest.approx(stand["rig_mass_g"] + stand["lever_ratio"] * thrust_g, rel=0.005)
+
+
+@pytest.mark.parametrize(
+    "protocol, ask",
+    [("hx711-lines", b""), ("a-and-d", b"Q\r\n"), ("sartorius", b"\x1bP\r\n"), ("mt-sics", b"S\r\n")],
+)
+def test_every_scale_protocol_is_wired_to_the_stand(protocol, ask):
+    with start_plant(speed=2.0, scale_protocol=protocol) as plant:
+        rig_g = plant.describe()["thrust_stand"]["rig_mass_g"]
+        port = serial.serial_for_url(plant.scale_port, baudrate=9600, timeout=2.0)
+        try:
+            port.reset_input_buffer()
+            port.write(ask)
+            line = port.read_until(b"\n")
+            if protocol == "hx711-lines":  # a stream: the first line may be cut by the buffer reset
+                line = port.read_until(b"\n")
+        finally:
+            port.close()
+    numbers = [float(x) for x in re.findall(rb"[-+]?\d+\.\d+", line)]
+    assert line.endswith(b"\r\n") and numbers, line
+    assert numbers[-1] == pytest.approx(rig_g, abs=1.0)
