@@ -85,9 +85,47 @@ def make_logs(work: Path, mb: float) -> tuple[Path, Path]:
     binlog = work / "bench.bin"
     if not binlog.exists():
         real = REPO.parent / "shared" / "realdata" / "ardupilot-test.BIN"
-        chunk = real.read_bytes() if real.is_file() else make_bin(None, n=3000, seed=4)
-        binlog.write_bytes(chunk * max(1, round(mb * 1e6 / len(chunk))))
+        seed = real.read_bytes() if real.is_file() else make_bin(None, n=3000, seed=4)
+        binlog.write_bytes(grow_bin(seed, mb))
     return tlog, binlog
+
+
+def grow_bin(seed: bytes, mb: float) -> bytes:
+    """A big DataFlash log from a small one: its FMT/FMTU/UNIT/MULT/PARM once, then its data messages
+    again and again with TimeUS moved on each time (repeating the whole file would repeat the FMTs,
+    which mavlogdump's CSV output turns into ever-growing header rows)."""
+    import numpy as np
+
+    from benchtool.records import read_dataflash
+
+    log = read_dataflash(seed)
+    fmt = log.get("FMT")
+    length = dict(zip(fmt["Name"], fmt["Length"]))
+    has_time = {name for name, cols in log.meta["defined_types"].items() if cols[1:2] == ["TimeUS"]}
+    meta_types = {"FMT", "FMTU", "UNIT", "MULT", "PARM"}
+    spans = [(int(o), name) for name, offs in log.meta["offsets"].items() for o in offs]
+    spans.sort()
+    head = b"".join(seed[o : o + length[t]] for o, t in spans if t in meta_types)
+    body_parts, time_at, pos = [], [], 0
+    for o, t in spans:
+        if t in meta_types:
+            continue
+        if t in has_time:
+            time_at.append(pos + 3)
+        body_parts.append(seed[o : o + length[t]])
+        pos += length[t]
+    body = np.frombuffer(b"".join(body_parts), dtype=np.uint8)
+    time_at = np.array(time_at)
+    t_us = np.array([int.from_bytes(body[i : i + 8].tobytes(), "little") for i in time_at], dtype=np.uint64)
+    step = np.uint64(int(t_us.max() - t_us.min()) + 100_000)
+    copies = max(1, round(mb * 1e6 / body.size))
+    out = bytearray(head)
+    for k in range(copies):
+        chunk = body.copy()
+        moved = (t_us + np.uint64(k) * step).astype("<u8").view(np.uint8).reshape(-1, 8)
+        chunk[time_at[:, None] + np.arange(8)] = moved
+        out += chunk.tobytes()
+    return bytes(out)
 
 
 def _num(text: str):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
@@ -20,6 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     def body() -> int:
+        # no linear algebra here: spare the start-up of BLAS threads (read when numpy loads)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         from benchtool.records.export import FORMATS, ExportError, export
         from benchtool.records.logdata import LogReadError, n_rows, read_log
 

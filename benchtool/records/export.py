@@ -14,6 +14,8 @@ import fnmatch
 import io
 import json
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -93,7 +95,7 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
     block = provenance("export", source=log.source, log_kind=log.kind, format=fmt, types=chosen)
     written: list[Path] = []
     counts: dict[str, int] = {}
-    for msg_type in chosen:
+    def write_one(msg_type: str) -> tuple[Path, int]:
         cols = _as_columns(log.messages.get(msg_type))
         if cols is None:
             cols = empty_columns(log, msg_type)
@@ -106,8 +108,18 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
             _write_parquet(cols, path, {"type": msg_type, "units": units, "provenance": block})
         else:
             _write_json(cols, path, {"type": msg_type, "units": units, "provenance": block})
+        return path, n_rows(cols)
+
+    # arrow's writers release the GIL: a few files at once use the cores the machine has
+    workers = min(len(chosen), os.cpu_count() or 1, 4) if fmt != "json" else 1
+    if workers > 1:
+        with ThreadPoolExecutor(workers) as pool:
+            results = list(pool.map(write_one, chosen))
+    else:
+        results = [write_one(t) for t in chosen]
+    for msg_type, (path, count) in zip(chosen, results):
         written.append(path)
-        counts[msg_type] = n_rows(cols)
+        counts[msg_type] = count
     manifest = {
         **block,
         "files": {t: p.name for t, p in zip(chosen, written)},

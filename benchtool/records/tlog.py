@@ -182,42 +182,44 @@ def locate_packets(
     fits = cand + total <= n
     plausible = framed & known & (plen <= sizes[slot])
     check = np.flatnonzero(plausible & fits)
-    unverified = np.zeros(0, dtype=np.int64)
-    if verify is not None:
-        wanted = _member(msgid[check], verify) if verify.size else np.zeros(check.size, dtype=bool)
-        check, unverified = check[wanted], check[~wanted]
-    crc = x25_many(dp, cand[check] + 1, hdr[check] - 1 + plen[check], extras[slot[check]])
-    at = cand[check] + hdr[check] + plen[check]
+    # chain flags of every candidate: ends where another starts (or at the end of the file), or starts
+    # where another ends. Starts are sorted already (candidates are in file order)
+    s_all, e_all = cand[check] - 8, cand[check] + total[check]
+    chained = _member(e_all, s_all) | (e_all == n) | _member(s_all, np.sort(e_all, kind="stable"))
+    verified = _member(msgid[check], verify) if verify is not None else np.ones(check.size, dtype=bool)
+    vi = np.flatnonzero(verified)
+    crc = x25_many(dp, cand[check[vi]] + 1, hdr[check[vi]] - 1 + plen[check[vi]], extras[slot[check[vi]]])
+    at = cand[check[vi]] + hdr[check[vi]] + plen[check[vi]]
     got = dp[at].astype(np.uint16) | (dp[at + 1].astype(np.uint16) << 8)
     ok = crc == got
-    good = check[ok]
-
-    us, ue = cand[unverified] - 8, cand[unverified] + total[unverified]
-    keep = _select(cand[good] - 8, cand[good] + total[good], n, np.sort(us), np.sort(ue))
-    good = good[keep]
-    start, end = cand[good] - 8, cand[good] + total[good]
-    framed_only = np.zeros(0, dtype=np.int64)
-    if unverified.size:  # the types not wanted: chained headers in the gaps between the good packets
-        chained = _member(ue, np.sort(np.concatenate([start, us]))) | (ue == n)
-        idx = np.flatnonzero(chained)
-        framed_only = idx[_fill(start, end, us[idx], ue[idx], n)]
-        start = np.concatenate([start, us[framed_only]])
-        end = np.concatenate([end, ue[framed_only]])
-        order = np.argsort(start, kind="stable")
+    gi = vi[ok]  # good packets, as indices into check
+    keep = _select(s_all[gi], e_all[gi], chained[gi], n)
+    gi = gi[keep]
+    good = check[gi]
+    start, end = s_all[gi], e_all[gi]
+    covered = int((end - start).sum())
+    framed_only = 0
+    if verify is not None:  # the types not read: counted when they chain and lie between good packets
+        ui = np.flatnonzero(~verified & chained)
+        ui = ui[_outside(start, end, s_all[ui])]
+        framed_only = int(ui.size)
+        covered = min(n, covered + int((e_all[ui] - s_all[ui]).sum()))
+        start, end = np.concatenate([start, s_all[ui]]), np.concatenate([end, e_all[ui]])
+        order = np.argsort(start, kind="stable")  # two sorted runs: timsort merges them
         start, end = start[order], end[order]
-    # counters describe what lies outside the good packets
-    outside = _outside(start, end, cand)
-    stats.bad_crc = int(outside[check[~ok]].sum())
-    unk = np.flatnonzero(framed & ~known & fits & outside)
+    bad = check[vi[~ok]]
+    stats.bad_crc = int(_outside(start, end, cand[bad]).sum())
+    unk = np.flatnonzero(framed & ~known & fits)
+    unk = unk[_outside(start, end, cand[unk])]
     # an unknown id counts when it frames correctly: the next good packet's timestamp starts at its end
     if unk.size:
         stop = cand[unk] + total[unk]
         stats.unknown_ids = int((_member(stop, start) | (stop == n)).sum()) if start.size else int(
             (stop == n).sum())
-    tail = end[-1] if end.size else 0
+    tail = int(end.max()) if end.size else 0
     stats.truncated = int(bool((plausible & ~fits & (cand >= tail + 8)).any()))
-    stats.packets = int(good.size + framed_only.size)
-    stats.skipped_bytes = int(n - (end - start).sum())
+    stats.packets = int(good.size) + framed_only
+    stats.skipped_bytes = n - covered
     sel = head[good]
     packets = {
         "pos": cand[good],
@@ -259,28 +261,20 @@ def _outside(start: np.ndarray, end: np.ndarray, pos: np.ndarray) -> np.ndarray:
     return ~((k >= 0) & (pos < end[np.clip(k, 0, None)]))
 
 
-def _select(start: np.ndarray, end: np.ndarray, n: int, other_starts: np.ndarray | None = None,
-            other_ends: np.ndarray | None = None) -> np.ndarray:
-    """Indices (sorted) of a non-overlapping subset of checksum-good packets [start, end).
+def _select(start: np.ndarray, end: np.ndarray, chained: np.ndarray, n: int) -> np.ndarray:
+    """Indices (sorted) of a non-overlapping subset of checksum-good packets [start, end), sorted by start.
 
     Packets that chain (their end is another packet's start, or the end of the file, or their start is
-    another's end; `other_*`, sorted, are framed packets that count as neighbours) are taken first,
-    greedily by position; the isolated ones fill the gaps.
+    another's end) are taken first, greedily by position; the isolated ones fill the gaps.
     """
     if start.size == 0:
         return np.zeros(0, dtype=np.int64)
-    starts, ends = np.sort(start), np.sort(end)
-    if other_starts is not None and other_starts.size:
-        starts = np.sort(np.concatenate([starts, other_starts]))
-        ends = np.sort(np.concatenate([ends, other_ends]))
-    succ = _member(end, starts) | (end == n)
-    pred = _member(start, ends)
-    strong = np.flatnonzero(succ | pred)
-    weak = np.flatnonzero(~(succ | pred))
+    strong = np.flatnonzero(chained)
+    weak = np.flatnonzero(~chained)
     chosen = strong[greedy(start[strong], end[strong])]
     if weak.size:
         weak = weak[_fill(start[chosen], end[chosen], start[weak], end[weak], n)]
-        chosen = np.sort(np.concatenate([chosen, weak]))
+        chosen = np.sort(np.concatenate([chosen, weak]), kind="stable")
     return chosen
 
 
@@ -301,6 +295,8 @@ def _fill(taken_start: np.ndarray, taken_end: np.ndarray, start: np.ndarray, end
 
 def _member(values: np.ndarray, sorted_pool: np.ndarray) -> np.ndarray:
     """values in sorted_pool (np.isin without its hashing: the pools here are sorted already)."""
+    if sorted_pool.size == 0:
+        return np.zeros(values.shape, dtype=bool)
     k = np.clip(np.searchsorted(sorted_pool, values), 0, sorted_pool.size - 1)
     return sorted_pool[k] == values
 

@@ -35,6 +35,12 @@ def _check(reader, reference, base: bytes, suffix: str, tmp_path, seed: int) -> 
         s = log.stats
         assert s.packets == sum(len(f) for f in log.messages.values())
         assert 0 <= s.skipped_bytes <= len(data)
+        # reading a few types (tlog: only their checksums verified) returns those types unchanged
+        few = [t for t in ("ATTITUDE", "SERVO_OUTPUT_RAW", "ATT", "RCOU") if t in log.messages]
+        part = reader(path, types=few)
+        assert set(part.messages) == set(few)
+        for t in few:
+            assert part.get(t).equals(log.get(t)), t
         try:
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
                 ref = reference(path)
