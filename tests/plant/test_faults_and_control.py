@@ -11,7 +11,8 @@ import serial
 
 from benchtool.plant.launcher import start_plant
 from benchtool.protocols import board_contract as bc
-from tests.plant.conftest import M, board_ms, command, connect, euler_quat, recv, wait_board
+
+from .conftest import M, board_ms, command, connect, euler_quat, recv, wait_board
 
 SPEED = 10.0
 

@@ -6,6 +6,7 @@ import json
 import math
 import struct
 import tomllib
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -21,7 +22,8 @@ from benchtool.plant.replay import read_tlog
 from benchtool.plant.sched import Scheduler
 from benchtool.plant.truth import DEFAULT_AIRFRAME, load_truth
 from benchtool.protocols import board_contract as bc
-from tests.conftest import REPO
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_board_contract_doc_is_up_to_date():

@@ -13,7 +13,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from benchtool.plant.launcher import start_plant
-from tests.plant.conftest import M, board_ms, command, connect, recv, wait_board
+
+from .conftest import M, board_ms, command, connect, recv, wait_board
 
 KEY = bytes(range(32))
 
