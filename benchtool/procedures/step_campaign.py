@@ -452,22 +452,27 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
             _execute_run(board, run, camp, send, guard, data, write, bar)
     except SafetyStop:
         pass
-    except KeyboardInterrupt as exc:
-        interrupted = exc
     except BoardError as exc:  # arm refused, and the like: the guard has stopped everything already
         data["cause_detail"] = str(exc)
+    except BaseException as exc:  # Ctrl-C, or a bug: the guard has stopped the motors; record, then re-raise
+        interrupted = exc
     reason = guard.reason or "stopped"
     data["outcome"] = "completed" if reason == "completed" else "aborted"
     data["cause"] = None if reason == "completed" else reason
     data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc(),
                     "tripped_board_time_s": guard.tripped_at_s, "stop_board_times_s": guard.stop_times_s,
                     "stop_errors": guard.stop_errors}
+    write_sidecar(path, data)  # the cause is on disk before anything else can go wrong
     if data["outcome"] != "completed":
         echo(f"  stopping: {reason}")
-        data["stop"].update(confirm_stopped(board, stopper, guard.tripped_at_s or 0.0,
-                                            timeout_s=STOP_CONFIRM_TIMEOUT_S))
+        try:
+            data["stop"].update(confirm_stopped(board, stopper, guard.tripped_at_s or 0.0,
+                                                timeout_s=STOP_CONFIRM_TIMEOUT_S))
+        except KeyboardInterrupt as exc:  # a second Ctrl-C: stop waiting for the confirmation
+            data["stop"]["motors_min_confirmed"] = False
+            interrupted = interrupted or exc
         data["stop"]["board_time_s"] = board.board_time_s
-    write_sidecar(path, data)
+        write_sidecar(path, data)
     echo(f"  {data['outcome']}" + (f": {data['cause']}" if data["cause"] else ""))
     if interrupted is not None:
         raise interrupted

@@ -50,6 +50,12 @@ def roll_of_q(q) -> float:
     return math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
 
 
+def final_records(plant) -> list[dict]:
+    """The plant's whole record: stop it first, so that everything it received has been written."""
+    plant.stop()
+    return plant.records()
+
+
 def events(records, what):
     return [r for r in records if r.get("kind") == "event" and r.get("what") == what]
 
@@ -77,7 +83,7 @@ def test_table5_2_end_to_end(tmp_path, files):
     with start_plant(speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, "table5_2", out, arm=True, calibration=cal, inertia=inertia,
                                notes="test bench")
-        records = plant.records()
+        records = final_records(plant)
     assert summary["ok"], summary
     assert summary["completed"] == 6
     folder = Path(summary["dir"])
@@ -135,7 +141,8 @@ def test_table5_2_end_to_end(tmp_path, files):
         # accelerated plant's clock moves in jumps, and no client can send between them.)
         t_first, t_last = steps[0]["board_start_s"], steps[-1]["board_end_s"]
         sent = sorted(t for t in sat_stamps if t_first - 2e-3 <= t < t_last)  # (stamps are truncated to ms)
-        assert len(sent) == len(set(sent)) == sum(s["sent"] for s in steps)
+        assert len(sent) == len(set(sent)) == sum(s["sent"] for s in steps), (
+            len(sent), len(set(sent)), [s["sent"] for s in steps])
         assert all(s["sent"] >= 1 for s in steps)
 
 
@@ -149,7 +156,7 @@ def test_refused_parameter_is_caught_by_the_read_back(tmp_path, capsys):
     with start_plant(speed=SPEED) as plant:
         rc = main(["--board", plant.mavlink_url, "--campaign", str(path), "--out", str(tmp_path / "logs"),
                    "--arm", "--yes", "--no-contract-ranges", "--json"])
-        records = plant.records()
+        records = final_records(plant)
     err = capsys.readouterr()
     assert rc == 1
     summary = json.loads(err.out)
@@ -179,7 +186,7 @@ def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
     path = short_campaign(tmp_path, LONG_HOLD)
     with start_plant("--fault", fault, speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = plant.records()
+        records = final_records(plant)
     assert not summary["ok"] and summary["aborted"] == 1
     side = read_sidecar(summary["runs"][0]["sidecar"])
     assert side["outcome"] == "aborted" and side["cause"].startswith(cause), side["cause"]
@@ -205,7 +212,7 @@ def test_angle_limit_stops_the_run(tmp_path):
     path = short_campaign(tmp_path, '[safety]\nangle_limit_deg = 30\n' + LONG_HOLD.replace("-30", "-45"))
     with start_plant(speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = plant.records()
+        records = final_records(plant)
     side = read_sidecar(summary["runs"][0]["sidecar"])
     assert side["cause"].startswith("limit |roll_deg|<=30 crossed")
     crossed = float(side["cause"].rsplit(":", 1)[1])
@@ -228,7 +235,7 @@ def test_resume_skips_finished_runs(tmp_path):
             run_campaign(plant.mavlink_url, path, out, arm=True)
         n_arms = len(events(plant.records(), "arm"))
         second = run_campaign(plant.mavlink_url, path, out, arm=True, resume=True)
-        records = plant.records()
+        records = final_records(plant)
     assert second["ok"] and second["skipped"] == 1 and second["completed"] == 1
     assert [r["outcome"] for r in second["runs"]] == ["skipped", "completed"]
     assert second["dir"] == first["dir"]
@@ -247,7 +254,7 @@ def test_reference_by_rc_override(tmp_path):
                                     '[[run]]\nrule = "periodic"\n')
     with start_plant(speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = plant.records()
+        records = final_records(plant)
     assert summary["ok"], summary
     chan1 = {r["fields"]["chan1_raw"] for r in records
              if r.get("kind") == "rx" and r.get("msg") == "RC_CHANNELS_OVERRIDE"}
@@ -283,7 +290,7 @@ def test_signals_stop_the_run(tmp_path, sig, rc):
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-        records = plant.records()
+        records = final_records(plant)
     assert proc.returncode == rc, stderr
     side = read_sidecar(next(out.glob("*/short/periodic.json")))
     assert side["outcome"] == "aborted" and side["cause"] == sig.name
