@@ -42,7 +42,7 @@ from benchtool.procedures.step_board import (
     rc_reference_check,
     set_and_verify,
 )
-from benchtool.records.sidecar import is_finished, new_sidecar, sidecar_path, write_sidecar
+from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
@@ -304,6 +304,7 @@ def run_campaign(
     for r in runs:
         sc = sidecar_path(folder / f"{r.id}.tlog")
         if resume and is_finished(sc):
+            _check_same_run(sc, r)
             summary["runs"].append(_run_entry(r, "skipped", None, folder))
         else:
             todo.append(r)
@@ -316,6 +317,23 @@ def run_campaign(
         summary[outcome] = sum(1 for e in summary["runs"] if e["outcome"] == outcome)
     summary["ok"] = summary["completed"] + summary["skipped"] == len(runs)
     return summary
+
+
+def _check_same_run(sidecar: Path, run: PlannedRun) -> None:
+    """A finished run may be skipped only if it ran what the plan asks now (same rule, same parameters, same
+    reference): resuming must not mix two configurations in one campaign folder."""
+    done = read_sidecar(sidecar)
+    then = done.get("parameters_requested") or {}
+    changed = [n for n, v in run.parameters.items()
+               if n not in then or not math.isclose(float(then[n]), v, rel_tol=1e-6, abs_tol=1e-12)]
+    steps_then = [(s.get("roll_deg"), s.get("pitch_deg"), s.get("yaw_deg"), s.get("hold_s"))
+                  for s in (done.get("reference") or {}).get("steps", [])]
+    steps_now = [(s.roll_deg, s.pitch_deg, s.yaw_deg, s.hold_s) for s in run.reference]
+    if changed or steps_then != steps_now:
+        what = (f"{changed[0]} was {then.get(changed[0])!r}, now {run.parameters[changed[0]]:g}" if changed
+                else "the reference sequence differs")
+        raise CampaignExists(f"{sidecar} finished with another configuration ({what}): resuming would mix "
+                             "two configurations; choose another --out")
 
 
 def _as_plan(campaign: str | Path | Campaign | Plan, *, arm: bool, calibration: str | Path | None,

@@ -244,6 +244,31 @@ def test_resume_skips_finished_runs(tmp_path):
     # once everything is finished, --resume has nothing to do and does not even connect
     third = run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
     assert third["ok"] and third["skipped"] == 2
+    # a campaign edited since (another c_T) is not the one those runs ran: refused, not mixed in
+    path.write_text(path.read_text().replace("c_T_N_per_us = 6.536e-3", "c_T_N_per_us = 6.9e-3"))
+    with pytest.raises(CampaignExists, match="ETC_CT"):
+        run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant_args,safety,needle", [
+    (("--soc", "0.02"), "", "battery at"),  # a nearly empty pack: below 10.5 V before anything moves
+    ((), "[safety]\nmin_attitude_rate_hz = 80\n", "ATTITUDE arrives at"),  # the plant streams 50 Hz
+])
+def test_preflight_aborts_naming_what_is_off(tmp_path, plant_args, safety, needle):
+    path = short_campaign(tmp_path, safety + '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
+                                             '[[run]]\nrule = "periodic"\n')
+    with start_plant(*plant_args, speed=SPEED) as plant:
+        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
+        records = final_records(plant)
+    assert not summary["ok"] and summary["failed"] == 1
+    assert needle in summary["cause"]
+    side = read_sidecar(summary["runs"][0]["sidecar"])
+    assert side["outcome"] == "failed" and needle in side["cause"]
+    assert not events(records, "arm")
+    if "ATTITUDE" in needle:  # the number it names is the rate measured, near the plant's 50 Hz
+        rate = float(side["cause"].split("arrives at ")[1].split(" Hz")[0])
+        assert 45 <= rate <= 51
 
 
 @pytest.mark.slow
