@@ -3,8 +3,9 @@
     python benchmarks/bench_plant.py [--duration 60] [--json]
 
 1. Real time at --attitude-rate 400 for `duration` s: ATTITUDE must arrive at >= 95 % of the rate, with no
-   gap over two periods and a p99 period error below 2 ms; the plant must use under half a core. The
-   client's own CPU is measured in the same run, as the peer to compare with.
+   gap over two periods and a p99 period error below 2 ms; the plant must use under half a core. Peers in
+   the same run: the client's own CPU, and a bare Python timer loop at 400 Hz in a third process side by side
+   (its lateness is what the machine alone costs any process at that moment).
 2. --speed 20: a 10 s experiment (arm, -45 deg for 5 s, +45 deg for 5 s, paced by board time) must take
    under 1 s of wall time.
 """
@@ -20,6 +21,7 @@ import select
 import selectors
 import socket
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -49,6 +51,10 @@ def _self_cpu_s() -> float:
 def bench_realtime(duration_s: float, rate_hz: float = 400.0) -> dict:
     """The client reads the TCP socket itself and parses with pymavlink's MAVLink parser, stamping each
     ATTITUDE when its bytes arrive (mavutil's recv_match adds its own polling delays to what it sees)."""
+    # the peer, in the same run: a bare timer loop at the same rate in its own process, side by side
+    peer = subprocess.Popen(
+        [sys.executable, __file__, "--timer-only", repr(duration_s + 1.0)], stdout=subprocess.PIPE, text=True
+    )
     with start_plant(speed=1.0, attitude_rate=rate_hz, record=False) as plant:
         host, port = plant.mavlink_url.split(":")[1:]
         sock = socket.create_connection((host, int(port)))
@@ -74,6 +80,7 @@ def bench_realtime(duration_s: float, rate_hz: float = 400.0) -> dict:
         wall = time.monotonic() - w0
         cpu1, me1 = _proc_cpu_s(plant.pid), _self_cpu_s()
         sock.close()
+    peer_out, _ = peer.communicate(timeout=duration_s + 30)
     period = 1.0 / rate_hz
     gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
     errors = sorted(abs(g - period) for g in gaps)
@@ -93,6 +100,7 @@ def bench_realtime(duration_s: float, rate_hz: float = 400.0) -> dict:
         "board_time_per_wall_time": board_span_s / wall if wall else 0.0,
         "plant_cpu_cores": plant_cpu,
         "client_cpu_cores": (me1 - me0) / wall,
+        "peer_timer_same_run": json.loads(peer_out),
         "pass": rate_frac >= 0.95 and all(g <= 2 * period for g in gaps) and p99 < 0.002 and plant_cpu < 0.5,
     }
 
@@ -115,6 +123,8 @@ def bench_timer_baseline(duration_s: float, rate_hz: float = 400.0) -> dict:
         "wakeups": len(late),
         "late_p50_ms": late[len(late) // 2] * 1000,
         "late_p99_ms": late[int(0.99 * (len(late) - 1))] * 1000,
+        # an arrival gap exceeds two periods when one wake-up is more than a period late
+        "late_over_1_period": sum(1 for x in late if x > period),
         "late_over_2_periods": sum(1 for x in late if x > 2 * period),
         "late_max_ms": late[-1] * 1000,
     }
@@ -140,6 +150,7 @@ def bench_speed(speed: float = 20.0, experiment_s: float = 10.0) -> dict:
                 raise RuntimeError("plant stopped streaming")
             if start_ms is None:
                 start_ms = msg.time_boot_ms
+                w0 = time.monotonic()
                 conn.mav.set_attitude_target_send(0, 1, 1, 0b111, _quat(-45), 0, 0, 0, 0.5)
             elapsed = (msg.time_boot_ms - start_ms) / 1000.0
             if not stepped and elapsed >= experiment_s / 2:
@@ -165,10 +176,13 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0, help="real-time run length (s)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--timer-only", type=float, metavar="S", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.timer_only:
+        print(json.dumps(bench_timer_baseline(args.timer_only)))
+        return 0
     result = {
         "realtime_400hz": bench_realtime(args.duration),
-        "timer_baseline_400hz": bench_timer_baseline(min(args.duration, 20.0)),
         "speed_20": bench_speed(),
     }
     if args.json:
@@ -177,6 +191,10 @@ def main() -> int:
         for name, r in result.items():
             print(name)
             for k, v in r.items():
+                if isinstance(v, dict):
+                    v = ", ".join(
+                        f"{kk} {vv:.4g}" if isinstance(vv, float) else f"{kk} {vv}" for kk, vv in v.items()
+                    )
                 print(f"  {k}: {v:.4g}" if isinstance(v, float) else f"  {k}: {v}")
         rt = result["realtime_400hz"]
         ratio = rt["plant_cpu_cores"] / max(rt["client_cpu_cores"], 1e-9)

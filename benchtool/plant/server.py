@@ -274,7 +274,10 @@ class Plant:
         while not self._stop:
             self._catch_up()
             nxt = self.sched.next_time()
-            timeout = 0.1 if nxt is None else min(max((nxt - self.now()) / self.cfg.speed, 0.0), 0.1)
+            if nxt is None or not self._clock_running:  # board time stands still until a client comes
+                timeout = 0.1
+            else:
+                timeout = min(max((nxt - self.now()) / self.cfg.speed, 0.0), 0.1)
             for key, mask in self.sel.select(timeout):
                 if self._stop:
                     break
