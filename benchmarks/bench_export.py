@@ -216,39 +216,67 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", default=None, help="folder for the logs and outputs (default: a temp dir)")
     parser.add_argument("--keep", action="store_true", help="keep the work folder")
     parser.add_argument("--skip-all-types", action="store_true", help="skip the (slow) every-type .bin pair")
+    parser.add_argument("--step", choices=("make", "compare"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_export_"))
     work.mkdir(parents=True, exist_ok=True)
+    if args.step == "make":
+        make_logs(work, args.mb)
+        return 0
+    if args.step == "compare":
+        return compare_all(work, args.skip_all_types)
     try:
-        tlog, binlog = make_logs(work, args.mb)
+        # the logs are made and the outputs compared in child processes: a child inherits its parent's
+        # peak RSS at fork, so this process stays small for the peak-memory numbers to mean anything
+        me = [PY, __file__, "--work", str(work), "--mb", str(args.mb)]
+        subprocess.run(me + ["--step", "make"], check=True)
+        tlog, binlog = work / "bench.tlog", work / "bench.bin"
         print(f"tlog {tlog.stat().st_size / 1e6:.1f} MB, bin {binlog.stat().st_size / 1e6:.1f} MB, in {work}")
         bt = [PY, "-m", "benchtool", "export"]
         mld = [PY, "-m", "pymavlink.tools.mavlogdump", "--format", "csv"]
-        types = ["ATTITUDE", "SERVO_OUTPUT_RAW"]
-
-        out = work / "tlog_bt"
-        ours = run(bt + [str(tlog), "--types", ",".join(types), "--out", str(out)])
-        peer = run(mld + ["--types", ",".join(types), str(tlog)], work / "tlog_mavlogdump.csv")
-        n = compare_tlog(work / "tlog_mavlogdump.csv", out, types)
-        report("tlog ATTITUDE+SERVO_OUTPUT_RAW -> CSV (40 MB target >= 20x)", ours, peer, 20, n)
-
-        out = work / "bin_bt_att"
-        ours = run(bt + [str(binlog), "--types", "ATT", "--out", str(out)])
-        peer = run(mld + ["--types", "ATT", str(binlog)], work / "bin_mavlogdump_att.csv")
-        n = compare_df(work / "bin_mavlogdump_att.csv", out / "ATT.csv", skip_header_repeats=True)
-        report(".bin ATT -> CSV vs mavlogdump/DFReader (target >= 10x)", ours, peer, 10, n)
-
+        pairs = [
+            ("tlog ATTITUDE+SERVO_OUTPUT_RAW -> CSV vs mavlogdump", 20,
+             bt + [str(tlog), "--types", ",".join(TLOG_TYPES), "--out", str(work / "tlog_bt")],
+             (mld + ["--types", ",".join(TLOG_TYPES), str(tlog)], work / "tlog_mavlogdump.csv")),
+            (".bin ATT -> CSV vs mavlogdump (DFReader, indexed)", 10,
+             bt + [str(binlog), "--types", "ATT", "--out", str(work / "bin_bt_att")],
+             (mld + ["--types", "ATT", str(binlog)], work / "bin_mavlogdump_att.csv")),
+        ]
         if not args.skip_all_types:
-            out, peer_out = work / "bin_bt_all", work / "bin_dfreader_all"
-            peer_out.mkdir(exist_ok=True)
-            ours = run(bt + [str(binlog), "--out", str(out)])
-            peer = run([PY, "-c", DFREADER_PEER, str(binlog), str(peer_out)])
-            peer_files = sorted(peer_out.glob("*.csv"))
-            n = sum(compare_df(p, out / p.name, skip_header_repeats=False) for p in peer_files)
-            report(".bin every type -> CSV vs a DFReader script (target >= 10x)", ours, peer, 10, n)
+            (work / "bin_dfreader_all").mkdir(exist_ok=True)
+            pairs.append((".bin every type -> CSV vs a DFReader script", 10,
+                          bt + [str(binlog), "--out", str(work / "bin_bt_all")],
+                          ([PY, "-c", DFREADER_PEER, str(binlog), str(work / "bin_dfreader_all")], None)))
+        results = []
+        for name, target, ours_argv, (peer_argv, peer_out) in pairs:
+            results.append((name, target, run(ours_argv), run(peer_argv, peer_out)))
+        extra = ["--skip-all-types"] if args.skip_all_types else []
+        done = subprocess.run(me + ["--step", "compare"] + extra, capture_output=True, text=True)
+        if done.returncode:
+            raise SystemExit(f"values differ: {done.stderr.strip()}")
+        checked = done.stdout.split()
+        for (name, target, ours, peer), values in zip(results, checked):
+            report(name, ours, peer, target, int(values))
     finally:
         if not args.keep and not args.work:
             shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+TLOG_TYPES = ["ATTITUDE", "SERVO_OUTPUT_RAW"]
+
+
+def compare_all(work: Path, skip_all_types: bool) -> int:
+    """Print the number of values found identical for each pair (a mismatch exits with a message)."""
+    counts = [
+        compare_tlog(work / "tlog_mavlogdump.csv", work / "tlog_bt", TLOG_TYPES),
+        compare_df(work / "bin_mavlogdump_att.csv", work / "bin_bt_att" / "ATT.csv", True),
+    ]
+    if not skip_all_types:
+        peer_files = sorted((work / "bin_dfreader_all").glob("*.csv"))
+        counts.append(sum(compare_df(p, work / "bin_bt_all" / p.name, skip_header_repeats=False)
+                          for p in peer_files))
+    print(" ".join(str(c) for c in counts))
     return 0
 
 

@@ -150,8 +150,10 @@ def read_dataflash(
     # a header of a known type after the last message, with too few bytes left for its body
     tail = heads[(heads >= last_end) & np.isin(mtype, list(usable_types))]
     stats.truncated = int(tail.size > 0)
-    outside = _outside(pos, ends, heads)
-    stats.unknown_ids = int((outside & ~np.isin(mtype, list(formats))).sum())
+    defined = np.zeros(256, dtype=bool)
+    defined[list(formats)] = True
+    unknown = heads[~defined[mtype]]
+    stats.unknown_ids = int(_outside(pos, ends, unknown).sum())
     pos, typ = pos[emit], typ[emit]
     log = LogData(kind="dataflash", source=name, stats=stats)
     log.meta["defined_types"] = {f.name: _columns(f) for f in formats.values() if f.usable}
@@ -209,7 +211,7 @@ def _decode_all(log: LogData, dp, pos, typ, formats: dict[int, DFFormat], types:
         decoded[fmt.name] = _decode_type(dp, pos[rows], fmt)
         rows_of[fmt.name] = rows
         log.meta.setdefault("offsets", {})[fmt.name] = pos[rows]
-    decoded = _add_timestamps(decoded, rows_of, typ.size)
+    decoded = _add_timestamps(decoded, rows_of, dp, pos, typ, formats)
     parm = decoded.get("PARM", {})
     if "Name" in parm and "Value" in parm:
         log.params = {k: float(v) for k, v in zip(parm["Name"].tolist(), parm["Value"].tolist())}
@@ -264,18 +266,27 @@ def _raw_bytes(col: np.ndarray) -> np.ndarray:
     return np.array([bytes(v).ljust(width, b"\0") for v in col], dtype=object)
 
 
-def _add_timestamps(
-    decoded: dict[str, Columns], rows_of: dict[str, np.ndarray], total: int
-) -> dict[str, Columns]:
-    """timestamp = TimeUS / 1e6; types without TimeUS take the last TimeUS before them in the file."""
-    clock = np.full(total, np.nan)
+def _add_timestamps(decoded: dict[str, Columns], rows_of: dict[str, np.ndarray], dp: np.ndarray,
+                    pos: np.ndarray, typ: np.ndarray, formats: dict[int, DFFormat]) -> dict[str, Columns]:
+    """timestamp = TimeUS / 1e6; types without TimeUS take the last TimeUS before them in the file (read
+    from every message whose first field is a `Q` TimeUS, decoded or not)."""
+    out = {}
+    need_clock = [name for name, cols in decoded.items() if "TimeUS" not in cols]
+    filled = None
+    if need_clock:
+        timed = np.zeros(256, dtype=bool)
+        for t, f in formats.items():
+            timed[t] = f.usable and f.columns[:1] == ("TimeUS",) and f.format[:1] == "Q"
+        clock = np.full(pos.size, np.nan)
+        has = np.flatnonzero(timed[typ])
+        stamps = np.lib.stride_tricks.sliding_window_view(dp, 8)[pos[has] + 3]
+        clock[has] = stamps.view("<u8").reshape(-1).astype(np.float64) / 1e6
+        last = np.maximum.accumulate(np.where(~np.isnan(clock), np.arange(pos.size), -1))
+        filled = np.where(last >= 0, clock[np.clip(last, 0, None)], np.nan)
     for name, cols in decoded.items():
-        if "TimeUS" in cols:
-            clock[rows_of[name]] = cols["TimeUS"].astype(np.float64) / 1e6
-    have = ~np.isnan(clock)
-    last = np.maximum.accumulate(np.where(have, np.arange(total), -1)) if total else np.zeros(0, np.int64)
-    filled = np.where(last >= 0, clock[np.clip(last, 0, None)], np.nan)
-    return {name: {"timestamp": filled[rows_of[name]], **cols} for name, cols in decoded.items()}
+        stamp = cols["TimeUS"].astype(np.float64) / 1e6 if "TimeUS" in cols else filled[rows_of[name]]
+        out[name] = {"timestamp": stamp, **cols}
+    return out
 
 
 def _units(frames: dict[str, Columns], formats: dict[int, DFFormat]) -> dict[str, dict[str, str]]:

@@ -72,6 +72,9 @@ def test_dispatch_by_content_and_types_filter(real_bin):
     assert log.kind == "dataflash" and set(log.messages) == {"ATT", "RCOU"}
     assert log.params  # PARM is read whatever the filter
     assert set(log.units) == {"ATT", "RCOU"}
+    # a type without TimeUS gets the same clock whatever else is read
+    full, part = read_log(real_bin), read_log(real_bin, types=["FMT", "MSG"])
+    assert part.get("FMT")["timestamp"].equals(full.get("FMT")["timestamp"])
 
 
 def test_empty_or_garbage_input():
