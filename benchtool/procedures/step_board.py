@@ -17,10 +17,15 @@ from typing import Any, BinaryIO
 
 from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
 from benchtool.procedures.campaign import Campaign, Plan
-from benchtool.protocols.board_contract import ETC_PARAMS, PARAMS_BY_NAME, STOCK_PARAMS
+from benchtool.protocols.board_contract import (
+    ETC_PARAMS,
+    EVENT_MESSAGE,
+    EVENT_NAME,
+    PARAMS_BY_NAME,
+    STOCK_PARAMS,
+    STREAMS,
+)
 
-#: ATTITUDE is asked for at this rate (the contract's default); the preflight measures what arrives.
-ATTITUDE_RATE_HZ = 50.0
 #: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
 RC_ANGLE_MAX_DEG = 45.0
 
@@ -90,37 +95,67 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
     out["mot_pwm_min_us"] = board.pwm_min()  # read now: the stop path must not wait for a round trip
     out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
 
-    streams: dict[str, str] = {}
-    for message in ("ATTITUDE", "ATTITUDE_TARGET", "SYS_STATUS"):
-        rate = ATTITUDE_RATE_HZ if message.startswith("ATTITUDE") else 2.0
-        try:
-            streams[message] = board.set_message_interval(message, rate)
-        except BoardError as exc:  # the measured rate below decides whether that matters
-            streams[message] = f"not set: {exc}"
-    out["streams"] = streams
-
-    out["attitude_rate_hz"] = rate_hz = measure_rate(board, "ATTITUDE", window_s=1.0,
-                                                     stall_s=limits.link_timeout_s * 2)
+    out["streams"] = request_streams(board)
+    rates = measure_rates(board, ("ATTITUDE", EVENT_MESSAGE), window_s=1.0, stall_s=limits.link_timeout_s * 2)
+    out["attitude_rate_hz"] = rate_hz = rates["ATTITUDE"]
+    out["event_rate_hz"] = rates[EVENT_MESSAGE]
     if not rate_hz >= limits.min_attitude_rate_hz:
         raise PreflightError(f"ATTITUDE arrives at {rate_hz:.1f} Hz (board time), below the "
                              f"{limits.min_attitude_rate_hz:g} Hz the campaign needs")
+    # (the event message comes with each control-loop sample, which a board may run only while armed: its
+    # rate is checked over each run, see event_check)
     volts = _wait_battery(board, timeout_s=max(2.0, limits.link_timeout_s * 2))
     out["battery_V"] = volts
     if not volts >= limits.min_battery_V:
         raise PreflightError(f"battery at {volts:.2f} V, below the {limits.min_battery_V:g} V threshold")
-    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, battery {volts:.2f} V")
+    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, events "
+         f"{rates[EVENT_MESSAGE]:.1f} Hz, battery {volts:.2f} V")
     return out
 
 
-def measure_rate(board: MavlinkBoard, message: str, *, window_s: float, stall_s: float) -> float:
-    """Messages of `message` per second of board time over `window_s` of board time."""
+def request_streams(board: MavlinkBoard) -> dict[str, str]:
+    """Every stream of the board contract at its contract rate, and the event message on: a tool run before
+    (a thrust sweep) may have changed them, and the report needs them all. Says how each was set."""
+    streams: dict[str, str] = {}
+    for message, (hz, _) in STREAMS.items():
+        if message in ("HEARTBEAT", EVENT_MESSAGE):
+            continue
+        try:
+            streams[message] = board.set_message_interval(message, hz)
+        except BoardError as exc:  # the measured rates decide whether that matters
+            streams[message] = f"not set: {exc}"
+    # the event message goes with the control loop: interval 0 = "the default rate" turns it on
+    mav = board._mavlink  # noqa: SLF001 - the dialect pymavlink selected at connect time
+    result = board.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                getattr(mav, f"MAVLINK_MSG_ID_{EVENT_MESSAGE}"), 0)
+    streams[EVENT_MESSAGE] = "interval" if result == mav.MAV_RESULT_ACCEPTED else f"not set: result {result}"
+    return streams
+
+
+def event_check(board: MavlinkBoard, n0: int, t0_s: float, loop_hz: float) -> dict[str, Any]:
+    """The event message's rate since (count n0, board time t0_s), against one per control-loop sample; a
+    warning when it falls short (the trigger counts of the report need every sample)."""
+    dt = board.board_time_s - t0_s
+    rate = (board.message_count(EVENT_MESSAGE) - n0) / dt if dt > 0 else 0.0
+    out: dict[str, Any] = {"event_rate_hz": round(rate, 2)}
+    if rate < 0.9 * loop_hz:
+        out["warning"] = (f"the board's event message ({EVENT_MESSAGE} {EVENT_NAME!r}) came at "
+                          f"{rate:.1f} Hz, not at every control-loop sample ({loop_hz:g} Hz): trigger "
+                          "counts will be inferred")
+    return out
+
+
+def measure_rates(board: MavlinkBoard, messages: tuple[str, ...], *, window_s: float, stall_s: float
+                  ) -> dict[str, float]:
+    """Messages of each type per second of board time over `window_s` of board time."""
     try:
-        board.wait_message(message, timeout_s=stall_s)
-        n0, t0 = board.message_count(message), board.board_time_s
+        board.wait_message(messages[0], timeout_s=stall_s)
+        n0 = {m: board.message_count(m) for m in messages}
+        t0 = board.board_time_s
         t1 = board.wait_board_time(t0 + window_s, stall_timeout_s=stall_s)
     except BoardError as exc:
-        raise PreflightError(f"no {message} stream: {exc}") from exc
-    return (board.message_count(message) - n0) / max(t1 - t0, 1e-9)
+        raise PreflightError(f"no {messages[0]} stream: {exc}") from exc
+    return {m: (board.message_count(m) - n0[m]) / max(t1 - t0, 1e-9) for m in messages}
 
 
 def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:

@@ -37,11 +37,13 @@ from benchtool.procedures.step_board import (
     ReferenceSender,
     attach_echo_watch,
     attach_switchable_log,
+    event_check,
     motors_at_minimum_since,
     preflight_board,
     rc_reference_check,
     set_and_verify,
 )
+from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
@@ -133,6 +135,7 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
     rate = campaign.reference.rate_hz
     stall = campaign.safety.link_timeout_s
     t0: float | None = None
+    events0 = 0
     for step in run.steps:
         guard.check()
         if step.action == "set_params":
@@ -145,10 +148,14 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
             board.arm()
             sidecar["armed_board_time_s"] = board.board_time_s
         elif step.action == "hold_reference":
-            t0 = board.board_time_s if t0 is None else t0
+            if t0 is None:
+                t0 = board.board_time_s
+                events0 = board.message_count(EVENT_MESSAGE)
             _hold(board, step, t0, send, echo, rate, stall, guard, sidecar, progress)
         elif step.action == "level":
             guard.command(send, 0.0, 0.0, 0.0)
+            if t0 is not None:  # over the reference steps, while the controller ran
+                sidecar["events"] = event_check(board, events0, t0, run.parameters["ETC_LOOP_HZ"])
         elif step.action == "disarm":
             board.disarm()
 
@@ -491,6 +498,8 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
             interrupted = interrupted or exc
         data["stop"]["board_time_s"] = board.board_time_s
         write_sidecar(path, data)
+    if "warning" in data.get("events", {}):
+        echo(f"  warning: {data['events']['warning']}")
     echo(f"  {data['outcome']}" + (f": {data['cause']}" if data["cause"] else ""))
     if interrupted is not None:
         raise interrupted

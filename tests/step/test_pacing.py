@@ -108,3 +108,20 @@ def test_rate_below_10_hz_is_refused_by_the_campaign(tmp_path):
                     '[[run]]\nrule = "periodic"\n')
     with pytest.raises(CampaignError, match="reference.rate_hz"):
         load_campaign(path)
+
+
+def test_event_check_warns_when_events_are_missing():
+    class Counts:
+        board_time_s = 10.0
+
+        def __init__(self, n):
+            self.n = n
+
+        def message_count(self, mtype):
+            assert mtype == "DEBUG_FLOAT_ARRAY"
+            return self.n
+
+    ok = sc.event_check(Counts(500), 0, 0.0, 50.0)  # 500 in 10 s of board time: every 50 Hz sample
+    assert ok == {"event_rate_hz": 50.0}
+    short = sc.event_check(Counts(200), 0, 0.0, 50.0)
+    assert short["event_rate_hz"] == 20.0 and "20.0 Hz" in short["warning"]

@@ -112,6 +112,9 @@ def test_table5_2_end_to_end(tmp_path, files):
         assert math.isclose(back["ETC_CT"], 6.4e-3, rel_tol=1e-6)
         assert math.isclose(back["ETC_J1"], 0.0147, rel_tol=1e-6)
         assert side["provenance"]["versions"]["pymavlink"]
+        # one event message per control-loop sample while the reference steps ran
+        assert side["events"]["event_rate_hz"] == pytest.approx(50, rel=0.1)
+        assert "warning" not in side["events"]
         steps = side["reference"]["steps"]
         assert [s["roll_deg"] for s in steps] == [0.0, -45.0, 45.0, 0.0]
         for s in steps:  # the board echoed every step, within 0.5 s of wall time of its first send
@@ -321,3 +324,30 @@ def test_signals_stop_the_run(tmp_path, sig, rc):
     assert side["outcome"] == "aborted" and side["cause"] == sig.name
     disarm = [r["t_s"] for r in events(records, "disarm")]
     assert disarm and disarm[-1] - side["stop"]["tripped_board_time_s"] <= 0.5 * SPEED
+
+
+@pytest.mark.slow
+def test_preflight_restores_the_contract_streams(tmp_path):
+    # a tool run before (a thrust sweep, say) slowed SERVO_OUTPUT_RAW and turned the event message off
+    from benchtool.devices.board import MavlinkBoard
+
+    path = short_campaign(tmp_path, '[[reference.step]]\nroll_deg = -45\nhold_s = 4\n'
+                                    '[[run]]\nrule = "3.12"\n')
+    with start_plant(speed=SPEED) as plant:
+        other = MavlinkBoard(plant.mavlink_url)
+        other.connect()
+        other.set_message_interval("SERVO_OUTPUT_RAW", 5)
+        other.set_message_interval("DEBUG_FLOAT_ARRAY", 0)  # rate <= 0: -1, off
+        other.close()
+        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
+        final_records(plant)
+    assert summary["ok"], summary
+    side = read_sidecar(summary["runs"][0]["sidecar"])
+    assert side["preflight"]["streams"]["DEBUG_FLOAT_ARRAY"] == "interval"
+    assert side["events"]["event_rate_hz"] == pytest.approx(50, rel=0.1) and "warning" not in side["events"]
+    step = side["reference"]["steps"][0]
+    t0, t1 = step["echo_board_start_s"], step["board_end_s"]
+    tlog = decode_tlog(Path(summary["runs"][0]["tlog"]))
+    for mtype, stamp in (("DEBUG_FLOAT_ARRAY", "time_usec"), ("SERVO_OUTPUT_RAW", "time_usec")):
+        n = sum(1 for m in tlog[mtype] if t0 <= getattr(m, stamp) * 1e-6 < t1)
+        assert n / (t1 - t0) == pytest.approx(50, rel=0.1), mtype
