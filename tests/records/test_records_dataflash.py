@@ -83,3 +83,11 @@ def test_empty_or_garbage_input():
     junk = bytes(rng.integers(0, 256, 5000, dtype=np.uint8))
     log = read_dataflash(junk)
     assert log.stats.packets == 0 and log.stats.skipped_bytes == 5000
+
+
+def test_file_object_and_bytes_sources(real_bin):
+    by_path = read_dataflash(real_bin, types=["ATT"])
+    with open(real_bin, "rb") as fh:
+        by_file = read_log(fh, types=["ATT"])
+    assert by_file.kind == "dataflash" and by_file.get("ATT").equals(by_path.get("ATT"))
+    assert read_dataflash(real_bin.read_bytes(), types=["ATT"]).get("ATT").equals(by_path.get("ATT"))

@@ -58,6 +58,8 @@ def _check(reader, reference, base: bytes, suffix: str, tmp_path, seed: int) -> 
     return seen, matched, ref_failed
 
 
+# DFReader leaves its file open when its constructor gives up on a corrupted copy
+@pytest.mark.filterwarnings("ignore::ResourceWarning", "ignore::pytest.PytestUnraisableExceptionWarning")
 def test_corrupted_real_dataflash(real_bin, tmp_path, capfd):
     seen, matched, failed = _check(read_dataflash, pymavlink_dataflash_at, real_bin.read_bytes(), ".bin",
                                    tmp_path, seed=2024)
