@@ -37,6 +37,8 @@ def _parser():
     p.add_argument("--no-contract-ranges", action="store_true",
                    help="do not reject parameter values outside the board contract's ranges (for a board "
                         "whose limits differ; the read-back still checks what the board took)")
+    p.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for the first heartbeat (default 5)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -115,10 +117,15 @@ def _run(plan, only, args) -> int:
         print(line, file=sys.stderr)
 
     progress = not args.json and sys.stderr.isatty()
+    key = None
+    if args.signing_key is not None:
+        from benchtool.cli.plant import signing_key_bytes  # the same key syntax on both ends of the link
+
+        key = signing_key_bytes(args.signing_key)
     try:
         summary = run_campaign(args.board, plan, args.out, arm=args.arm, resume=args.resume, notes=args.notes,
                                only=only, reference_via=args.reference_via, progress=progress, echo=echo,
-                               heartbeat_timeout_s=args.heartbeat_timeout)
+                               heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key)
     except CampaignExists as exc:
         raise UsageError(str(exc)) from None
     except BoardError as exc:

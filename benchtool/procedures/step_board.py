@@ -86,7 +86,10 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
     try:
         offered = board.fetch_all_params(timeout_s=10.0)
     except BoardError as exc:
-        raise PreflightError(f"cannot read the board's parameter list: {exc}") from exc
+        hint = ""
+        if board.message_count("PARAM_VALUE") == 0:  # it talks but never answers: it ignores what we send
+            hint = " (the board answers no request: does it require MAVLink signing, --signing-key?)"
+        raise PreflightError(f"cannot read the board's parameter list: {exc}{hint}") from exc
     missing = [p.name for p in ETC_PARAMS if p.name not in offered]
     if missing:
         raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
@@ -108,8 +111,7 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
     out["battery_V"] = volts
     if not volts >= limits.min_battery_V:
         raise PreflightError(f"battery at {volts:.2f} V, below the {limits.min_battery_V:g} V threshold")
-    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, events "
-         f"{rates[EVENT_MESSAGE]:.1f} Hz, battery {volts:.2f} V")
+    echo(f"preflight: {len(offered)} parameters offered, ATTITUDE {rate_hz:.1f} Hz, battery {volts:.2f} V")
     return out
 
 

@@ -351,3 +351,17 @@ def test_preflight_restores_the_contract_streams(tmp_path):
     for mtype, stamp in (("DEBUG_FLOAT_ARRAY", "time_usec"), ("SERVO_OUTPUT_RAW", "time_usec")):
         n = sum(1 for m in tlog[mtype] if t0 <= getattr(m, stamp) * 1e-6 < t1)
         assert n / (t1 - t0) == pytest.approx(50, rel=0.1), mtype
+
+
+@pytest.mark.slow
+def test_signed_board(tmp_path):
+    from benchtool.cli.plant import signing_key_bytes
+
+    path = short_campaign(tmp_path, '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
+                                    '[[run]]\nrule = "periodic"\n')
+    with start_plant("--signing-key", "bench secret", speed=SPEED) as plant:
+        signed = run_campaign(plant.mavlink_url, path, tmp_path / "a", arm=True,
+                              signing_key=signing_key_bytes("bench secret"))
+        records = final_records(plant)
+    assert signed["ok"], signed
+    assert records and all(r["signed"] for r in records if r.get("kind") == "rx" and "ignored" not in r)
