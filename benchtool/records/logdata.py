@@ -8,6 +8,7 @@ fields as pymavlink names them, array fields expanded to `name[0]`, `name[1]`, .
 from __future__ import annotations
 
 import io
+import mmap
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -149,6 +150,19 @@ def find_bytes(data: np.ndarray, first: int, second: int | None = None, *, span:
     return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
 
 
+def _zeroed(size: int) -> np.ndarray:
+    """A zeroed byte buffer; a big one on transparent huge pages where the kernel offers them (a 40 MB
+    log is then 20 page faults, not 10,000)."""
+    if size >= 1 << 23 and hasattr(mmap, "MADV_HUGEPAGE"):
+        try:
+            region = mmap.mmap(-1, size)
+            region.madvise(mmap.MADV_HUGEPAGE)
+            return np.frombuffer(region, dtype=np.uint8)
+        except (OSError, ValueError):
+            pass
+    return np.zeros(size, dtype=np.uint8)
+
+
 def load_padded(source: Source, pad: int) -> tuple[np.ndarray, int]:
     """The source's bytes followed by `pad` or `pad + 1` zero bytes (an odd total, for x25's word views),
     read straight into one buffer; and the number of real bytes."""
@@ -163,7 +177,7 @@ def load_padded(source: Source, pad: int) -> tuple[np.ndarray, int]:
             raise LogReadError(f"{path} is a directory, not a log")
         with open(path, "rb") as fh:
             n = os.fstat(fh.fileno()).st_size
-            buf = np.zeros(n + pad + (n + pad + 1) % 2, dtype=np.uint8)
+            buf = _zeroed(n + pad + (n + pad + 1) % 2)
             got = fh.readinto(memoryview(buf)[:n])
         if got == n:
             return buf, n
