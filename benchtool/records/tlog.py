@@ -4,11 +4,12 @@ unix microseconds, MAVLink 1 (0xFE) and 2 (0xFD) framing, ardupilotmega dialect 
 How it works, all with numpy over the whole file:
 1. every 0xFE/0xFD byte is a candidate packet start; its header gives length, flags and message id;
    candidates of an id the dialect does not define, or longer than the message, are dropped;
-2. the X.25 checksums (with the message's CRC_EXTRA) of all remaining candidates are computed at once
-   (`benchtool.records.x25`); a candidate with a good checksum is a packet;
+2. the X.25 checksums (with the message's CRC_EXTRA) of the remaining candidates are computed at once
+   (`benchtool.records.x25`); a candidate with a good checksum is a packet. With a `types` filter only
+   those types are checked; the others are framed (counted where they chain), not returned;
 3. packets that overlap (a false start inside another packet passes the 16-bit check about once in
-   65536) are resolved by preferring packets that chain (end exactly where the next one's timestamp
-   starts), then by position, as a sequential reader would;
+   65536) are resolved by preferring packets that chain (end exactly where another candidate's
+   timestamp starts, or start where one ends), then by position, as a sequential reader would;
 4. packets are grouped by message id and each group's payloads (zero-extended when MAVLink 2 truncated
    them) are viewed through a numpy structured dtype built from pymavlink's message class.
 """
