@@ -230,3 +230,14 @@ def test_bad_calibration_file_in_a_campaign_names_the_field(tmp_path):
     with pytest.raises(CampaignError) as info:
         load_campaign(write(tmp_path, MINIMAL), calibration=cal)
     assert info.value.field == "controller.calibration" and "cal.json" in str(info.value)
+
+
+def test_presets(tmp_path):
+    text = MINIMAL.replace("[controller]", '[controller]\npreset = "table3_1"')
+    t31 = build_plan(load_campaign(write(tmp_path, text))).runs[0]
+    assert t31.parameters["ETC_R_PHI"] == 0.75 and t31.parameters["ETC_J1"] == 0.015  # J from the campaign
+    explicit = MINIMAL.replace("[controller]", '[controller.params]\nETC_C_PHI = 0.5\n[controller]\n'
+                               'preset = "explicit"')
+    p = build_plan(load_campaign(write(tmp_path, explicit, "e.toml"))).runs[0].parameters
+    assert p["ETC_C_PHI"] == 0.5
+    assert p["ETC_R_PHI"] == 0.5  # the contract's default (Table 5.1) where nothing is given
