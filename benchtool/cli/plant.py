@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import sys
 
 from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
@@ -83,16 +82,13 @@ def _parser():
 
 
 def signing_key_bytes(text: str) -> bytes:
-    """64 hex digits are the key itself; anything else is a passphrase hashed with SHA-256 (MAVProxy)."""
-    t = text.strip()
-    if len(t) == 64:
-        try:
-            return bytes.fromhex(t)
-        except ValueError:
-            pass
-    if not t:
-        raise UsageError("--signing-key is empty")
-    return hashlib.sha256(t.encode()).digest()
+    """`benchtool.protocols.signing.signing_key_bytes`, a bad key as a UsageError (exit 2)."""
+    from benchtool.protocols.signing import signing_key_bytes as key_bytes
+
+    try:
+        return key_bytes(text)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def config_from_args(args):

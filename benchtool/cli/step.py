@@ -119,9 +119,12 @@ def _run(plan, only, args) -> int:
     progress = not args.json and sys.stderr.isatty()
     key = None
     if args.signing_key is not None:
-        from benchtool.cli.plant import signing_key_bytes  # the same key syntax on both ends of the link
+        from benchtool.protocols.signing import signing_key_bytes  # the plant's key syntax
 
-        key = signing_key_bytes(args.signing_key)
+        try:
+            key = signing_key_bytes(args.signing_key)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     try:
         summary = run_campaign(args.board, plan, args.out, arm=args.arm, resume=args.resume, notes=args.notes,
                                only=only, reference_via=args.reference_via, progress=progress, echo=echo,

@@ -355,7 +355,7 @@ def test_preflight_restores_the_contract_streams(tmp_path):
 
 @pytest.mark.slow
 def test_signed_board(tmp_path):
-    from benchtool.cli.plant import signing_key_bytes
+    from benchtool.protocols.signing import signing_key_bytes
 
     path = short_campaign(tmp_path, '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
                                     '[[run]]\nrule = "periodic"\n')
