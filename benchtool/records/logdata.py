@@ -47,6 +47,14 @@ class LogStats:
     def as_dict(self) -> dict[str, int]:
         return {k: int(v) for k, v in self.__dict__.items()}
 
+    def __getitem__(self, key: str) -> int:  # stats["bad_crc"] as well as stats.bad_crc
+        if key not in self.__dict__:
+            raise KeyError(key)
+        return int(getattr(self, key))
+
+    def get(self, key: str, default: int | None = None) -> int | None:
+        return int(getattr(self, key)) if key in self.__dict__ else default
+
 
 @dataclass
 class LogData:

@@ -86,6 +86,7 @@ def test_bad_checksum_unknown_id_and_truncation_are_counted_not_raised():
     log = read_tlog(data)
     assert log.get("ATTITUDE")["time_boot_ms"].tolist() == [0, 1, 3]
     assert log.stats.bad_crc == 1 and log.stats.unknown_ids == 1 and log.stats.truncated == 1
+    assert log.stats["bad_crc"] == 1 and log.stats.get("nope", -1) == -1
     assert log.stats.skipped_bytes == len(bad) + len(unknown) + len(good[4]) - 5
 
 
