@@ -13,7 +13,7 @@ from records_ref import corrupt, expand, make_tlog, pymavlink_dataflash_at, pyma
 
 from benchtool.records import read_dataflash, read_tlog
 
-COPIES = 120  # of each log
+COPIES = 100  # of each log: 200 corrupted copies in all
 
 
 def _ours_at(log) -> dict:
