@@ -59,7 +59,7 @@ def resolve_types(log: LogData, requested: list[str] | None) -> list[str]:
                 raise ExportError(f"no message type in the log matches {item!r}")
             out += [h for h in hits if h not in out]
         elif item not in known:
-            close = sorted(t for t in log.messages if t.startswith(item[:3]))[:6]
+            close = sorted(t for t in known if t.startswith(item[:3].upper()))[:6]
             hint = f" (did you mean {', '.join(close)}?)" if close else ""
             raise ExportError(f"unknown message type {item!r}{hint}")
         elif item not in out:
