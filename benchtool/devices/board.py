@@ -13,13 +13,19 @@ How to use it (the thrust sweep and the step runner both build on this)::
     board.close()
 
 The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
-- connect(heartbeat_timeout_s) -> None, raises NoHeartbeat (a BoardError); close(); a context manager.
-- board_time_s, wait_board_time(t_s, stall_timeout_s) -> reached; heartbeat_age_s (board time),
-  heartbeat_age_wall_s (monotonic); armed; latest(type), message_count(type), wait_message(type, timeout_s).
-- get_param(name), set_param(name, value) (PARAM_SET, then the PARAM_VALUE read back must match, else
-  ParamError), fetch_all_params() -> {name: value}.
+- the link (`benchtool.devices.board_link.BoardLink`): connect(heartbeat_timeout_s) -> None, raises
+  NoHeartbeat (a BoardError); close(); a context manager; board_time_s, wait_board_time(t_s, stall_timeout_s)
+  -> reached; heartbeat_age_s (board time), heartbeat_age_wall_s (monotonic); armed; latest(type),
+  message_count(type), wait_message(type, timeout_s); start_tlog(path) / stop_tlog() (everything received, one
+  file at a time, swappable mid-link); add_listener(callback) / remove_listener(callback) (a per-message hook
+  on the receive thread); mavlink (the dialect module).
+- parameters (`benchtool.devices.board_params.BoardParams`): get_param(name), set_param(name, value)
+  (PARAM_SET, then the PARAM_VALUE read back must match, else ParamError), get_params(names) and
+  set_params({name: value}) -> read-back values (pipelined: one round trip for the lot), wire_value(name,
+  value) (the REAL32 the board stores), fetch_all_params() -> {name: value}.
 - command_long(cmd, *params, wait_ack=True) -> MAV_RESULT | None; set_message_interval(msg, rate_hz) ->
-  "interval" or the SRn_/MAVn_ parameter it fell back to.
+  "interval" or the SRn_/MAVn_ parameter it fell back to (rate_hz None: the board's default rate);
+  get_message_intervals(messages) -> {msg: Hz, 0 off, None unanswered} (MAV_CMD_GET_MESSAGE_INTERVAL).
 - motor_test(motor, pwm_us, timeout_s) (MAV_CMD_DO_MOTOR_TEST, PWM type, board order), set_servo(ch, pwm),
   pwm_min() (MOT_PWM_MIN, read once), stop_motors() -> problems (never raises), arm(), disarm().
 - battery() -> (voltage_V, current_A), attitude() -> Attitude, output_pwm(ch) -> (pwm_us, t_s) from
@@ -27,10 +33,9 @@ The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
 
 Design notes:
 - A receive thread reads every message, keeps the latest of each type (`latest(type)`), and tracks the
-  board's time: `board_time_s` is the `time_boot_ms` / `time_usec` of the latest message that carries one
-  (the largest seen; a `time_usec` that looks like Unix time is ignored). Callers that must wait a duration
-  wait on board time (`wait_board_time`), so an accelerated replay plant runs a sweep in a fraction of the
-  wall time and a real board is paced by its own clock.
+  board's time (see `board_link`). Callers that must wait a duration wait on board time (`wait_board_time`),
+  so an accelerated replay plant runs a sweep in a fraction of the wall time and a real board is paced by
+  its own clock.
 - `heartbeat_age_s` is measured on board time (the board keeps talking but stopped heartbeating) and
   `heartbeat_age_wall_s` on the host's monotonic clock (the link went silent, so board time froze too);
   a watchdog should look at both.
@@ -44,12 +49,12 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
+from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
 
 __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard", "NoHeartbeat", "ParamError"]
@@ -57,8 +62,6 @@ __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard",
 UINT16_MAX = 65535
 #: ArduPilot's magic number in param2 of MAV_CMD_COMPONENT_ARM_DISARM: force (disarm even if flying).
 FORCE_ARM_DISARM = 21196.0
-#: time_usec values above this are Unix time (after 1973), not time since boot.
-_UNIX_USEC_THRESHOLD = 1e14
 
 # ArduPilot stream groups (GCS_MAVLink, SRn_ parameters) for the message-interval fallback.
 _STREAM_GROUP = {
@@ -71,10 +74,6 @@ _STREAM_GROUP = {
     "BATTERY_STATUS": "EXTRA3", "SYSTEM_TIME": "EXTRA3", "AHRS": "EXTRA3",
     "DEBUG_FLOAT_ARRAY": "EXTRA1",
 }
-
-
-class NoHeartbeat(BoardError):
-    pass
 
 
 class CommandRejected(BoardError):
@@ -114,24 +113,7 @@ class Board(Protocol):
     def close(self) -> None: ...
 
 
-def _mavutil():
-    """Import pymavlink's mavutil with MAVLink 2 selected (set before the import, as mavutil reads it)."""
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
-
-    return mavutil
-
-
-def _msg_board_time(msg: Any) -> float | None:
-    d = msg.__dict__
-    if "time_boot_ms" in d:
-        return d["time_boot_ms"] * 1e-3
-    if "time_usec" in d and 0 < d["time_usec"] < _UNIX_USEC_THRESHOLD:
-        return d["time_usec"] * 1e-6
-    return None
-
-
-class MavlinkBoard(BoardParams):
+class MavlinkBoard(BoardLink, BoardParams):
     """A board over pymavlink. See the module docstring for the threading and timing model."""
 
     def __init__(
@@ -145,221 +127,12 @@ class MavlinkBoard(BoardParams):
         motor_count: int = 4,
         source_component: int = 190,  # MAV_COMP_ID_MISSIONPLANNER: a ground station
     ) -> None:
-        self.url = url
-        self.source_system = source_system
-        self.source_component = source_component
-        self.baud = baud
-        self.signing_key = signing_key
-        self.tlog_path = tlog_path
+        super().__init__(url, source_system=source_system, baud=baud, signing_key=signing_key,
+                         tlog_path=tlog_path, source_component=source_component)
         self.motor_count = motor_count
-        self.target_system = 0
-        self.target_component = 0
-        self._conn: Any = None
-        self._mavlink: Any = None  # the dialect module selected at connect time
-        self._cond = threading.Condition()
-        self._send_lock = threading.RLock()  # re-entrant: a signal handler may stop motors mid-send
-        self._latest: dict[str, Any] = {}
-        self._counts: dict[str, int] = {}
-        self._params: dict[str, tuple[float, int, int]] = {}  # name -> (value, type, receipt count)
-        self._param_count = -1
-        self._param_index: dict[int, str] = {}
-        self._acks: dict[int, tuple[int, int]] = {}  # command -> (result, receipt count)
-        self._board_time_s = 0.0
-        self._hb_board_s: float | None = None
-        self._hb_wall: float | None = None
-        self._armed = False
-        self._running = False
-        self._thread: threading.Thread | None = None
-        self._rx_error: BaseException | None = None
         self._motors_used: set[int] = set()
         self._servos_used: set[int] = set()
         self._pwm_min: float | None = None
-
-    # -- connection -----------------------------------------------------------------------------------
-    def connect(self, heartbeat_timeout_s: float = 5.0) -> None:
-        """Open the link, start the receive thread, wait for the vehicle's first heartbeat."""
-        mavutil = _mavutil()
-        try:
-            conn = mavutil.mavlink_connection(
-                self.url, baud=self.baud, source_system=self.source_system,
-                source_component=self.source_component, dialect="ardupilotmega",
-                **({"retries": 1} if self.url.startswith("tcp:") else {}),
-            )
-        except Exception as exc:  # serial.SerialException, OSError, ConnectionRefusedError...
-            raise BoardError(f"cannot open board link {self.url!r}: {exc}") from exc
-        self._mavlink = mavutil.mavlink
-        self._conn = conn
-        conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
-        if self.signing_key is not None:
-            if len(self.signing_key) != 32:
-                raise BoardError("signing key must be 32 bytes (MAVLink 2 signing)")
-            conn.setup_signing(self.signing_key, sign_outgoing=True)
-        if self.tlog_path is not None:
-            conn.setup_logfile(os.fspath(self.tlog_path))
-        self._running = True
-        self._thread = threading.Thread(target=self._rx_loop, name="mavlink-rx", daemon=True)
-        self._thread.start()
-        deadline = time.monotonic() + heartbeat_timeout_s
-        with self._cond:
-            while self._hb_wall is None:
-                left = deadline - time.monotonic()
-                if left <= 0 or self._rx_error is not None:
-                    self.close()
-                    why = f" ({self._rx_error})" if self._rx_error else ""
-                    raise NoHeartbeat(f"no heartbeat from {self.url} within {heartbeat_timeout_s:g} s{why}")
-                self._cond.wait(min(left, 0.1))
-
-    def close(self) -> None:
-        self._running = False
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=1.0)
-        self._thread = None
-        if self._conn is not None:
-            try:
-                if self._conn.logfile is not None:
-                    self._conn.logfile.flush()
-                    self._conn.logfile.close()
-                    self._conn.logfile = None
-                self._conn.close()
-            except Exception:  # closing a dead link must not mask the real error
-                pass
-            self._conn = None
-
-    def __enter__(self) -> MavlinkBoard:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def _rx_loop(self) -> None:
-        last_hb_sent = 0.0
-        mav = self._mavlink
-        while self._running:
-            now = time.monotonic()
-            if now - last_hb_sent >= 1.0:
-                last_hb_sent = now
-                try:
-                    with self._send_lock:
-                        self._conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                except Exception:
-                    pass  # an outbound failure shows up as heartbeat loss on the inbound side
-            try:
-                msg = self._conn.recv_match(blocking=True, timeout=0.05)
-            except Exception as exc:  # link died: record it and let heartbeat_age_wall_s grow
-                with self._cond:
-                    self._rx_error = exc
-                    self._cond.notify_all()
-                if not self._running:
-                    return
-                time.sleep(0.05)
-                continue
-            if msg is None:
-                continue
-            self._on_message(msg)
-
-    def _on_message(self, msg: Any) -> None:
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            return
-        mav = self._mavlink
-        with self._cond:
-            self._latest[mtype] = msg
-            self._counts[mtype] = self._counts.get(mtype, 0) + 1
-            t = _msg_board_time(msg)
-            if t is not None:
-                if t + 5.0 < self._board_time_s:  # the board rebooted: follow its clock
-                    self._board_time_s = t
-                else:
-                    self._board_time_s = max(self._board_time_s, t)
-            vehicle = mtype == "HEARTBEAT" and msg.type != mav.MAV_TYPE_GCS
-            if vehicle and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
-                if self.target_system == 0:
-                    self.target_system = msg.get_srcSystem()
-                    self.target_component = msg.get_srcComponent()
-                if msg.get_srcSystem() == self.target_system:
-                    self._hb_board_s = self._board_time_s
-                    self._hb_wall = time.monotonic()
-                    self._armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-            elif mtype == "PARAM_VALUE":
-                name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id
-                prev = self._params.get(name)
-                self._params[name] = (msg.param_value, msg.param_type, (prev[2] + 1) if prev else 1)
-                self._param_count = msg.param_count
-                if 0 <= msg.param_index < msg.param_count:  # 65535: an answer to a read by name
-                    self._param_index[msg.param_index] = name
-            elif mtype == "COMMAND_ACK":
-                prev_ack = self._acks.get(msg.command)
-                self._acks[msg.command] = (msg.result, (prev_ack[1] + 1) if prev_ack else 1)
-            self._cond.notify_all()
-
-    def _require(self) -> Any:
-        if self._conn is None:
-            raise BoardError("board not connected (call connect() first)")
-        return self._conn
-
-    def _send(self, name: str, *args: Any) -> None:
-        conn = self._require()
-        with self._send_lock:
-            getattr(conn.mav, f"{name}_send")(*args)
-
-    # -- state ----------------------------------------------------------------------------------------
-    @property
-    def board_time_s(self) -> float:
-        with self._cond:
-            return self._board_time_s
-
-    @property
-    def heartbeat_age_s(self) -> float:
-        """Board time since the last vehicle heartbeat (inf before the first)."""
-        with self._cond:
-            return math.inf if self._hb_board_s is None else self._board_time_s - self._hb_board_s
-
-    @property
-    def heartbeat_age_wall_s(self) -> float:
-        """Host monotonic time since the last vehicle heartbeat (inf before the first)."""
-        with self._cond:
-            return math.inf if self._hb_wall is None else time.monotonic() - self._hb_wall
-
-    @property
-    def armed(self) -> bool:
-        with self._cond:
-            return self._armed
-
-    def latest(self, mtype: str) -> Any | None:
-        """The latest message of a type (pymavlink object), or None."""
-        with self._cond:
-            return self._latest.get(mtype)
-
-    def message_count(self, mtype: str) -> int:
-        with self._cond:
-            return self._counts.get(mtype, 0)
-
-    def wait_message(self, mtype: str, timeout_s: float = 2.0) -> Any:
-        """Wait (wall time) for a message of `mtype` newer than the call; BoardError on timeout."""
-        deadline = time.monotonic() + timeout_s
-        with self._cond:
-            start = self._counts.get(mtype, 0)
-            while self._counts.get(mtype, 0) == start:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    raise BoardError(f"no {mtype} from the board within {timeout_s:g} s")
-                self._cond.wait(min(left, 0.1))
-            return self._latest[mtype]
-
-    def wait_board_time(self, t_s: float, stall_timeout_s: float = 2.0) -> float:
-        """Block until board time reaches `t_s`; BoardError if board time stops advancing for
-        `stall_timeout_s` of wall time (the link is dead). Returns the board time reached."""
-        with self._cond:
-            last, last_wall = self._board_time_s, time.monotonic()
-            while self._board_time_s < t_s:
-                self._cond.wait(0.05)
-                now = time.monotonic()
-                if self._board_time_s > last:
-                    last, last_wall = self._board_time_s, now
-                elif now - last_wall > stall_timeout_s:
-                    raise BoardError(f"board time stalled at {last:.3f} s for {stall_timeout_s:g} s"
-                                     " (link lost?)")
-            return self._board_time_s
 
     # -- commands -------------------------------------------------------------------------------------
     def command_long(self, command: int, *params: float, wait_ack: bool = True,
@@ -371,13 +144,10 @@ class MavlinkBoard(BoardParams):
         self._send("command_long", self.target_system, self.target_component, command, 0, *p[:7])
         if not wait_ack:
             return None
-        deadline = time.monotonic() + timeout_s
         with self._cond:
-            while self._acks.get(command, (0, 0))[1] == n:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(min(left, 0.1))
+            if not self._wait_until(lambda: self._acks.get(command, (0, 0))[1] != n,
+                                    time.monotonic() + timeout_s):
+                return None
             return self._acks[command][0]
 
     def _check(self, what: str, result: int | None) -> None:
@@ -386,14 +156,19 @@ class MavlinkBoard(BoardParams):
         if result not in (self._mavlink.MAV_RESULT_ACCEPTED, self._mavlink.MAV_RESULT_IN_PROGRESS):
             raise CommandRejected(f"{what}: rejected by the board (MAV_RESULT {result})")
 
-    def set_message_interval(self, message: str | int, rate_hz: float, link: int = 0) -> str:
-        """Ask for `message` at `rate_hz` (0 stops it). Returns "interval" or the parameter it set."""
+    def set_message_interval(self, message: str | int, rate_hz: float | None, link: int = 0) -> str:
+        """Ask for `message` at `rate_hz` (0 stops it; None: the board's default rate, interval 0, which also
+        turns on a message that has no rate of its own, such as the event message). Returns "interval" or the
+        SRn_/MAVn_ parameter it fell back to; BoardError if neither worked."""
         mav = self._mavlink
         msg_id = message if isinstance(message, int) else getattr(mav, f"MAVLINK_MSG_ID_{message}")
-        interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+        interval_us = 0.0 if rate_hz is None else -1.0 if rate_hz <= 0 else 1e6 / rate_hz
         result = self.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
         if result == mav.MAV_RESULT_ACCEPTED:
             return "interval"
+        if rate_hz is None:  # a stream group's parameter has no "default"
+            raise BoardError(f"board refused SET_MESSAGE_INTERVAL {message} at its default rate "
+                             f"(result {result})")
         name = message if isinstance(message, str) else mav.mavlink_map[msg_id].msgname
         group = _STREAM_GROUP.get(name)
         if group is None:
@@ -406,6 +181,32 @@ class MavlinkBoard(BoardParams):
             except ParamError:
                 continue
         raise BoardError(f"cannot set the rate of {name}: no SET_MESSAGE_INTERVAL and no SR{link}_{group}")
+
+    def get_message_intervals(self, messages: Sequence[str], timeout_s: float = 1.0
+                              ) -> dict[str, float | None]:
+        """The rate (Hz) the board sends each message at, from MAV_CMD_GET_MESSAGE_INTERVAL (all asked back to
+        back, then the MESSAGE_INTERVAL answers collected): 0.0 for a stream it reports off, None where it did
+        not answer or reports the message not available."""
+        mav = self._mavlink
+        ids = {m: getattr(mav, f"MAVLINK_MSG_ID_{m}") for m in messages}
+        with self._cond:
+            before = {m: self._intervals.get(i, (0, 0))[1] for m, i in ids.items()}
+        for i in ids.values():
+            self.command_long(mav.MAV_CMD_GET_MESSAGE_INTERVAL, i, wait_ack=False)
+        deadline = time.monotonic() + timeout_s
+        out: dict[str, float | None] = {}
+        with self._cond:
+            def answered() -> bool:
+                return all(self._intervals.get(i, (0, 0))[1] > before[m] for m, i in ids.items())
+
+            self._wait_until(answered, deadline)
+            for m, i in ids.items():
+                got = self._intervals.get(i)
+                if got is None or got[1] <= before[m] or got[0] == 0:  # 0: "not available"
+                    out[m] = None
+                else:
+                    out[m] = 0.0 if got[0] < 0 else 1e6 / got[0]
+        return out
 
     def motor_test(self, motor: int, pwm_us: float, timeout_s: float = 1.0, *, wait_ack: bool = False,
                    order: int | None = None) -> int | None:
@@ -479,14 +280,9 @@ class MavlinkBoard(BoardParams):
         self._wait_armed(False, timeout_s)
 
     def _wait_armed(self, want: bool, timeout_s: float) -> None:
-        deadline = time.monotonic() + timeout_s
         with self._cond:
-            while self._armed != want:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    state = "armed" if want else "disarmed"
-                    raise BoardError(f"board did not report {state} in its heartbeat")
-                self._cond.wait(min(left, 0.1))
+            if not self._wait_until(lambda: self._armed == want, time.monotonic() + timeout_s):
+                raise BoardError(f"board did not report {'armed' if want else 'disarmed'} in its heartbeat")
 
     # -- telemetry ------------------------------------------------------------------------------------
     def battery(self) -> tuple[float, float]:
