@@ -1,19 +1,17 @@
 """The board side of a step run: preflight checks, parameters set and read back, references, echoes, stops.
 
-Small functions over `benchtool.devices.board.MavlinkBoard` (and, where the driver has no call for it, over
-its pymavlink connection: one tlog per run on one link, a per-message hook for the ATTITUDE_TARGET echo,
-parameter requests sent back to back). `step_campaign` strings them into runs.
+Small functions over the public API of `benchtool.devices.board.MavlinkBoard` (its tlog switched per run,
+a listener for the ATTITUDE_TARGET echo, parameters set and read back in one round trip each).
+`step_campaign` strings them into runs.
 """
 
 from __future__ import annotations
 
 import math
-import struct
 import threading
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any
 
 from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
 from benchtool.procedures.campaign import Campaign, Plan
@@ -32,49 +30,6 @@ RC_ANGLE_MAX_DEG = 45.0
 
 class PreflightError(Exception):
     """The board is not fit for the campaign; the message says what is off."""
-
-
-# --- tlog per run on one connection ------------------------------------------------------------------------
-
-class SwitchableLog:
-    """A file-like object for pymavlink's `logfile`: writes go to the current run's tlog, switched atomically.
-
-    pymavlink writes each received message's 8-byte timestamp + frame from the driver's receive thread; the
-    lock makes a switch land between two messages, never inside one.
-    """
-
-    def __init__(self, fh: BinaryIO | None = None) -> None:
-        self._fh = fh
-        self._lock = threading.Lock()
-
-    def write(self, data: bytes) -> int:
-        with self._lock:
-            if self._fh is None:
-                return len(data)
-            return self._fh.write(data)
-
-    def switch(self, path: Path | None) -> None:
-        new = open(path, "wb") if path is not None else None  # noqa: SIM115 - owned until the next switch
-        with self._lock:
-            old, self._fh = self._fh, new
-        if old is not None:
-            old.close()
-
-    def flush(self) -> None:
-        with self._lock:
-            if self._fh is not None:
-                self._fh.flush()
-
-    def close(self) -> None:
-        self.switch(None)
-
-
-def attach_switchable_log(board: MavlinkBoard) -> SwitchableLog:
-    """Put a SwitchableLog in place of the driver's tlog (a helper over the driver's pymavlink connection)."""
-    conn = board._conn  # noqa: SLF001 - the driver opens one tlog per connection; runs need one each
-    log = SwitchableLog(conn.logfile)
-    conn.logfile = log
-    return log
 
 
 # --- preflight --------------------------------------------------------------------------------------------
@@ -126,11 +81,11 @@ def request_streams(board: MavlinkBoard) -> dict[str, str]:
             streams[message] = board.set_message_interval(message, hz)
         except BoardError as exc:  # the measured rates decide whether that matters
             streams[message] = f"not set: {exc}"
-    # the event message goes with the control loop: interval 0 = "the default rate" turns it on
-    mav = board._mavlink  # noqa: SLF001 - the dialect pymavlink selected at connect time
-    result = board.command_long(mav.MAV_CMD_SET_MESSAGE_INTERVAL,
-                                getattr(mav, f"MAVLINK_MSG_ID_{EVENT_MESSAGE}"), 0)
-    streams[EVENT_MESSAGE] = "interval" if result == mav.MAV_RESULT_ACCEPTED else f"not set: result {result}"
+    # the event message goes with the control loop: its default rate (interval 0) turns it on
+    try:
+        streams[EVENT_MESSAGE] = board.set_message_interval(EVENT_MESSAGE, None)
+    except BoardError as exc:
+        streams[EVENT_MESSAGE] = f"not set: {exc}"
     return streams
 
 
@@ -170,77 +125,26 @@ def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
     raise PreflightError(f"no battery voltage (SYS_STATUS/BATTERY_STATUS) within {timeout_s:g} s")
 
 
-def _f32(x: float) -> float:
-    return struct.unpack("<f", struct.pack("<f", float(x)))[0]
-
-
-def _wire_value(name: str, value: float) -> tuple[float, bool]:
-    """The REAL32 a PARAM_SET carries for `name`, and whether the contract types it as an integer."""
-    spec = PARAMS_BY_NAME.get(name)
-    integer = bool(spec and spec.integer)
-    return _f32(round(value) if integer else value), integer
-
-
-def _pipelined(board: MavlinkBoard, names: list[str], send: Callable[[str], None], timeout_s: float
-               ) -> dict[str, float | None]:
-    """Send one request per name back to back, then collect each name's next PARAM_VALUE.
-
-    One round trip for the lot instead of one per parameter (an accelerated plant answers between bursts of
-    simulation, a real board over a radio link has tens of ms of latency). Built on the driver's parameter
-    bookkeeping (receipt counts per name, kept by its receive thread)."""
-    before = {n: board._param_receipts(n) for n in names}  # noqa: SLF001 - see the docstring
-    for n in names:
-        send(n)
-    deadline = time.monotonic() + timeout_s
-    out: dict[str, float | None] = {}
-    for n in names:
-        got = board._wait_param(n, before[n], deadline)  # noqa: SLF001
-        out[n] = None if got is None else float(got[0])
-    return out
-
-
 def set_and_verify(board: MavlinkBoard, parameters: dict[str, float], timeout_s: float = 3.0
                    ) -> dict[str, float]:
-    """Set every parameter (PARAM_SET), then read each back afresh (PARAM_REQUEST_READ) and compare at REAL32
-    precision. Returns the values read back; PreflightError names the first parameter the board refused or
-    reads back differently. A parameter whose PARAM_SET went unanswered or came back different is tried once
-    more on its own (the driver's set_param, with retries) before it counts as refused."""
-    mav = board._mavlink  # noqa: SLF001 - the dialect pymavlink selected at connect time
-    names = list(parameters)
-
-    def send_set(n: str) -> None:
-        want, integer = _wire_value(n, parameters[n])
-        ptype = mav.MAV_PARAM_TYPE_INT32 if integer else mav.MAV_PARAM_TYPE_REAL32
-        board._send("param_set", board.target_system, board.target_component, n.encode(), want, ptype)  # noqa: SLF001
-
-    def same(n: str, got: float | None) -> bool:
-        want = _wire_value(n, parameters[n])[0]
-        return got is not None and math.isclose(got, want, rel_tol=1e-6, abs_tol=1e-9)
-
-    answers = _pipelined(board, names, send_set, timeout_s)
-    for n in names:
-        if not same(n, answers[n]):
-            try:
-                board.set_param(n, parameters[n])
-            except ParamError as exc:
-                spec = PARAMS_BY_NAME.get(n)
-                rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec \
-                    else ""
-                raise PreflightError(f"board refused {n} = {parameters[n]:g}: {exc}{rng}") from exc
-
-    def send_read(n: str) -> None:
-        board._send("param_request_read", board.target_system, board.target_component, n.encode(), -1)  # noqa: SLF001
-
-    read_back = _pipelined(board, names, send_read, timeout_s)
-    for n in names:
-        if read_back[n] is None:
-            try:
-                read_back[n] = board.get_param(n)
-            except ParamError as exc:
-                raise PreflightError(f"cannot read back {n}: {exc}") from exc
-        if not same(n, read_back[n]):
-            raise PreflightError(f"parameter {n}: set {parameters[n]:g}, board reads back {read_back[n]:g}")
-    return {n: float(v) for n, v in read_back.items() if v is not None}
+    """Set every parameter (PARAM_SET, pipelined), then read each back afresh (PARAM_REQUEST_READ) and compare
+    at REAL32 precision. Returns the values read back; PreflightError names the first parameter the board
+    refused or reads back differently."""
+    try:
+        board.set_params(parameters, timeout_s=timeout_s)
+    except ParamError as exc:
+        n = exc.name or ""
+        spec = PARAMS_BY_NAME.get(n)
+        rng = f" (board contract range [{spec.minimum:g}, {spec.maximum:g}] {spec.units})" if spec else ""
+        raise PreflightError(f"board refused {n} = {parameters.get(n, math.nan):g}: {exc}{rng}") from exc
+    try:
+        read_back = board.get_params(parameters, timeout_s=timeout_s)
+    except ParamError as exc:
+        raise PreflightError(f"cannot read back {exc.name}: {exc}") from exc
+    for n, got in read_back.items():
+        if not math.isclose(got, board.wire_value(n, parameters[n]), rel_tol=1e-6, abs_tol=1e-9):
+            raise PreflightError(f"parameter {n}: set {parameters[n]:g}, board reads back {got:g}")
+    return read_back
 
 
 # --- references -------------------------------------------------------------------------------------------
@@ -325,7 +229,7 @@ class EchoWatch:
             self._expect = (roll_deg, pitch_deg, since_board_s)
             self.first_s = None
 
-    def __call__(self, _conn: Any, msg: Any) -> None:
+    def __call__(self, msg: Any) -> None:
         if msg.get_type() != "ATTITUDE_TARGET":
             return
         with self._lock:
@@ -341,7 +245,7 @@ class EchoWatch:
 
 def attach_echo_watch(board: MavlinkBoard) -> EchoWatch:
     watch = EchoWatch()
-    board._conn.message_hooks.append(watch)  # noqa: SLF001 - pymavlink's own per-message hook list
+    board.add_listener(watch)
     return watch
 
 

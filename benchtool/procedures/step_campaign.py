@@ -36,7 +36,6 @@ from benchtool.procedures.step_board import (
     PreflightError,
     ReferenceSender,
     attach_echo_watch,
-    attach_switchable_log,
     event_check,
     motors_at_minimum_since,
     preflight_board,
@@ -365,7 +364,6 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     _archive_attempt(folder, todo[0].id)
     board = MavlinkBoard(board_url, signing_key=signing_key, tlog_path=first)
     board.connect(heartbeat_timeout_s=heartbeat_timeout_s)
-    log = attach_switchable_log(board)
     bar = _Progress(progress, len(plan.runs))
     echo = bar.wrap(echo)
     try:
@@ -382,7 +380,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
         for k, run in enumerate(todo):
             if k > 0:
                 _archive_attempt(folder, run.id)
-                log.switch(folder / f"{run.id}.tlog")
+                board.start_tlog(folder / f"{run.id}.tlog")  # the same link, a tlog per run
             entry = _one_run(board, run, plan, folder, send, notes, board_checks, bar, echo)
             summary["runs"].append(entry)
             if entry["outcome"] != "completed":

@@ -36,7 +36,7 @@ class ScriptedClockBoard:
                 self.pending.remove((due, roll))
                 q = (math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0)
                 msg = SimpleNamespace(get_type=lambda: "ATTITUDE_TARGET", time_boot_ms=int(due * 1000), q=q)
-                self.echo(None, msg)
+                self.echo(msg)
         return self.t
 
     def send_attitude_target(self, roll: float, pitch: float, yaw: float) -> None:
