@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
         result = run_demo(args.out, quick=args.quick, speed=args.speed or DEMO_SPEED, echo=echo)
         if args.json:
             print_json({"ok": result.ok, "out": str(result.out_dir), "report_html": result.report_html,
+                        "plant_pid": result.plant_pid,
                         "steps": result.steps})
         if not result.ok:
             raise RunFailed(f"the demo stopped early; see {result.out_dir / 'demo.json'}")

@@ -45,6 +45,12 @@ def _parser():
     p.add_argument(
         "--table", action="store_true", help="recompute Table 3.2 (both variants) beside the thesis's"
     )
+    p.add_argument(
+        "--figures",
+        action="store_true",
+        help="also write the thesis's section-3.3 report into --out: figures 3.1-3.5 and Table 3.2",
+    )
+    p.add_argument("--fast", action="store_true", help="with --figures: 100 Hz, one RK4 step per sample")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
@@ -72,6 +78,8 @@ def _validate(args) -> None:
         raise UsageError(f"--substeps must be >= 1, got {args.substeps}")
     if args.jacobian_coords not in ("decomposition", "quaternion"):
         raise UsageError(f"unknown --jacobian-coords {args.jacobian_coords!r} (decomposition or quaternion)")
+    if (args.figures or args.fast) and not args.out:
+        raise UsageError("--figures and --fast need --out DIR")
     if args.rate is not None and args.duration is not None and round(args.rate * args.duration) < 1:
         raise UsageError("--duration is shorter than one sample at --rate")
 
@@ -167,6 +175,14 @@ def main(argv: list[str] | None = None) -> int:
                 json.dumps({**header, "result": result}, indent=1, default=str), encoding="utf-8"
             )
             result["files"] = files
+            if args.figures:
+                from benchtool.sim.report import simulation_report
+
+                rep = simulation_report(out, fast=args.fast, variant=spec.variant)
+                files["figures"] = {name: fig["png"] for name, fig in rep["figures"].items()}
+                files["report_table"] = str(out / "table-3-2.md")
+                if "table" not in result:
+                    result["table"] = rep["table"]
         if args.json:
             print_json(result)
         else:

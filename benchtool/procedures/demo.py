@@ -37,6 +37,7 @@ class DemoStep:
 class DemoResult:
     out_dir: Path
     report_html: Path | None
+    plant_pid: int | None = None
     steps: list[dict[str, object]] = field(default_factory=list)
     ok: bool = True
 
@@ -52,9 +53,9 @@ def demo_plan(quick: bool = False, repo_root: Path | None = None) -> list[DemoSt
     return [
         DemoStep(
             "simulate",
-            ("simulate", "--scenario", "table3.2", "--rule", "3.12", "--rate", "100", "--table",
-             "--out", "{out}/simulation", "--json"),
-            produces="simulation/",
+            ("simulate", "--scenario", "table3.2", "--rule", "3.12", "--rate", "100", "--figures",
+             *(("--fast",) if quick else ()), "--out", "{out}/simulation", "--json"),
+            produces="simulation/table-3-2.md",
         ),
         DemoStep(
             "calibrate",
@@ -109,6 +110,7 @@ def run_demo(
     result = DemoResult(out_dir=out_dir, report_html=None)
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--record",
                      str(out_dir / "plant-record.jsonl"), speed=speed) as plant:
+        result.plant_pid = plant.pid
         subst = {"board": plant.mavlink_url, "scale": plant.scale_port or "", "out": str(out_dir)}
         for step in steps:
             argv = step.command(**subst)
@@ -131,7 +133,8 @@ def run_demo(
             echo(f"  ok in {entry['seconds']} s -> {out_dir / step.produces}")
     report = out_dir / "report" / "report.html"
     result.report_html = report if report.is_file() else None
-    (out_dir / "demo.json").write_text(json.dumps({"ok": result.ok, "steps": result.steps}, indent=2))
+    (out_dir / "demo.json").write_text(json.dumps({"ok": result.ok, "plant_pid": result.plant_pid,
+                                                      "steps": result.steps}, indent=2))
     return result
 
 
