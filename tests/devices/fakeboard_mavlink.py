@@ -1,8 +1,9 @@
 """A minimal far-end board for driver tests, built on pymavlink's own encoder (not on the driver).
 
 It speaks MAVLink 2 over a TCP socket on 127.0.0.1: heartbeats, SYSTEM_TIME (board time advancing by
-`dt_s` of board time per tick), SYS_STATUS, parameters (read/set/list) and COMMAND_LONG acks; it records
-every command received with the board time it arrived at.
+`dt_s` of board time per tick), SYS_STATUS, parameters (read/set/list; a name in `drop_once` has its first
+request ignored, as a lost datagram), message intervals (set, and get answered by MESSAGE_INTERVAL) and
+COMMAND_LONG acks; it records every command received with the board time it arrived at.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ class FakeBoard:
         self.accept_interval = accept_interval
         self.commands: list[tuple[float, int, list[float]]] = []
         self.received: list[object] = []
+        self.drop_once: set[str] = set()
+        self.intervals: dict[int, int] = {}  # message id -> interval_us set by SET_MESSAGE_INTERVAL
         self.armed = False
         self._stop = False
         self._th = threading.Thread(target=self._run, daemon=True)
@@ -89,6 +92,9 @@ class FakeBoard:
     def _handle(self, m, msg) -> None:
         self.received.append(msg)
         t = msg.get_type()
+        if t in ("PARAM_REQUEST_READ", "PARAM_SET") and msg.param_id in self.drop_once:
+            self.drop_once.discard(msg.param_id)
+            return
         if t == "PARAM_REQUEST_READ":
             name = msg.param_id
             if msg.param_index >= 0:
@@ -109,8 +115,13 @@ class FakeBoard:
             p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
             self.commands.append((self.t_ms / 1000, msg.command, p))
             result = mav.MAV_RESULT_ACCEPTED
-            if msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL and not self.accept_interval:
-                result = mav.MAV_RESULT_UNSUPPORTED
+            if msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+                if self.accept_interval:
+                    self.intervals[int(msg.param1)] = int(msg.param2)
+                else:
+                    result = mav.MAV_RESULT_UNSUPPORTED
             if msg.command == mav.MAV_CMD_COMPONENT_ARM_DISARM:
                 self.armed = msg.param1 == 1
             m.command_ack_send(msg.command, result)
+            if msg.command == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+                m.message_interval_send(int(msg.param1), self.intervals.get(int(msg.param1), -1))
