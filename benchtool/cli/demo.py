@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     def body() -> int:
-        from benchtool.procedures.demo import DEMO_SPEED, demo_plan, run_demo
+        from benchtool.procedures.demo import DEMO_SPEED, demo_plan, run_demo, summary_lines
 
         if args.dry_run:
             plan = demo_plan(args.quick)
@@ -42,6 +42,9 @@ def main(argv: list[str] | None = None) -> int:
         if not result.ok:
             raise RunFailed(f"the demo stopped early; see {result.out_dir / 'demo.json'}")
         if not args.json:
+            print("\nWhat the bench measured (on the replay plant):")
+            for line in summary_lines(result):
+                print(f"  {line}")
             print(f"\nThe report is at {result.report_html}")
         return 0
 

@@ -138,6 +138,36 @@ def run_demo(
     return result
 
 
+def summary_lines(result: DemoResult) -> list[str]:
+    """What the bench measured, in a few lines a person reads at the end of the demo."""
+    by_step = {s["step"]: s.get("summary") or {} for s in result.steps}
+    lines: list[str] = []
+    fit = by_step.get("fit", {})
+    if "c_T_N_per_us" in fit:
+        lo, hi = fit.get("window_us", [float("nan")] * 2)
+        lines.append(f"thrust constant  c_T = {fit['c_T_N_per_us']:.4e} N/us "
+                     f"({fit.get('c_T_kgf_per_us', float('nan')):.4e} kgf/us) over [{lo:g}, {hi:g}] us")
+    inertia = by_step.get("inertia", {})
+    if "principal_kg_m2" in inertia:
+        j = inertia["principal_kg_m2"]
+        lines.append(f"inertia          J = diag({j[0]:.4g}, {j[1]:.4g}, {j[2]:.4g}) kg m^2 "
+                     f"(mass {inertia.get('mass_kg', float('nan')):.3f} kg)")
+    rows = by_step.get("report", {}).get("campaign") or []
+    if rows:
+        lines.append("")
+        lines.append(f"{'rule':<24} {'updates in 5 s':>16} {'settling (s)':>13} {'overshoot (%)':>14}")
+        for r in rows:
+            label = f"{r.get('rule', '')} {r.get('parameters', '')}".strip()
+            upd = f"{r.get('updates')} ({r.get('updates_pct', float('nan')):.0f} %)"
+            lines.append(f"{label:<24} {upd:>16} {_num(r.get('settling_time_s')):>13} "
+                         f"{_num(r.get('overshoot_pct')):>14}")
+    return lines
+
+
+def _num(v: object) -> str:
+    return f"{v:.2f}" if isinstance(v, (int, float)) and v == v else "-"
+
+
 def _last_json_line(stdout: str) -> object | None:
     for line in reversed(stdout.strip().splitlines()):
         line = line.strip()
