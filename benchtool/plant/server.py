@@ -1,9 +1,13 @@
 """The plant process: one selectors event loop driving the board, the physics and the scale on board time.
 
-Board time t = (wall - wall_0) * speed. Each turn of the loop runs every scheduled event due by now (in
-order, the physics stepped at a fixed step up to each event), then sleeps in select() until the next
-event or until bytes arrive. If the host is too slow to keep up with --speed, board time slips (it never
-jumps): clients pace by board time, so what they see stays consistent.
+Board time t = (wall - wall_0) * speed. Like a board's main loop, each turn first reads and handles the
+bytes that have arrived, then runs one tick: the events of the next scheduled instant (streams, the
+control sample, scale polls, timeouts), the physics stepped at a fixed step up to it, or at most
+POLL_STEP_S of physics when the next instant is further away. So a command is acted on at the first tick
+after it arrives, in board time, however far behind the wall clock the plant is. When it is idle it
+sleeps in select() until the next instant or until bytes arrive (then it brings the physics to now first).
+If the host is too slow to keep up with --speed, board time slips (runs slower; it never jumps): clients
+pace by board time, so what they see stays consistent, and commands never wait behind a batch of ticks.
 """
 
 from __future__ import annotations
@@ -29,8 +33,13 @@ from benchtool.plant.truth import load_truth
 
 SCALE_POLL_S = 0.0025  # board time between polls of the scale emulator (its rates are 10-80 Hz)
 SCALE_PROTOCOLS = ("hx711-lines", "mt-sics", "a-and-d", "sartorius")
-_MAX_BURST_WALL_S = 0.05  # run events for at most this long before looking at the sockets again
-_MAX_LAG_WALL_S = 0.25  # further behind than this and board time slips
+#: most board time simulated between two reads of the input: ArduCopter's 400 Hz main loop
+POLL_STEP_S = 0.0025
+#: further behind the wall clock than this and board time slips: the smaller of a quarter second of wall
+#: time (at speed 1 a short stall of the host is caught up, so streams keep their count) and a tenth of a
+#: second of board time (at speed 20 board time slows down rather than racing through seconds of it)
+_MAX_LAG_WALL_S = 0.25
+_MAX_LAG_BOARD_S = 0.1
 
 
 @dataclass
@@ -183,29 +192,43 @@ class Plant:
         if self.board is not None:
             self.board.t = t
 
-    def _catch_up(self) -> None:
-        target = self.now()
-        deadline = time.monotonic() + _MAX_BURST_WALL_S
+    def _tick(self, target: float) -> None:
+        """One tick of board time toward `target` (the wall clock's board time; the next instant is due)."""
+        nxt = self.sched.next_time()
+        if nxt is None or nxt > target:
+            return
         ph = self.physics
-        while True:
-            ev = self.sched.pop_due(target)
-            if ev is None:
-                break
+        if nxt - self.t > POLL_STEP_S:  # a long way to the next instant: some physics, then read again
+            t = self.t + POLL_STEP_S
+            ph.advance_to(t)
+            self._set_time(t)
+            return
+        ph.advance_to(nxt)
+        self._set_time(max(self.t, nxt))
+        while (ev := self.sched.pop_due(nxt)) is not None:  # every event of this instant, in order
             t_ev, fn = ev
-            ph.advance_to(t_ev)
-            self._set_time(max(self.t, t_ev))
             fn(t_ev)
-            if time.monotonic() > deadline:
+        lag = target - self.t
+        if lag > min(_MAX_LAG_WALL_S * self.cfg.speed, _MAX_LAG_BOARD_S):
+            # cannot keep up: let board time slip rather than race through the backlog
+            self.wall0 += lag / self.cfg.speed
+            self.slips += 1
+
+    def _read_input(self, timeout: float | None) -> None:
+        """Handle whatever bytes have arrived (waiting up to `timeout` wall seconds for some)."""
+        for key, mask in self.sel.select(timeout):
+            if self._stop:
                 break
+            key.data(mask)
+
+    def _bring_to_now(self) -> None:
+        """After a sleep: the physics to now, without passing an instant whose events have not run."""
+        target = self.now()
         nxt = self.sched.next_time()
         upto = target if nxt is None else min(target, nxt)
         if upto > self.t:
-            ph.advance_to(upto)
+            self.physics.advance_to(upto)
             self._set_time(upto)
-        lag_wall = (target - self.t) / self.cfg.speed
-        if lag_wall > _MAX_LAG_WALL_S:  # cannot keep up: let board time slip rather than pile up work
-            self.wall0 += lag_wall
-            self.slips += 1
 
     def _on_data(self, chan: int, data: bytes) -> None:
         if self.board is not None:
@@ -272,28 +295,26 @@ class Plant:
     def run(self) -> dict[str, Any]:
         """Serve until request_stop() (or SIGINT/SIGTERM when installed). Returns the summary."""
         while not self._stop:
-            self._catch_up()
+            target = self.now()
             nxt = self.sched.next_time()
+            if nxt is not None and nxt <= target:
+                self._read_input(0.0)  # the board reads its input before every tick, at board time t
+                if not self._stop:
+                    self._tick(target)
+                continue
+            # nothing due: sleep until the next instant or until bytes arrive
             if nxt is None or not self._clock_running:  # board time stands still until a client comes
                 timeout = 0.1
             else:
-                timeout = min(max((nxt - self.now()) / self.cfg.speed, 0.0), 0.1)
-            for key, mask in self.sel.select(timeout):
+                timeout = min(max((nxt - target) / self.cfg.speed, 0.0), 0.1)
+            ready = self.sel.select(timeout)
+            if ready:
+                self._bring_to_now()
+            for key, mask in ready:
                 if self._stop:
                     break
-                self._catch_up_quiet()
                 key.data(mask)
         return self.shutdown()
-
-    def _catch_up_quiet(self) -> None:
-        """Before handling input: bring the physics to now without running events ahead of their time."""
-        target = self.now()
-        nxt = self.sched.next_time()
-        if nxt is not None and nxt <= target:
-            self._catch_up()
-        elif target > self.t:
-            self.physics.advance_to(target)
-            self._set_time(target)
 
     def shutdown(self) -> dict[str, Any]:
         """Motors to minimum, then close everything. Idempotent."""
