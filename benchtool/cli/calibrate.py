@@ -146,8 +146,9 @@ def _body(args) -> int:
 def _run(args, plan, settle, typical_s: float) -> int:
     from benchtool.devices.board import BoardError, MavlinkBoard
     from benchtool.devices.scales import CalibrationStore, ScaleError, SerialScale
+    from benchtool.procedures.bench_session import BoardSession
     from benchtool.procedures.safety import SafetyGuard, SafetyStop
-    from benchtool.procedures.thrust_sweep import SweepConfig, run_sweep
+    from benchtool.procedures.thrust_sweep import SWEEP_STREAM_RATES, SweepConfig, run_sweep
     from benchtool.provenance import provenance
     from benchtool.records.rawcsv import RawCsvWriter
 
@@ -157,8 +158,10 @@ def _run(args, plan, settle, typical_s: float) -> int:
         raise UsageError("--motor-timeout must be between 0.5 s and 10 s")
     out.mkdir(parents=True, exist_ok=True)
     board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
+    # SIGTERM before the guard is up raises SafetyStop too, so the streams are put back on every path
+    session = BoardSession(board, heartbeat_timeout_s=args.heartbeat_timeout, handle_sigterm=True)
     try:
-        board.connect(heartbeat_timeout_s=args.heartbeat_timeout)
+        session.open()
     except BoardError as exc:
         raise RunFailed(str(exc)) from None
     scale = None
@@ -167,16 +170,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
     result: dict[str, Any] = {}
     reason = "not started"
     try:
-        rates = {}
-        # what the sweep needs, and the fast attitude/controller streams off: on an accelerated plant (or a
-        # slow host) parsing them would delay every reading (stream rates stay so until the board reboots)
-        for msg, hz in (("HEARTBEAT", 4.0), ("SYS_STATUS", 10.0), ("BATTERY_STATUS", 10.0),
-                        ("SERVO_OUTPUT_RAW", 20.0), ("ATTITUDE", 0.0), ("ATTITUDE_QUATERNION", 0.0),
-                        ("ATTITUDE_TARGET", 0.0), ("DEBUG_FLOAT_ARRAY", 0.0)):
-            try:
-                rates[msg] = board.set_message_interval(msg, hz)
-            except BoardError as exc:
-                rates[msg] = f"not set: {exc}"
+        rates = session.change_streams(SWEEP_STREAM_RATES)
         hb_fast = rates.get("HEARTBEAT") == "interval"
         pwm_min = board.pwm_min()
         scale = SerialScale(args.scale, args.scale_protocol, baud=args.scale_baud, field=args.scale_field,
@@ -193,7 +187,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
         params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
         meta = provenance(
             "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
-                                 "stream_rates": rates},
+                                 "stream_rates": rates, "stream_rates_before": session.streams_before},
             scale={"url": args.scale, "protocol": args.scale_protocol, "identity": scale.identity,
                    "calibration": scale.calibration.__dict__ if scale.calibration else None},
             parameters=params, plan={"steps": len(plan), "expected_s": typical_s},
@@ -223,24 +217,26 @@ def _run(args, plan, settle, typical_s: float) -> int:
             if bar is not None:
                 bar.close()
         reason = guard.reason or "unknown"
+    except SafetyStop as exc:  # SIGTERM before the guard was up (the motor never left minimum)
+        reason = exc.reason
     finally:
-        if guard is None or not guard.stop_times_s:
-            board.stop_motors()  # a failure before the guard existed: the motor never left minimum anyway
         if guard is not None and guard.reason:
             reason = guard.reason  # also when a KeyboardInterrupt is on its way out
+        # motors to minimum once more (the guard stopped them already, if it ran), the streams back as they
+        # were, the link closed: before the outputs, so that run.json says how the streams were restored
+        session.close()
         if writer is not None:
             info = {"reason": reason, "t_s": guard.tripped_at_s if guard else None,
                     "stop_times_s": guard.stop_times_s if guard else [],
-                    "stop_errors": guard.stop_errors if guard else []}
+                    "stop_errors": (guard.stop_errors if guard else []) + session.stop_problems}
             writer.stop(info)
             writer.close()
-            _write_outputs(out, writer, info, result)
+            _write_outputs(out, writer, info, result, session.streams_restored)
         if scale is not None:
             scale.close()
-        board.close()
     summary = {"out": str(out), "raw_csv": str(out / "raw.csv"), "reason": reason,
                "steps": len(result.get("steps", [])), "tare_g": result.get("tare_g"),
-               "noise_N": result.get("noise_N")}
+               "noise_N": result.get("noise_N"), "stream_rates_restored": session.streams_restored}
     if args.json:
         print_json(summary)
     if reason != "completed":
@@ -250,7 +246,8 @@ def _run(args, plan, settle, typical_s: float) -> int:
     return 0
 
 
-def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, Any]) -> None:
+def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, Any],
+                   streams_restored: dict[str, str]) -> None:
     from benchtool.provenance import provenance
 
     steps = result.get("steps", [])
@@ -262,7 +259,7 @@ def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, An
             f.write(",".join("" if isinstance(s[c], float) and math.isnan(s[c]) else str(s[c]) for c in cols)
                     + "\n")
     run = provenance("calibrate-run", stop=info, tare_g=result.get("tare_g"), noise_N=result.get("noise_N"),
-                     error=result.get("error"))
+                     error=result.get("error"), stream_rates_restored=streams_restored)
     (out / "run.json").write_text(json.dumps(run, indent=2, default=str))
 
 

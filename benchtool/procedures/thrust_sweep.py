@@ -25,10 +25,19 @@ from typing import Any
 from benchtool.devices.board import Board
 from benchtool.devices.scales import Scale
 from benchtool.procedures.safety import SafetyGuard
+from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.rawcsv import RawCsvWriter
 
 G0 = 9.80665
 SWEEP_MODES = ("up", "down", "updown", "random")
+
+#: The streams during a sweep (Hz): what it reads, faster, and the fast attitude/controller streams off, since
+#: on an accelerated plant (or a slow host) parsing them would delay every reading. They stay so until the
+#: board reboots, so the sweep's caller restores them (`benchtool.procedures.bench_session`).
+SWEEP_STREAM_RATES: dict[str, float | None] = {
+    "HEARTBEAT": 4.0, "SYS_STATUS": 10.0, "BATTERY_STATUS": 10.0, "SERVO_OUTPUT_RAW": 20.0,
+    "ATTITUDE": 0.0, "ATTITUDE_QUATERNION": 0.0, "ATTITUDE_TARGET": 0.0, EVENT_MESSAGE: 0.0,
+}
 
 
 @dataclass(frozen=True)

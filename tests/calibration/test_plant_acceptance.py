@@ -167,6 +167,7 @@ def test_signals(tmp_path, how):
         assert raw.stop["reason"] == how
         assert_stopped_within(plant, t_before)
         assert raw.stop["t_s"] - t_before < 0.5
+        assert_streams_restored(plant, out)
 
 
 @pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
@@ -184,6 +185,7 @@ def test_watchdogs(tmp_path, fault, reason):
         # detected within the 1 s of silence (+ one heartbeat period, + the plant's scheduling)
         assert stop["t_s"] <= t_fault + 1.0 + 0.25 + 0.3
         assert_stopped_within(plant, stop["t_s"])
+        assert_streams_restored(plant, out)
 
 
 def test_limit(tmp_path):
@@ -198,6 +200,7 @@ def test_limit(tmp_path):
         t_cross = min(t for t, f, ph in zip(cols["t_s"], cols["thrust_N"], cols["phase"], strict=True)
                       if f > 1.5 and ph != "tare")
         assert_stopped_within(plant, t_cross)
+        assert_streams_restored(plant, out)
 
 
 def test_exception_path(tmp_path, monkeypatch):
@@ -225,6 +228,7 @@ def test_exception_path(tmp_path, monkeypatch):
         stop = read_rawcsv(out / "raw.csv").stop
         assert stop["reason"].startswith("exception: OSError")
         assert_stopped_within(plant, state["t"])
+        assert_streams_restored(plant, out)
 
 
 def test_no_heartbeat_and_no_scale(tmp_path):
@@ -238,6 +242,63 @@ def test_no_heartbeat_and_no_scale(tmp_path):
         proc = run_calibrate(plant, tmp_path / "noscale", "--scale-timeout", "1")
         assert proc.returncode == 1 and "sent no reading" in proc.stderr
         assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))  # the motor never left minimum
+        assert_streams_restored(plant)  # changed before the scale was found silent: put back all the same
+
+
+def _intervals_sent(plant, msg_id: int) -> list[float]:
+    """The intervals (us) of every SET_MESSAGE_INTERVAL for `msg_id` the plant received, in order."""
+    return [f["param2"] for r in plant.records() if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
+            for f in [r["fields"]] if f["command"] == 511 and int(f["param1"]) == msg_id]
+
+
+def assert_streams_restored(plant, out: Path | None = None) -> None:
+    """ATTITUDE and the event message were turned off for the sweep and put back as they were before it
+    (ATTITUDE at the plant's 5 Hz, the event message on), as the plant received it and as run.json says."""
+    assert _intervals_sent(plant, 30)[-2:] == [-1, pytest.approx(1e6 / 5)]
+    assert _intervals_sent(plant, 350)[-2:] == [-1, 0]
+    if out is not None:
+        restored = json.loads((out / "run.json").read_text())["stream_rates_restored"]
+        assert restored["ATTITUDE"] == restored["DEBUG_FLOAT_ARRAY"] == "interval"
+
+
+def test_streams_restored_after_a_calibration(tmp_path):
+    """The sweep turns ATTITUDE and the event message off; afterwards they come again, ATTITUDE at the rate
+    it had before (the plant's --attitude-rate 5, not the contract's 50) and the event message at every
+    control-loop sample once armed."""
+    from benchtool.devices.board import MavlinkBoard
+    from benchtool.protocols.board_contract import EVENT_MESSAGE, EVENT_NAME
+
+    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=FAST) as plant:
+        out = tmp_path / "restore"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1200:100", "--dwell", "0.3s")
+        assert proc.returncode == 0, proc.stderr
+        summary = json.loads(proc.stdout.strip().splitlines()[-1])
+        assert summary["stream_rates_restored"]["ATTITUDE"] == "interval"
+        assert json.loads((out / "run.json").read_text())["stream_rates_restored"] == \
+            summary["stream_rates_restored"]
+        assert _intervals_sent(plant, 30) == [-1, pytest.approx(1e6 / 5)]  # ATTITUDE off, then back to 5 Hz
+        assert _intervals_sent(plant, 350) == [-1, 0]  # DEBUG_FLOAT_ARRAY off, then on (its default rate)
+        board = MavlinkBoard(plant.mavlink_url)
+        board.connect(heartbeat_timeout_s=5)
+        try:
+            loop_hz = board.get_param("ETC_LOOP_HZ")
+            board.wait_message("ATTITUDE", timeout_s=5)
+            n0, t0 = board.message_count("ATTITUDE"), board.board_time_s
+            t1 = board.wait_board_time(t0 + 2.0)
+            attitude_hz = (board.message_count("ATTITUDE") - n0) / (t1 - t0)
+            board.arm()
+            board.wait_message(EVENT_MESSAGE, timeout_s=5)
+            event = board.latest(EVENT_MESSAGE)
+            e0, t0 = board.message_count(EVENT_MESSAGE), board.board_time_s
+            t1 = board.wait_board_time(t0 + 1.0)
+            event_hz = (board.message_count(EVENT_MESSAGE) - e0) / (t1 - t0)
+            board.disarm()
+        finally:
+            board.stop_motors()
+            board.close()
+    assert attitude_hz == pytest.approx(5.0, rel=0.2)
+    assert event.name.rstrip("\x00") == EVENT_NAME
+    assert event_hz == pytest.approx(loop_hz, rel=0.1)
 
 
 if os.environ.get("BENCHTOOL_SKIP_PLANT"):
