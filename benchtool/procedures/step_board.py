@@ -14,6 +14,7 @@ from collections.abc import Callable
 from typing import Any
 
 from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
+from benchtool.devices.streams import CONTRACT_RATES, apply_rates
 from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.board_contract import (
     ETC_PARAMS,
@@ -21,7 +22,6 @@ from benchtool.protocols.board_contract import (
     EVENT_NAME,
     PARAMS_BY_NAME,
     STOCK_PARAMS,
-    STREAMS,
 )
 
 #: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
@@ -73,20 +73,7 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
 def request_streams(board: MavlinkBoard) -> dict[str, str]:
     """Every stream of the board contract at its contract rate, and the event message on: a tool run before
     (a thrust sweep) may have changed them, and the report needs them all. Says how each was set."""
-    streams: dict[str, str] = {}
-    for message, (hz, _) in STREAMS.items():
-        if message in ("HEARTBEAT", EVENT_MESSAGE):
-            continue
-        try:
-            streams[message] = board.set_message_interval(message, hz)
-        except BoardError as exc:  # the measured rates decide whether that matters
-            streams[message] = f"not set: {exc}"
-    # the event message goes with the control loop: its default rate (interval 0) turns it on
-    try:
-        streams[EVENT_MESSAGE] = board.set_message_interval(EVENT_MESSAGE, None)
-    except BoardError as exc:
-        streams[EVENT_MESSAGE] = f"not set: {exc}"
-    return streams
+    return apply_rates(board, {m: hz for m, hz in CONTRACT_RATES.items() if m != "HEARTBEAT"})
 
 
 def event_check(board: MavlinkBoard, n0: int, t0_s: float, loop_hz: float) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.devices.board import BoardError, MavlinkBoard
+from benchtool.procedures.bench_session import BoardSession
 from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
 from benchtool.procedures.step_board import (
@@ -363,7 +364,9 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     first = folder / f"{todo[0].id}.tlog"
     _archive_attempt(folder, todo[0].id)
     board = MavlinkBoard(board_url, signing_key=signing_key, tlog_path=first)
-    board.connect(heartbeat_timeout_s=heartbeat_timeout_s)
+    # on the way out: motors to minimum if the board is still armed (never leave it armed behind), then close
+    session = BoardSession(board, heartbeat_timeout_s=heartbeat_timeout_s, stop_on_close=lambda b: b.armed)
+    session.open()
     bar = _Progress(progress, len(plan.runs))
     echo = bar.wrap(echo)
     try:
@@ -388,11 +391,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
                 break
     finally:
         bar.close()
-        try:
-            if board.armed:  # never leave a board armed behind
-                board.stop_motors()
-        finally:
-            board.close()
+        session.close()
 
 
 def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str
