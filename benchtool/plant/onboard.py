@@ -36,6 +36,11 @@ class Onboard:
         self.tau = np.zeros(3)
         self._ref_key: tuple[float, float, float] | None = None
         self._q_d = None
+        # the PWM depends on the held torque and a few parameters only: recomputed at updates (and when
+        # one of those parameters changes), not at every sample of the hold
+        self._tau_version = 0
+        self._pwm_key: tuple[float, ...] | None = None
+        self._pwm: list[float] = []
         err = self.set_params(params)
         if err:
             raise ValueError(err)
@@ -67,6 +72,7 @@ class Onboard:
     def reset(self) -> None:
         self.rule.reset()
         self.tau = np.zeros(3)
+        self._tau_version += 1
 
     def idle_pwm(self, params: Mapping[str, float]) -> list[float]:
         return [float(params["MOT_PWM_MIN"]) + float(params["ETC_U_HOVER"])] * 4
@@ -88,6 +94,7 @@ class Onboard:
             out = ctl.control(q, w, self.cp)
             self.rule.commit(q, w, out)
             self.tau = np.asarray(out.tau, dtype=float)
+            self._tau_version += 1
             self.updates += 1
         # V and V-dot as ctl.lyapunov / ctl.lyapunov_rate define them, reusing T where it is at hand
         V = float(0.5 * w @ self.J_hat @ w + ctl.potential_energy(q, self.cp))
@@ -102,15 +109,7 @@ class Onboard:
         else:
             dec = ctl.decompose(q)
             phi, theta = float(dec.phi), float(dec.theta)
-        u = mixer.mix(
-            self.tau,
-            float(params["ETC_U_HOVER"]),
-            float(params["ETC_CT"]),
-            float(params["ETC_CD"]),
-            float(params["ETC_ARM_D"]),
-        )
-        u = mixer.saturate(u, float(params["ETC_U_MIN"]), float(params["ETC_U_MAX"]))
-        pwm = [float(params["MOT_PWM_MIN"]) + float(v) for v in u]
+        pwm = self._held_pwm(params)
         values = {
             "updated": 1.0 if updated else 0.0,
             "sample": float(self.samples),
@@ -130,3 +129,28 @@ class Onboard:
         data = [values[name] for name, _ in bc.EVENT_FIELDS]
         data += [0.0] * (_N_DATA - len(data))
         return Sample(updated, pwm, data)
+
+    def _held_pwm(self, params: Mapping[str, float]) -> list[float]:
+        """The held torque mixed to PWM in the linear window (cached until the torque or a constant moves)."""
+        key = (
+            self._tau_version,
+            params["ETC_U_HOVER"],
+            params["ETC_CT"],
+            params["ETC_CD"],
+            params["ETC_ARM_D"],
+            params["ETC_U_MIN"],
+            params["ETC_U_MAX"],
+            params["MOT_PWM_MIN"],
+        )
+        if key != self._pwm_key:
+            u = mixer.mix(
+                self.tau,
+                float(params["ETC_U_HOVER"]),
+                float(params["ETC_CT"]),
+                float(params["ETC_CD"]),
+                float(params["ETC_ARM_D"]),
+            )
+            u = mixer.saturate(u, float(params["ETC_U_MIN"]), float(params["ETC_U_MAX"]))
+            self._pwm_key = key
+            self._pwm = [float(params["MOT_PWM_MIN"]) + float(v) for v in u]
+        return list(self._pwm)

@@ -35,11 +35,13 @@ SCALE_POLL_S = 0.0025  # board time between polls of the scale emulator (its rat
 SCALE_PROTOCOLS = ("hx711-lines", "mt-sics", "a-and-d", "sartorius")
 #: most board time simulated between two reads of the input: ArduCopter's 400 Hz main loop
 POLL_STEP_S = 0.0025
-#: further behind the wall clock than this and board time slips: the smaller of a quarter second of wall
-#: time (at speed 1 a short stall of the host is caught up, so streams keep their count) and a tenth of a
-#: second of board time (at speed 20 board time slows down rather than racing through seconds of it)
+#: further behind the wall clock than this and board time slips: a quarter second of board time (a quarter
+#: second of wall time below speed 1). Input is read before every tick, so a lag never delays commands in
+#: board time; the bound only says how much backlog is caught up (faster than --speed) after a stall of
+#: the host rather than given up (at speed 20 it is 12.5 ms of wall time: stalls of 5-10 ms are common on
+#: a shared host, and with a bound of 0.1 s board time slipped dozens of times a second).
 _MAX_LAG_WALL_S = 0.25
-_MAX_LAG_BOARD_S = 0.1
+_MAX_LAG_BOARD_S = 0.25
 
 
 @dataclass
@@ -128,7 +130,7 @@ class Plant:
             from benchtool.plant.onboard import Onboard
 
             board_opts = BoardOptions(cfg.attitude_rate_hz, cfg.signing_key, list(cfg.faults), cfg.sysid)
-            self.board = Board(self.physics, self.sched, self.link.send, self.rec, board_opts)
+            self.board = Board(self.physics, self.sched, self._send, self.rec, board_opts)
             onboard = Onboard(self.board.params)
             self.board.onboard = onboard
         else:
@@ -139,6 +141,10 @@ class Plant:
         self._clock_running = not cfg.wait_client
         self.wall0 = time.monotonic()
         self._stop = False
+        # what the board sends during one tick goes out in one write at its end (a tick makes ~5 messages;
+        # a send() each cost more than the control sample under load). UDP keeps a datagram per message.
+        self._out = bytearray()
+        self._coalesce = self.link.kind not in ("udpin", "udpout")
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
@@ -230,6 +236,18 @@ class Plant:
             self.physics.advance_to(upto)
             self._set_time(upto)
 
+    def _send(self, data: bytes) -> None:
+        if self._coalesce:
+            self._out += data
+        else:
+            self.link.send(data)
+
+    def _flush(self) -> None:
+        if self._out:
+            data = bytes(self._out)
+            self._out.clear()
+            self.link.send(data)
+
     def _on_data(self, chan: int, data: bytes) -> None:
         if self.board is not None:
             self.board.on_data(chan, data)
@@ -295,6 +313,7 @@ class Plant:
     def run(self) -> dict[str, Any]:
         """Serve until request_stop() (or SIGINT/SIGTERM when installed). Returns the summary."""
         while not self._stop:
+            self._flush()  # what the last tick or the last input made, before reading or sleeping again
             target = self.now()
             nxt = self.sched.next_time()
             if nxt is not None and nxt <= target:
@@ -324,6 +343,7 @@ class Plant:
 
             stop_outputs(self.board, "shutdown")
             summary.update(self.board.summary())
+            self._flush()
         if not self.closed:
             self.rec.write("end", self.t, **{k: v for k, v in summary.items() if k != "t_s"})
         self.close()

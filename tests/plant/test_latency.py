@@ -119,7 +119,7 @@ def measure(speed: float, n_refs: int, hold_s: float) -> dict[str, list[float]]:
                     client,
                     client.t_seen + hold_s,
                     lambda p=pwm: client.mav.command_long_send(
-                        1, 1, M.MAV_CMD_DO_MOTOR_TEST, 0, 1, M.MOTOR_TEST_THROTTLE_PWM, p, 0.5, 0, 0, 0
+                        1, 1, M.MAV_CMD_DO_MOTOR_TEST, 0, 1, M.MOTOR_TEST_THROTTLE_PWM, p, 0.3, 0, 0, 0
                     ),
                 )
                 motor.append(_wait_effect(client, t0, "SERVO_OUTPUT_RAW", lambda m, p=pwm: m.servo1_raw == p))
