@@ -1,7 +1,9 @@
 """The thesis's scenarios: the 3-D case of section 3.3 (Table 3.2) and the one-axis stand step (chapter 5).
 
-- table3.2: error quaternion q0 = [0.992 0.087 -0.008 0.087] (phi0 = 170 deg, theta0 = 10 deg), w0 = [0 0 1.7]
-  rad/s, Table 3.1 parameters, J = J^ (or J^ + dJ in a batch), 2.5 s.
+- table3.2: error quaternion q0 = [0.992 0.087 -0.008 0.087] normalised (phi0 = 169.97 deg, theta0 =
+  10.51 deg; initial_state="angles" starts instead from the exact phi0 = 170 deg, theta0 = 10 deg that the
+  thesis's text states, which rounds to that q0), w0 = [0 0 1.7] rad/s, Table 3.1 parameters, J = J^ (or
+  J^ + dJ in a batch), 2.5 s.
 - stand-step: the one-axis stand at rest at -45 deg roll, the reference +45 deg from t = 0 (the 90 deg step),
   Table 5.1 parameters with the thesis's inertia estimate J_x = 0.02, J_z = 0.032 kg m^2 (section 4.3, the
   value its firmware and simulations used; see docs/simulate.md), 50 Hz, 5 s.
@@ -21,6 +23,7 @@ import numpy as np
 
 from benchtool.model.dynamics import OneAxisStand
 from benchtool.model.params import TABLE_3_1, ControllerParams, table_5_1
+from benchtool.model.quaternion import quat_mul
 from benchtool.model.rules import make_rule
 from benchtool.sim.core import RigidBodyPlant, SimResult, StandPlant, simulate
 
@@ -28,6 +31,34 @@ SCENARIOS: tuple[str, ...] = ("table3.2", "stand-step")
 
 TABLE_3_2_Q0 = np.array([0.992, 0.087, -0.008, 0.087])
 TABLE_3_2_W0 = np.array([0.0, 0.0, 1.7])
+#: The initial errors the thesis's text states (section 3.3): phi0 = 170 deg, theta0 = 10 deg.
+TABLE_3_2_PHI0_DEG = 170.0
+TABLE_3_2_THETA0_DEG = 10.0
+#: Where the table3.2 scenario starts: "printed" is TABLE_3_2_Q0 normalised (phi0 = 169.97 deg, theta0 =
+#: 10.51 deg); "angles" the exact state of the stated angles, whose 3-decimal rounding is TABLE_3_2_Q0
+#: (see table_3_2_q0 and docs/table-3-2.md).
+INITIAL_STATES: tuple[str, ...] = ("printed", "angles")
+
+
+def table_3_2_q0(initial_state: str = "printed") -> np.ndarray:
+    """The error quaternion the table3.2 scenario starts from (unit norm, q4 >= 0).
+
+    "angles": q = q_xy o q_z with q_xy = [sin(phi0/2), 0, 0, cos(phi0/2)] (tilt about x) and
+    q_z = [0, 0, -sin(theta0/2), cos(theta0/2)] (negative yaw error): the only axis and sign for which the
+    state of phi0 = 170 deg, theta0 = 10 deg rounds to the printed [0.992 0.087 -0.008 0.087].
+    """
+    if initial_state == "printed":
+        return TABLE_3_2_Q0 / np.linalg.norm(TABLE_3_2_Q0)
+    if initial_state == "angles":
+        h_phi = math.radians(TABLE_3_2_PHI0_DEG) / 2.0
+        h_th = math.radians(TABLE_3_2_THETA0_DEG) / 2.0
+        q_xy = np.array([math.sin(h_phi), 0.0, 0.0, math.cos(h_phi)])
+        q_z = np.array([0.0, 0.0, -math.sin(h_th), math.cos(h_th)])
+        return quat_mul(q_xy, q_z)
+    raise ValueError(
+        f"initial_state: unknown initial state {initial_state!r} (choose from {', '.join(INITIAL_STATES)})"
+    )
+
 TABLE_3_2_DURATION_S = 2.5
 
 #: Thesis's printed inertia estimate (section 4.3), used by Table 5.1 and its stand simulations.
@@ -68,6 +99,7 @@ class RunSpec:
     seed: int = 0
     substeps: int | None = None
     jacobian_coords: str = "decomposition"
+    initial_state: str = "printed"  # table3.2 only: "printed" q0 or the stated "angles" (table_3_2_q0)
 
     def resolved(self) -> RunSpec:
         from dataclasses import replace
@@ -89,6 +121,11 @@ class RunSpec:
             raise ValueError(f"rate: must be a positive number of Hz, got {rate!r}")
         if not (isinstance(dur, int | float) and dur > 0 and math.isfinite(dur)):
             raise ValueError(f"duration: must be > 0 s, got {dur!r}")
+        if self.initial_state not in INITIAL_STATES:
+            raise ValueError(
+                f"initial_state: unknown initial state {self.initial_state!r} "
+                f"(choose from {', '.join(INITIAL_STATES)})"
+            )
         if not (isinstance(self.runs, int) and self.runs >= 1):
             raise ValueError(f"runs: must be an integer >= 1, got {self.runs!r}")
         if not (0.0 <= spread <= 0.5):
@@ -151,7 +188,7 @@ def run(
     rng = np.random.default_rng(spec.seed)
     if spec.scenario == "table3.2":
         J = perturbed_inertias(params.J_hat, n, spec.inertia_spread, rng)
-        x0 = RigidBodyPlant.initial_state(TABLE_3_2_Q0, TABLE_3_2_W0)
+        x0 = RigidBodyPlant.initial_state(table_3_2_q0(spec.initial_state), TABLE_3_2_W0)
         if n == 1:
             J = J[0]
         else:
@@ -199,11 +236,13 @@ def table_3_2(
     rates: tuple[int, ...] = (100, 1000),
     *,
     jacobian_coords: str = "decomposition",
+    initial_state: str = "printed",
     substeps: int | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Table 3.2 recomputed: one row per (rate, rule): "printed" (the thesis), "independent" (the issue's
-    check of the spec), the count per variant and "<variant>_diff_pct" against the printed count."""
+    check of the spec), the count per variant and "<variant>_diff_pct" against the printed count.
+    initial_state: "printed" q0 or the stated "angles" (see table_3_2_q0)."""
     rows = []
     for rate in rates:
         for rule in TABLE_RULES:
@@ -225,6 +264,7 @@ def table_3_2(
                     variant,
                     jacobian_coords=jacobian_coords,
                     substeps=substeps,
+                    initial_state=initial_state,
                 )
                 count = run(spec, full=False, counts_only=True, progress=progress).updates
                 row[variant] = count
