@@ -48,11 +48,10 @@ Design notes:
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
@@ -116,19 +115,10 @@ class Board(Protocol):
 class MavlinkBoard(BoardLink, BoardParams):
     """A board over pymavlink. See the module docstring for the threading and timing model."""
 
-    def __init__(
-        self,
-        url: str,
-        *,
-        source_system: int = 255,
-        baud: int = 115200,
-        signing_key: bytes | None = None,
-        tlog_path: str | os.PathLike | None = None,
-        motor_count: int = 4,
-        source_component: int = 190,  # MAV_COMP_ID_MISSIONPLANNER: a ground station
-    ) -> None:
-        super().__init__(url, source_system=source_system, baud=baud, signing_key=signing_key,
-                         tlog_path=tlog_path, source_component=source_component)
+    def __init__(self, url: str, *, motor_count: int = 4, **link: Any) -> None:
+        """`link`: the connection's keywords (`BoardLink`: source_system, baud, signing_key, tlog_path,
+        source_component); `motor_count`: the motors `stop_motors` always sends to minimum."""
+        super().__init__(url, **link)
         self.motor_count = motor_count
         self._motors_used: set[int] = set()
         self._servos_used: set[int] = set()

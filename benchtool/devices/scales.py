@@ -166,23 +166,19 @@ class SerialScale:
         self._thread = threading.Thread(target=self._rx_loop, name=f"scale-{self.protocol}", daemon=True)
         self._thread.start()
         p = self.protocol
-        if p == "mt-sics":
-            self.write(grammar.mtsics_command("@"))
+        # ask for the serial number (the identity the calibration is stored under), then start streaming
+        ask_id = {"mt-sics": grammar.mtsics_command("@"), "a-and-d": grammar.and_command("?SN"),
+                  "sartorius": grammar.ESC + b"x2_"}.get(p)
+        if ask_id is not None:
+            self.write(ask_id)
             reply = self._wait_reply(lambda r: r.kind == "id", min(1.0, timeout_s))
             if reply is not None:
                 self.serial_number = reply.value
+        if p == "mt-sics":
             self.write(grammar.mtsics_command("SIR"))
         elif p == "a-and-d":
-            self.write(grammar.and_command("?SN"))
-            reply = self._wait_reply(lambda r: r.kind == "id", min(1.0, timeout_s))
-            if reply is not None:
-                self.serial_number = reply.value
             self.write(grammar.and_command("SIR"))
-        elif p == "sartorius":
-            self.write(grammar.ESC + b"x2_")
-            reply = self._wait_reply(lambda r: r.kind == "id", min(1.0, timeout_s))
-            if reply is not None:
-                self.serial_number = reply.value
+        elif p == "sartorius":  # no stream command: polled (see _rx_loop)
             self._poll_sartorius()
         try:
             self.wait_sample(-1, timeout_s)

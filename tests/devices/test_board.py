@@ -10,13 +10,6 @@ from benchtool.devices.board import MavlinkBoard, NoHeartbeat, ParamError
 
 
 @pytest.fixture
-def fake():
-    fb = FakeBoard()
-    yield fb
-    fb.close()
-
-
-@pytest.fixture
 def board(fake, tmp_path):
     b = MavlinkBoard(fake.url, tlog_path=tmp_path / "x.tlog")
     b.connect(heartbeat_timeout_s=3)

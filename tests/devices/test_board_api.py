@@ -6,7 +6,6 @@ from __future__ import annotations
 import struct
 
 import pytest
-from fakeboard_mavlink import FakeBoard
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -15,13 +14,6 @@ from benchtool.devices.board import MavlinkBoard, ParamError
 
 def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
-
-
-@pytest.fixture
-def fake():
-    fb = FakeBoard()
-    yield fb
-    fb.close()
 
 
 @pytest.fixture
