@@ -163,6 +163,8 @@ class SerialScale:
         if self._port is None:
             self.open()
         self._running = True
+        # the lost-answer re-poll (sartorius) counts from now: never a print request before the identity one
+        self._last_poll_wall = time.monotonic()
         self._thread = threading.Thread(target=self._rx_loop, name=f"scale-{self.protocol}", daemon=True)
         self._thread.start()
         p = self.protocol
