@@ -67,6 +67,53 @@ class Truth:
                 return b["cells"] * (ys[i - 1] + f * (ys[i] - ys[i - 1]))
         return b["cells"] * ys[-1]
 
+    def hover_voltage_V(self, u_hover_us: float, soc: float | None = None) -> float:
+        """Terminal voltage with all four motors at u_hover (the sag under their current), at a charge."""
+        m, b = self.airframe["motors"], self.airframe["battery"]
+        ocv = self.ocv_V(b["soc_initial"] if soc is None else soc)
+        v = ocv
+        for _ in range(20):  # the current depends on the voltage (power / V) and the thrust on c_T(V)
+            power = sum((g * self.thrust_N(u_hover_us, v)) ** 1.5 for g in self.motor_gain)
+            current = b["idle_current_A"] + m["power_W_per_N15"] * power / max(v, 1.0)
+            v = ocv - current * b["internal_resistance_ohm"]
+        return v
+
+    def steady_roll_offset(
+        self, reference_rad: float, params: dict[str, float], voltage_V: float | None = None
+    ) -> dict[str, float]:
+        """Where the stand comes to rest under the onboard controller, from the truth and the board's
+        parameters: the controller has no integral action, so a constant disturbance torque leaves a
+        proportional error. At rest its torque is c_phi e - delta_phi b_p (e = reference - estimate, in
+        the linear region e < phi_l; b_p the rate estimate's bias); the motors deliver it scaled by
+        r = (c_T(V) / ETC_CT) (g3 + g4) / 2 (true over assumed slope, the roll motors' gains); the
+        disturbance is the roll motors' mismatch at hover, d c_T(V) u_hover (g3 - g4), minus the
+        centre-of-mass torque m g r_com sin(roll). Dry friction holds the stand anywhere within
+        +-coulomb / (r c_phi) of that rest point (the estimator's noise dithers it toward the middle).
+        Returns degrees: the estimate's offset (estimate - reference, what ATTITUDE shows), the true
+        roll's (minus the estimator's roll bias), the friction band's half-width, and the torques."""
+        st = self.airframe["stand"]
+        u_h = float(params["ETC_U_HOVER"])
+        v = self.hover_voltage_V(u_h) if voltage_V is None else voltage_V
+        c = self.c_T(v)
+        g3, g4 = self.motor_gain[2], self.motor_gain[3]
+        ratio = c / float(params["ETC_CT"]) * (g3 + g4) / 2.0
+        tau_asym = st["arm_d_m"] * c * u_h * (g3 - g4)
+        tau_com = st["mass_kg"] * 9.80665 * st["com_offset_m"] * math.sin(reference_rad)
+        tau_dist = tau_asym - tau_com
+        c_phi, delta_phi = float(params["ETC_C_PHI"]), float(params["ETC_DELTA_PHI"])
+        b_p = self.rate_bias_rad_s[0] if self.rate_bias_rad_s else 0.0
+        e0 = (delta_phi * b_p - tau_dist / ratio) / c_phi
+        return {
+            "reference_deg": math.degrees(reference_rad),
+            "voltage_V": v,
+            "offset_estimate_deg": -math.degrees(e0),
+            "offset_true_deg": -math.degrees(e0) - math.degrees(self.roll_bias_rad),
+            "friction_band_deg": math.degrees(st["friction_coulomb_Nm"] / (ratio * c_phi)),
+            "asymmetry_torque_Nm": tau_asym,
+            "com_torque_Nm": tau_com,
+            "torque_ratio": ratio,
+        }
+
     def describe(self) -> dict[str, Any]:
         """The truth as one JSON-able dict (what `--describe --json` prints)."""
         m = self.airframe["motors"]
@@ -104,7 +151,15 @@ class Truth:
                 "ocv_empty_V": self.ocv_V(0.0),
             },
             "thrust_stand": dict(self.airframe["thrust_stand"]),
+            # where a 45 degree reference comes to rest with the board's default parameters (docs/plant.md)
+            "steady_roll_offset_45deg": self.steady_roll_offset(math.radians(45.0), _default_board_params()),
         }
+
+
+def _default_board_params() -> dict[str, float]:
+    from benchtool.protocols import board_contract as bc
+
+    return {p.name: float(p.default) for p in bc.ALL_PARAMS}
 
 
 def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict | None = None) -> Truth:
