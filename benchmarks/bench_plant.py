@@ -8,6 +8,10 @@
    (its lateness is what the machine alone costs any process at that moment).
 2. --speed 20: a 10 s experiment (arm, -45 deg for 5 s, +45 deg for 5 s, paced by board time) must take
    under 1 s of wall time.
+3. Command latency in BOARD time at --speed 1, 10 and 20 (benchtool.plant.latency): board seconds from a
+   SET_ATTITUDE_TARGET to its echo in ATTITUDE_TARGET and from a motor test to SERVO_OUTPUT_RAW, with
+   `--load N` CPU burners running meanwhile (a loaded host). The peer is the streams' own period (20 ms):
+   an effect is due one period after the next control tick, so the ratio latency / period should be ~1.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from benchtool.plant.latency import STREAM_PERIOD_S, measure  # noqa: E402
 from benchtool.plant.launcher import start_plant  # noqa: E402
 
 M = mavutil.mavlink
@@ -172,10 +177,37 @@ def bench_speed(speed: float = 20.0, experiment_s: float = 10.0) -> dict:
     }
 
 
+def bench_latency(load: int, speeds: tuple[float, ...] = (1.0, 10.0, 20.0)) -> dict:
+    burn = [sys.executable, "-c", "while True: pass"]
+    burners = [subprocess.Popen(burn, stdin=subprocess.DEVNULL) for _ in range(load)]
+    out: dict = {"load_burners": load, "stream_period_s": STREAM_PERIOD_S}
+    try:
+        for speed in speeds:
+            n, hold = (4, 0.25) if speed == 1.0 else (12, 0.5)
+            w0 = time.monotonic()
+            lat = measure(speed, n, hold)
+            wall = time.monotonic() - w0
+            ref, mot = lat["reference"], lat["motor"]
+            out[f"speed_{speed:g}"] = {
+                "reference_echo_median_s": statistics.median(ref),
+                "reference_echo_max_s": max(ref),
+                "motor_test_max_s": max(mot),
+                "max_over_period": max(ref + mot) / STREAM_PERIOD_S,
+                "wall_s": wall,
+            }
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+    out["pass"] = all(v["reference_echo_max_s"] <= 0.5 for k, v in out.items() if k.startswith("speed_"))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=60.0, help="real-time run length (s)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--load", type=int, default=2, help="CPU burners during the latency part (default 2)")
     ap.add_argument("--timer-only", type=float, metavar="S", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.timer_only:
@@ -184,6 +216,7 @@ def main() -> int:
     result = {
         "realtime_400hz": bench_realtime(args.duration),
         "speed_20": bench_speed(),
+        "latency_board_time": bench_latency(args.load),
     }
     if args.json:
         print(json.dumps(result))
