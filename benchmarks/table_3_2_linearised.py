@@ -194,6 +194,18 @@ def box(n: int, seed: int) -> dict[str, Any]:
         out[f"3.17 {coords}: both cells within 5 % of the independent 88 / 150"] = float(
             np.mean((np.abs(a - 88) <= 4.4) & (np.abs(b - 150) <= 7.5))
         )
+    # the same counts for 40 states within 1e-6 of the printed q0: a property of the state, not of rounding
+    Ql = TABLE_3_2_Q0 + np.random.default_rng(seed + 1).uniform(-1e-6, 1e-6, (40, 4))
+    local = {}
+    for coords in ("decomposition", "quaternion"):
+        for f in RATES:
+            u = np.asarray(
+                _run(
+                    make_rule("3.17", P, alpha=ALPHA, batch_shape=(40,), jacobian_coords=coords), Ql, f
+                ).updates
+            )
+            local[f"3.17 {coords} {int(f)} Hz"] = [int(u.min()), int(u.max())]
+    out["within_1e-6_of_printed_q0_min_max"] = local
     out["min_q4_3.17_1kHz"] = min_q4
     out["mechanism_1kHz"] = mech
     return out
@@ -287,6 +299,7 @@ def main(argv: list[str] | None = None) -> int:
     for k, v in bx.items():
         if k.startswith("3.17"):
             print(f"{k}: {v:.2f}")
+    print(f"within 1e-6 of the printed q0 (min, max): {bx['within_1e-6_of_printed_q0_min_max']}")
     print(f"smallest q4 in the 1 kHz (3.17) runs: {bx['min_q4_3.17_1kHz']:.4f} (the sign fix never acts)")
     for k, m in bx["mechanism_1kHz"].items():
         print(f"{k} at 1 kHz (min / median / max over the box):")
