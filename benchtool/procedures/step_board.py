@@ -150,6 +150,9 @@ class ReferenceSender:
         self.via = via
         self.rc_angle_max_deg = rc_angle_max_deg
         self.echo: EchoWatch | None = None  # the board's echo of what was sent (attach_echo_watch)
+        #: board time read just after the latest send (at least the stamp it carried): the pacing keeps
+        #: two references out of one board-time millisecond across steps, not only within one
+        self.last_board_s = -math.inf
 
     def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
         if self.via == "rc":
@@ -158,6 +161,7 @@ class ReferenceSender:
         else:
             self.board.send_attitude_target(roll=math.radians(roll_deg), pitch=math.radians(pitch_deg),
                                             yaw=math.radians(yaw_deg))
+        self.last_board_s = self.board.board_time_s
 
 
 def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:

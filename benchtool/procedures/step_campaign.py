@@ -48,6 +48,8 @@ from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, si
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
+#: Board time between two references: more than the 1 ms of a time_boot_ms stamp, so no two share one.
+MIN_GAP_S = 1.5e-3
 #: How long (wall s) a hold waits for the board's ATTITUDE_TARGET echo of a new reference before timing the
 #: hold from the first send instead.
 ECHO_WAIT_S = 1.0
@@ -153,6 +155,14 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
                 events0 = board.message_count(EVENT_MESSAGE)
             _hold(board, step, t0, send, echo, rate, stall, guard, sidecar, progress)
         elif step.action == "level":
+            # after the last hold's end on the board's clock (its references are counted up to there), and
+            # never in the millisecond of the last reference sent
+            steps = sidecar["reference"]["steps"]
+            after = max(send.last_board_s, steps[-1]["board_end_s"] if steps else -math.inf) + MIN_GAP_S
+            try:
+                board.wait_board_time(after, stall_timeout_s=stall)
+            except BoardError:
+                guard.check()
             guard.command(send, 0.0, 0.0, 0.0)
             if t0 is not None:  # over the reference steps, while the controller ran
                 sidecar["events"] = event_check(board, events0, t0, run.parameters["ETC_LOOP_HZ"])
@@ -176,7 +186,7 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
     sidecar["reference"]["steps"].append(entry)
     period = 1.0 / rate_hz
     next_send = start
-    last_sent = -math.inf
+    last_sent = send.last_board_s  # the previous step's last reference counts too
     echo.expect(a["roll_deg"], a["pitch_deg"], start)
     echo_deadline: float | None = time.monotonic() + ECHO_WAIT_S
     sent_before = sidecar["references_sent"]
@@ -192,10 +202,10 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
         if now >= end and echo_deadline is None:
             break
         # never twice at one board time, to the 1 ms of a time_boot_ms stamp (no catch-up bursts)
-        if now >= next_send and now >= last_sent + 1.5e-3:
+        if now >= next_send and now >= last_sent + MIN_GAP_S:
             guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"])
             sidecar["references_sent"] += 1
-            last_sent = board.board_time_s  # read after: at least the stamp the message carried
+            last_sent = send.last_board_s  # read after the send: at least the stamp the message carried
             next_send += period
             if next_send <= now - period:  # board time jumped (a loaded host): resume the rate from now
                 next_send = now + period
