@@ -25,7 +25,8 @@ The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
   value) (the REAL32 the board stores), fetch_all_params() -> {name: value}.
 - command_long(cmd, *params, wait_ack=True) -> MAV_RESULT | None; set_message_interval(msg, rate_hz) ->
   "interval" or the SRn_/MAVn_ parameter it fell back to (rate_hz None: the board's default rate);
-  get_message_intervals(messages) -> {msg: Hz, 0 off, None unanswered} (MAV_CMD_GET_MESSAGE_INTERVAL).
+  get_message_intervals(messages) -> {msg: Hz, 0 off, None unanswered} (MAV_CMD_GET_MESSAGE_INTERVAL);
+  many streams at once, and putting back what a tool changed: `benchtool.devices.streams`.
 - motor_test(motor, pwm_us, timeout_s) (MAV_CMD_DO_MOTOR_TEST, PWM type, board order), set_servo(ch, pwm),
   pwm_min() (MOT_PWM_MIN, read once), stop_motors() -> problems (never raises), arm(), disarm().
 - battery() -> (voltage_V, current_A), attitude() -> Attitude, output_pwm(ch) -> (pwm_us, t_s) from
