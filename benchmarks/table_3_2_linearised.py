@@ -65,6 +65,35 @@ class TangentQuaternion(Linearised):
         self.G_k = self.G_k @ (np.eye(4) - np.outer(q, q))
 
 
+class CorrectedJacobian(Linearised):
+    """(3.17) with the corrected T's Jacobian (factor 2 in T_tp) while the controller runs the printed T."""
+
+    def _store(self, q: np.ndarray, w: np.ndarray, out: Any, mask: np.ndarray) -> None:
+        self.c_k = self._coords(q)
+        self.G_k = C.jacobian_T(q, P.replace(variant="corrected"), self.coords)
+
+
+class MixedDifferences(Linearised):
+    """Appendix A's partials times quaternion differences: q_hat_x, _y, _z, _w = q_hat_1, _2, _3, _4 and
+    q_hat_p = qp - qp_k (a literal misreading of (3.15) with (3.3); not a principled reading)."""
+
+    def __init__(self, params: Any, alpha: float) -> None:
+        super().__init__(params, alpha, (), "decomposition")
+
+    def reset(self) -> None:
+        super().reset()
+        self.q_raw_k = np.array([0.0, 0.0, 0.0, 1.0])
+
+    def _store(self, q: np.ndarray, w: np.ndarray, out: Any, mask: np.ndarray) -> None:
+        super()._store(q, w, out, mask)
+        self.q_raw_k = q
+
+    def _fires(self, q: np.ndarray, w: np.ndarray) -> np.ndarray:
+        d = q - self.q_raw_k
+        dc = np.array([d[0], d[1], d[2], C.decomposition_coords(q)[3] - self.c_k[3], d[3]])
+        return -w @ (self.G_k @ dc) - self._damping_terms(w) > self.alpha * self.wDw_k
+
+
 def _run(
     rule: Any,
     q0: np.ndarray,
@@ -132,6 +161,11 @@ READINGS: dict[str, Callable[[np.ndarray, float], int]] = {
     "Appendix A, window [0, 2.5] s": lambda q0, f: (
         _run(make_rule("3.17", P, alpha=ALPHA), q0, f, duration=DURATION_S + 1.0 / f).updates
     ),
+    "Appendix A, corrected T's Jacobian": lambda q0, f: _run(CorrectedJacobian(P, ALPHA), q0, f).updates,
+    "quaternion, corrected T's Jacobian": lambda q0, f: (
+        _run(CorrectedJacobian(P, ALPHA, (), "quaternion"), q0, f).updates
+    ),
+    "mixed q_hat (not principled)": lambda q0, f: _run(MixedDifferences(P, ALPHA), q0, f).updates,
     "Appendix A, unnormalised q0": lambda q0, f: _unnormalised("decomposition", q0, f),
     "quaternion, unnormalised q0": lambda q0, f: _unnormalised("quaternion", q0, f),
 }
