@@ -15,7 +15,7 @@ import io
 import json
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -112,11 +112,7 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
 
     # arrow's writers release the GIL: a few files at once use the cores the machine has
     workers = min(len(chosen), os.cpu_count() or 1, 4) if fmt != "json" else 1
-    if workers > 1:
-        with ThreadPoolExecutor(workers) as pool:
-            results = list(pool.map(write_one, chosen))
-    else:
-        results = [write_one(t) for t in chosen]
+    results = _map_threads(write_one, chosen, workers)
     for msg_type, (path, count) in zip(chosen, results):
         written.append(path)
         counts[msg_type] = count
@@ -130,6 +126,37 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1, default=_plain) + "\n", encoding="utf-8")
     return written
+
+
+def _map_threads(func, items: list, workers: int) -> list:
+    """`[func(x) for x in items]` on `workers` threads, the first exception re-raised (plain threads:
+    concurrent.futures would import logging, a noticeable part of a short export's start-up)."""
+    if workers <= 1:
+        return [func(x) for x in items]
+    results: list = [None] * len(items)
+    errors: list[BaseException] = []
+    todo = iter(range(len(items)))
+    lock = threading.Lock()
+
+    def worker() -> None:
+        while not errors:
+            with lock:
+                i = next(todo, None)
+            if i is None:
+                return
+            try:
+                results[i] = func(items[i])
+            except BaseException as exc:  # re-raised in the caller's thread
+                errors.append(exc)
+
+    threads = [threading.Thread(target=worker, daemon=True) for _ in range(workers)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    if errors:
+        raise errors[0]
+    return results
 
 
 def _safe(name: str) -> str:

@@ -193,6 +193,58 @@ def load_padded(source: Source, pad: int) -> tuple[np.ndarray, int]:
     return load_padded(load_bytes(source), pad)
 
 
+_MAP_MIN = 1 << 20  # smaller files are simply read
+
+
+def load_mapped(source: Source) -> np.ndarray:
+    """The source's bytes as a read-only uint8 array, without padding. A big file is memory-mapped
+    (MAP_POPULATE: the page cache's pages are mapped in one call, nothing is copied); other sources are
+    read as `load_bytes` reads them. Gathers past the end go through `gather_rows`."""
+    if isinstance(source, np.ndarray):
+        return source
+    if isinstance(source, str | os.PathLike):
+        path = Path(source)
+        if path.is_dir():
+            raise LogReadError(f"{path} is a directory, not a log")
+        with open(path, "rb") as fh:
+            n = os.fstat(fh.fileno()).st_size
+            populate = getattr(mmap, "MAP_POPULATE", 0)
+            if n >= _MAP_MIN and hasattr(mmap, "MAP_SHARED"):
+                try:
+                    region = mmap.mmap(fh.fileno(), n, flags=mmap.MAP_SHARED | populate, prot=mmap.PROT_READ)
+                    return np.frombuffer(region, dtype=np.uint8)
+                except (OSError, ValueError):  # a file system without mmap, a file shrunk meanwhile
+                    pass
+            return np.frombuffer(fh.read(), dtype=np.uint8)
+    return load_bytes(source)
+
+
+def gather_rows(data: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
+    """`data[s : s + width]` for every s in `starts` (0 <= s <= data.size), zero-filled past the end:
+    a (len(starts), width) uint8 copy. One gather of `width`-byte items (a void view with a one-byte
+    stride), cheaper than indexing a sliding window view row by row."""
+    n = data.size
+    starts = np.asarray(starts, dtype=np.int64)
+    out = np.empty((starts.size, width), dtype=np.uint8)
+    if starts.size == 0:
+        return out
+    limit = n - width  # starts up to here lie wholly inside the data
+    inside = starts <= limit
+    all_inside = bool(inside.all())
+    if limit >= 0:
+        items = np.ndarray((limit + 1,), dtype=np.dtype((np.void, width)), buffer=data, strides=(1,))
+        if all_inside:
+            out.view(items.dtype).reshape(-1)[:] = items[starts]
+            return out
+        out[inside] = items[starts[inside]].view(np.uint8).reshape(-1, width)
+    base = max(0, limit)  # the last bytes, padded with zeros, for the rows that run past the end
+    tail = np.zeros(n - base + width, dtype=np.uint8)
+    tail[: n - base] = data[base:]
+    rest = ~inside
+    out[rest] = np.lib.stride_tricks.sliding_window_view(tail, width)[starts[rest] - base]
+    return out
+
+
 def sniff_kind(data: np.ndarray, name: str = "") -> LogKind:
     """Decide between tlog, DataFlash and CSV from the first bytes (the extension only breaks ties)."""
     ext = os.path.splitext(name)[1].lower()

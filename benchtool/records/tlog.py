@@ -27,7 +27,8 @@ from benchtool.records.logdata import (
     LogStats,
     Source,
     find_bytes,
-    load_padded,
+    gather_rows,
+    load_mapped,
     source_name,
     to_frame,
 )
@@ -46,7 +47,6 @@ _CTYPES = {
     "int64_t": "<i8",
     "uint64_t": "<u8",
 }
-_PAD = 300  # > the longest MAVLink 2 packet (10 + 255 + 2 + 13): every gather stays in bounds
 
 
 @dataclass(frozen=True)
@@ -122,14 +122,13 @@ def read_tlog(
     most of the checksum work when a few types are wanted. `frames=False` leaves each type as a dict of
     numpy columns (no pandas: the export path).
     """
-    dp, n = load_padded(source, _PAD)
-    data = dp[:n]
+    data = load_mapped(source)  # a big file is mapped, not copied
     name = name if name is not None else source_name(source)
     verify = None
     if types is not None:
         by_name = message_names()
         verify = np.array(sorted({by_name[t] for t in types if t in by_name} | {by_name["PARAM_VALUE"]}))
-    packets, stats = locate_packets(data, dp, verify)
+    packets, stats = locate_packets(data, verify=verify)
     log = LogData(kind="tlog", source=name, stats=stats)
     wanted = None if types is None else set(types)
     names = {i: cls.msgname for i, cls in _tables()[3].items()}
@@ -144,7 +143,7 @@ def read_tlog(
         if wanted is not None and mname not in wanted and not need_params:
             continue
         rows = order[bounds[k] : bounds[k + 1]]
-        cols = decode_group(dp, {key: arr[rows] for key, arr in packets.items()}, layout(int(msgid)))
+        cols = decode_group(data, {key: arr[rows] for key, arr in packets.items()}, layout(int(msgid)))
         if need_params:
             log.params = _params(cols)
             if wanted is not None and mname not in wanted:
@@ -160,21 +159,21 @@ def locate_packets(
     data: np.ndarray, dp: np.ndarray | None = None, verify: np.ndarray | None = None
 ) -> tuple[dict[str, np.ndarray], LogStats]:
     """Find the good packets: a dict of equal-length arrays (pos, hdr, plen, msgid, sys, comp), in file
-    order, and the counters. `dp` is `data` followed by at least `_PAD` zero bytes (made when absent).
-    `verify`: the message ids to checksum and return (None: all); others are framed and counted only."""
+    order, and the counters. `dp` is accepted for compatibility and ignored (reads past the end of
+    `data` are zero-filled by `gather_rows`). `verify`: the message ids to checksum and return (None:
+    all); others are framed and counted only."""
     n = data.size
     stats = LogStats()
-    if dp is None:
-        dp = np.concatenate([data, np.zeros(_PAD, np.uint8)])
     cand = find_bytes(data, 0xFD, span=2)  # 0xFD or 0xFE
     cand = cand[cand >= 8]  # a packet needs its 8-byte timestamp before it
-    head = np.lib.stride_tricks.sliding_window_view(dp, 10)[cand]  # one gather for all header bytes
+    head = gather_rows(data, cand, 10)  # one gather for all header bytes
     is2 = head[:, 0] == 0xFD
     plen = head[:, 1].astype(np.int64)
     flags = np.where(is2, head[:, 2], 0)
     hdr = np.where(is2, 10, 6)
-    msgid = np.where(is2, head[:, 7].astype(np.int64) | (head[:, 8].astype(np.int64) << 8)
-                     | (head[:, 9].astype(np.int64) << 16), head[:, 5])
+    id2 = head[:, 7:10].copy()  # MAVLink 2: a 24-bit little-endian id
+    msgid = np.where(is2, id2[:, 0] | (id2[:, 1].astype(np.int64) << 8) | (id2[:, 2].astype(np.int64) << 16),
+                     head[:, 5])
     total = hdr + plen + 2 + np.where(flags & 1, 13, 0)
     slot = _slots(msgid)
     known = slot >= 0
@@ -183,43 +182,51 @@ def locate_packets(
     fits = cand + total <= n
     plausible = framed & known & (plen <= sizes[slot])
     check = np.flatnonzero(plausible & fits)
-    # chain flags of every candidate: ends where another starts (or at the end of the file), or starts
-    # where another ends. Starts are sorted already (candidates are in file order)
-    s_all, e_all = cand[check] - 8, cand[check] + total[check]
-    chained = _member(e_all, s_all) | (e_all == n) | _member(s_all, np.sort(e_all, kind="stable"))
-    verified = _member(msgid[check], verify) if verify is not None else np.ones(check.size, dtype=bool)
+    # from here on, arrays of the checkable candidates (in file order: their starts are sorted)
+    c_pos, c_hdr, c_plen, c_slot = cand[check], hdr[check], plen[check], slot[check]
+    s_all, e_all = c_pos - 8, c_pos + total[check]
+    chained = _chained(s_all, e_all, n)
+    if verify is None:
+        verified = np.ones(check.size, dtype=bool)
+    else:
+        by_slot = np.zeros(sizes.size, dtype=bool)
+        vslots = _slots(np.asarray(verify, dtype=np.int64))
+        by_slot[vslots[vslots >= 0]] = True
+        verified = by_slot[c_slot]
     vi = np.flatnonzero(verified)
-    crc = x25_many(dp, cand[check[vi]] + 1, hdr[check[vi]] - 1 + plen[check[vi]], extras[slot[check[vi]]])
-    at = cand[check[vi]] + hdr[check[vi]] + plen[check[vi]]
-    got = dp[at].astype(np.uint16) | (dp[at + 1].astype(np.uint16) << 8)
+    v_pos, v_hdr, v_plen = c_pos[vi], c_hdr[vi], c_plen[vi]
+    crc = x25_many(data, v_pos + 1, v_hdr - 1 + v_plen, extras[c_slot[vi]])
+    at = v_pos + v_hdr + v_plen
+    got = data[at].astype(np.uint16) | (data[at + 1].astype(np.uint16) << 8)
     ok = crc == got
     gi = vi[ok]  # good packets, as indices into check
     keep = _select(s_all[gi], e_all[gi], chained[gi], n)
     gi = gi[keep]
     good = check[gi]
-    start, end = s_all[gi], e_all[gi]
-    covered = int((end - start).sum())
-    framed_only = 0
+    g_start, g_end = s_all[gi], e_all[gi]
+    covered = int((g_end - g_start).sum())
+    u_start = u_end = np.zeros(0, dtype=np.int64)
     if verify is not None:  # the types not read: counted when they chain and lie between good packets
         ui = np.flatnonzero(~verified & chained)
-        ui = ui[_outside(start, end, s_all[ui])]
-        framed_only = int(ui.size)
-        covered = min(n, covered + int((e_all[ui] - s_all[ui]).sum()))
-        start, end = np.concatenate([start, s_all[ui]]), np.concatenate([end, e_all[ui]])
-        order = np.argsort(start, kind="stable")  # two sorted runs: timsort merges them
-        start, end = start[order], end[order]
-    bad = check[vi[~ok]]
-    stats.bad_crc = int(_outside(start, end, cand[bad]).sum())
+        # outside every good packet: the last good one before (in file order) ends at or before it
+        last_good = np.full(check.size, -1, dtype=np.int64)
+        last_good[gi] = gi
+        np.maximum.accumulate(last_good, out=last_good)
+        before = last_good[ui]
+        ui = ui[(before < 0) | (s_all[ui] >= e_all[np.maximum(before, 0)])]
+        u_start, u_end = s_all[ui], e_all[ui]
+        covered = min(n, covered + int((u_end - u_start).sum()))
+    spans = (g_start, g_end, u_start, u_end)  # two sorted sets of intervals, read as their union
+    stats.bad_crc = int(_outside2(*spans, c_pos[vi[~ok]]).sum())
     unk = np.flatnonzero(framed & ~known & fits)
-    unk = unk[_outside(start, end, cand[unk])]
+    unk = unk[_outside2(*spans, cand[unk])]
     # an unknown id counts when it frames correctly: the next good packet's timestamp starts at its end
     if unk.size:
         stop = cand[unk] + total[unk]
-        stats.unknown_ids = int((_member(stop, start) | (stop == n)).sum()) if start.size else int(
-            (stop == n).sum())
-    tail = int(end.max()) if end.size else 0
+        stats.unknown_ids = int((_member(stop, g_start) | _member(stop, u_start) | (stop == n)).sum())
+    tail = max(int(g_end.max()) if g_end.size else 0, int(u_end.max()) if u_end.size else 0)
     stats.truncated = int(bool((plausible & ~fits & (cand >= tail + 8)).any()))
-    stats.packets = int(good.size) + framed_only
+    stats.packets = int(good.size) + int(u_start.size)
     stats.skipped_bytes = n - covered
     sel = head[good]
     packets = {
@@ -231,6 +238,51 @@ def locate_packets(
         "comp": np.where(is2[good], sel[:, 6], sel[:, 4]),
     }
     return packets, stats
+
+
+_NEAR = 4  # neighbours compared directly before falling back to a binary search
+
+
+def _chained(s: np.ndarray, e: np.ndarray, n: int) -> np.ndarray:
+    """For intervals [s, e) with strictly increasing s: ends where another starts, or at the end of the
+    file, or starts where another ends.
+
+    A match s[j] == e[i] has j > i, and is nearly always one of the next few; those are compared
+    directly and only the rest searched. Every such match also marks j as starting where one ends.
+    """
+    m = s.size
+    nxt = np.full(m, -1, dtype=np.int64)  # j with s[j] == e[i]
+    k_max = min(_NEAR, m - 1)
+    for k in range(1, k_max + 1):
+        hit = np.flatnonzero(s[k:] == e[: m - k])
+        nxt[hit] = hit + k
+    if m > k_max + 1:  # still open: every neighbour compared starts before this one ends
+        far = np.flatnonzero(s[k_max + 1 :] <= e[: m - k_max - 1])
+        far = far[nxt[far] < 0]
+        if far.size:
+            j = np.minimum(np.searchsorted(s, e[far]), m - 1)
+            found = s[j] == e[far]
+            nxt[far[found]] = j[found]
+    chained = (nxt >= 0) | (e == n)
+    chained[nxt[nxt >= 0]] = True
+    return chained
+
+
+def _outside2(
+    start_a: np.ndarray, end_a: np.ndarray, start_b: np.ndarray, end_b: np.ndarray, pos: np.ndarray
+) -> np.ndarray:
+    """`_outside` of the union of two interval sets, each sorted by start, no start in both: for each
+    position, the interval starting last at or before it (of either set) does not contain it."""
+    if start_b.size == 0:
+        return _outside(start_a, end_a, pos)
+    if start_a.size == 0:
+        return _outside(start_b, end_b, pos)
+    ka = np.searchsorted(start_a, pos, side="right") - 1
+    kb = np.searchsorted(start_b, pos, side="right") - 1
+    sa = np.where(ka >= 0, start_a[np.maximum(ka, 0)], -1)
+    sb = np.where(kb >= 0, start_b[np.maximum(kb, 0)], -1)
+    end = np.where(sa > sb, end_a[np.maximum(ka, 0)], end_b[np.maximum(kb, 0)])
+    return ~(((ka >= 0) | (kb >= 0)) & (pos < end))
 
 
 def _slots(msgid: np.ndarray) -> np.ndarray:
@@ -329,18 +381,16 @@ def greedy(start: np.ndarray, end: np.ndarray) -> np.ndarray:
     return order[keep]
 
 
-def decode_group(dp: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) -> Columns:
+def decode_group(data: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout) -> Columns:
     """Columns of one message id's packets: timestamp, the fields, srcSystem, srcComponent."""
     pos, hdr, plen = pk["pos"], pk["hdr"], pk["plen"]
     size = lay.size
-    windows = np.lib.stride_tricks.sliding_window_view(dp, size)
-    buf = windows[pos + hdr]  # a copy, (count, size)
-    short = plen < size
-    if short.any():  # MAVLink 2 dropped trailing zeros: put them back
-        buf[short] = np.where(np.arange(size)[None, :] < plen[short][:, None], buf[short], 0)
-    rec = np.ascontiguousarray(buf).view(lay.dtype).reshape(-1)
-    stamps = np.lib.stride_tricks.sliding_window_view(dp, 8)[pos - 8]
-    tusec = stamps.view(">u8").reshape(-1)
+    buf = gather_rows(data, pos + hdr, size)  # a copy, (count, size)
+    if bool((plen < size).any()):  # MAVLink 2 dropped trailing zeros: put them back
+        buf *= np.arange(size, dtype=np.int64)[None, :] < plen[:, None]
+    rec = buf.view(lay.dtype).reshape(-1)
+    stamps = np.ndarray((data.size - 7,), dtype=">u8", buffer=data, strides=(1,))  # every 8-byte window
+    tusec = stamps[pos - 8]
     cols: Columns = {"timestamp": tusec * 1.0e-6}
     for wire_name, ctype, n in lay.fields:
         col = rec[wire_name]

@@ -55,13 +55,14 @@ def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.n
         return out
     if buf.size % 2 == 0:  # both views below need an even number of bytes
         reach = int((start + length).max()) + 1  # the last word read ends here
-        buf = buf[:-1] if reach < buf.size - 1 else np.concatenate([buf, np.zeros(1, np.uint8)])
+        buf = buf[:-1] if reach <= buf.size - 1 else np.concatenate([buf, np.zeros(1, np.uint8)])
     # big groups of one length: contiguous, transposed word matrices (cache-friendly, 2 numpy ops a step)
-    lengths, counts = np.unique(length, return_counts=True)
+    by_length = np.argsort(length, kind="stable")  # each length's packets, a contiguous run
+    lengths, first, counts = np.unique(length[by_length], return_index=True, return_counts=True)
     rest = np.ones(start.size, dtype=bool)
-    for n_len, count in zip(lengths.tolist(), counts.tolist()):
+    for n_len, i, count in zip(lengths.tolist(), first.tolist(), counts.tolist()):
         if count >= _GROUP_MIN:
-            sel = np.flatnonzero(length == n_len)
+            sel = by_length[i : i + count]
             out[sel] = _run_group(buf, start[sel], n_len, extra[sel])
             rest[sel] = False
     # the rest (a few odd lengths: false starts, corrupt data): all lengths at once, longest first
@@ -80,13 +81,16 @@ def _run_group(buf: np.ndarray, start: np.ndarray, n_len: int, extra: np.ndarray
     """Packets of one length: gather them into a (count, length + 1) matrix, the extra byte last."""
     t1, t2 = _tables()
     width = n_len + 1
-    rows = np.lib.stride_tricks.sliding_window_view(buf, width)[start]  # a copy
+    items = np.ndarray((buf.size - width + 1,), dtype=np.dtype((np.void, width)), buffer=buf, strides=(1,))
+    rows = items[start].view(np.uint8).reshape(-1, width)  # a copy: one gather of width-byte items
     rows[:, n_len] = extra
     pairs = width // 2
     words = np.ascontiguousarray(rows[:, : 2 * pairs].view("<u2").T)  # (pairs, count), row j = word j
     crc = np.full(start.size, 0xFFFF, dtype=np.uint16)
+    step = np.empty_like(crc)
     for j in range(pairs):
-        crc = t2[crc ^ words[j]]
+        np.bitwise_xor(crc, words[j], out=step)
+        np.take(t2, step, out=crc)
     if width % 2:
         crc = (crc >> 8) ^ t1[(crc ^ rows[:, n_len]) & 0xFF]
     return crc

@@ -57,3 +57,29 @@ def test_find_bytes_chunked_scan_equals_whole_file_expression():
         assert np.array_equal(find_bytes(data, 0xFD, span=2), np.flatnonzero((data == 0xFD) | (data == 0xFE)))
         pairs = np.flatnonzero((data[:-1] == 0xA3) & (data[1:] == 0x95)) if n > 1 else np.zeros(0, int)
         assert np.array_equal(find_bytes(data, 0xA3, 0x95), pairs)
+
+
+def test_gather_rows_zero_fills_past_the_end():
+    from benchtool.records.logdata import gather_rows
+
+    rng = np.random.default_rng(1)
+    for n, width in ((0, 4), (3, 10), (50, 10), (50, 1), (1000, 37)):
+        data = rng.integers(0, 256, n, dtype=np.uint8)
+        padded = np.concatenate([data, np.zeros(width, np.uint8)])
+        starts = np.concatenate([rng.integers(0, n + 1, 40), [n, max(n - width, 0)]]) if n else np.array([0])
+        got = gather_rows(data, starts, width)
+        assert got.shape == (starts.size, width)
+        for s, row in zip(starts.tolist(), got):
+            assert bytes(row) == bytes(padded[s : s + width])
+
+
+def test_x25_many_on_an_unpadded_even_buffer_reads_nothing_past_the_end():
+    # the last packet's checksummed bytes end two bytes before the end (its CRC follows)
+    rng = np.random.default_rng(2)
+    buf = rng.integers(0, 256, 600, dtype=np.uint8)
+    start = np.array([1, 300, 597 - 40])
+    length = np.array([40, 41, 40])
+    extra = np.array([5, 6, 7])
+    got = x25_many(buf, start, length, extra)
+    for s, n, e, c in zip(start, length, extra, got):
+        assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
