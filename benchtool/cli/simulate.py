@@ -41,6 +41,12 @@ def _parser():
         default="decomposition",
         help="coordinates of rule (3.17)'s linearisation: decomposition (Appendix A, default) or quaternion",
     )
+    p.add_argument(
+        "--initial-state",
+        default="printed",
+        help="table3.2: the printed q0 (default) or the stated angles phi0 = 170, theta0 = 10 deg "
+        "(docs/table-3-2.md)",
+    )
     p.add_argument("--out", default=None, help="folder for the figure (PNG), time series (CSV) and summary")
     p.add_argument(
         "--table", action="store_true", help="recompute Table 3.2 (both variants) beside the thesis's"
@@ -80,6 +86,8 @@ def _validate(args) -> None:
         raise UsageError(f"unknown --jacobian-coords {args.jacobian_coords!r} (decomposition or quaternion)")
     if (args.figures or args.fast) and not args.out:
         raise UsageError("--figures and --fast need --out DIR")
+    if args.initial_state not in ("printed", "angles"):
+        raise UsageError(f"unknown --initial-state {args.initial_state!r} (printed or angles)")
     if args.rate is not None and args.duration is not None and round(args.rate * args.duration) < 1:
         raise UsageError("--duration is shorter than one sample at --rate")
 
@@ -116,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             substeps=args.substeps,
             jacobian_coords=args.jacobian_coords,
+            initial_state=args.initial_state,
         )
         try:
             spec = spec.resolved()
@@ -148,7 +157,9 @@ def main(argv: list[str] | None = None) -> int:
             # 4 rules x 2 variants at 100 Hz and 1 kHz, 2.5 s each
             bar, tick = _progress(4 * 2 * (250 + 2500), show)
             try:
-                rows = table_3_2(jacobian_coords=spec.jacobian_coords, progress=tick)
+                rows = table_3_2(
+                    jacobian_coords=spec.jacobian_coords, initial_state=spec.initial_state, progress=tick
+                )
             finally:
                 if bar is not None:
                     bar.close()
