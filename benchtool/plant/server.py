@@ -204,7 +204,7 @@ class Plant:
         if nxt is None or nxt > target:
             return
         ph = self.physics
-        if nxt - self.t > POLL_STEP_S:  # a long way to the next instant: some physics, then read again
+        if nxt - self.t > POLL_STEP_S + 1e-9:  # a long way to the next instant: some physics, then read again
             t = self.t + POLL_STEP_S
             ph.advance_to(t)
             self._set_time(t)
