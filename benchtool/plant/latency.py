@@ -104,7 +104,8 @@ def _send_when_drained(client: RawClient, not_before_s: float, send) -> float:
 def measure(speed: float, n_refs: int, hold_s: float, *, record: bool = True) -> dict[str, list[float]]:
     """Start a plant at `speed`, and return the board seconds from each command to its effect:
     "motor" (two motor tests on output 1, disarmed, seen in SERVO_OUTPUT_RAW) and "reference" (n_refs
-    alternating +-45 deg SET_ATTITUDE_TARGETs, armed, seen in ATTITUDE_TARGET), hold_s board s apart."""
+    alternating +-45 deg SET_ATTITUDE_TARGETs, armed, seen in ATTITUDE_TARGET), hold_s board s apart;
+    and "board_per_wall", [the board seconds per wall second the client saw while armed]."""
     with start_plant("--wait-client", speed=speed, record=record) as plant:
         client = RawClient(plant.mavlink_url)
         try:
@@ -128,6 +129,7 @@ def measure(speed: float, n_refs: int, hold_s: float, *, record: bool = True) ->
             if ack.result != M.MAV_RESULT_ACCEPTED:  # armed, the controller runs: the costly case
                 raise RuntimeError(f"the plant refused to arm: {ack}")
             ref: list[float] = []
+            b0, w0 = client.t_seen, time.monotonic()
             for k in range(n_refs):
                 deg = 45.0 if k % 2 == 0 else -45.0
                 t0 = _send_when_drained(
@@ -142,4 +144,5 @@ def measure(speed: float, n_refs: int, hold_s: float, *, record: bool = True) ->
                 ref.append(_wait_effect(client, t0, "ATTITUDE_TARGET", shows))
         finally:
             client.close()
-    return {"motor": motor, "reference": ref}
+            board_per_wall = (client.t_seen - b0) / (time.monotonic() - w0)
+    return {"motor": motor, "reference": ref, "board_per_wall": [board_per_wall]}
