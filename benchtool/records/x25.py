@@ -57,8 +57,11 @@ def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.n
         reach = int((start + length).max()) + 1  # the last word read ends here
         buf = buf[:-1] if reach <= buf.size - 1 else np.concatenate([buf, np.zeros(1, np.uint8)])
     # big groups of one length: contiguous, transposed word matrices (cache-friendly, 2 numpy ops a step)
-    by_length = np.argsort(length, kind="stable")  # each length's packets, a contiguous run
-    lengths, first, counts = np.unique(length[by_length], return_index=True, return_counts=True)
+    # each length's packets, a contiguous run (16-bit keys: numpy's stable sort is a radix sort then)
+    by_length = np.argsort(length.astype(np.uint16) if length.max() < 1 << 16 else length, kind="stable")
+    ordered = length[by_length]
+    first = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+    lengths, counts = ordered[first], np.diff(np.r_[first, ordered.size])
     rest = np.ones(start.size, dtype=bool)
     for n_len, i, count in zip(lengths.tolist(), first.tolist(), counts.tolist()):
         if count >= _GROUP_MIN:
