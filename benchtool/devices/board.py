@@ -315,9 +315,10 @@ class MavlinkBoard(BoardLink, BoardParams):
 
     def send_attitude_target(self, q_xyzw: Sequence[float] | None = None, *, roll: float | None = None,
                              pitch: float | None = None, yaw: float | None = None, thrust: float = 0.5,
-                             body_rates: Sequence[float] | None = None) -> None:
+                             body_rates: Sequence[float] | None = None, stamp_s: float | None = None) -> None:
         """SET_ATTITUDE_TARGET from a quaternion (x, y, z, w: sent scalar-first as MAVLink wants) or Euler
-        angles (rad, ZYX). Body rates are ignored unless given."""
+        angles (rad, ZYX). Body rates are ignored unless given. Stamped (time_boot_ms) with `stamp_s` of board
+        time, by default the latest board time."""
         if q_xyzw is None:
             r, p, y = (roll or 0.0) / 2, (pitch or 0.0) / 2, (yaw or 0.0) / 2
             cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
@@ -329,7 +330,8 @@ class MavlinkBoard(BoardLink, BoardParams):
             q_wxyz = [w, x, yq, z]
         mask = 0 if body_rates is not None else 0b00000111  # bits 0-2: ignore body roll/pitch/yaw rate
         rates = list(body_rates) if body_rates is not None else [0.0, 0.0, 0.0]
-        self._send("set_attitude_target", int(self.board_time_s * 1000) & 0xFFFFFFFF, self.target_system,
+        stamp_ms = int((self.board_time_s if stamp_s is None else stamp_s) * 1000) & 0xFFFFFFFF
+        self._send("set_attitude_target", stamp_ms, self.target_system,
                    self.target_component, mask, q_wxyz, *rates, thrust)
 
     def rc_override(self, channels: Mapping[int, int] | Iterable[int]) -> None:

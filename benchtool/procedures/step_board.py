@@ -150,18 +150,21 @@ class ReferenceSender:
         self.via = via
         self.rc_angle_max_deg = rc_angle_max_deg
         self.echo: EchoWatch | None = None  # the board's echo of what was sent (attach_echo_watch)
-        #: board time read just after the latest send (at least the stamp it carried): the pacing keeps
-        #: two references out of one board-time millisecond across steps, not only within one
+        #: the board time of the latest send (the stamp it carried, at most): the pacing keeps two references
+        #: out of one board-time millisecond across steps, not only within one
         self.last_board_s = -math.inf
 
-    def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float) -> None:
+    def __call__(self, roll_deg: float, pitch_deg: float, yaw_deg: float, at_board_s: float | None = None
+                 ) -> None:
+        """Send it now; `at_board_s`: the board time to stamp it with (the pacing's "now"), by default the
+        latest board time when it goes out."""
         if self.via == "rc":
             self.board.rc_override({1: rc_pwm(roll_deg, self.rc_angle_max_deg),
                                     2: rc_pwm(pitch_deg, self.rc_angle_max_deg)})
         else:
             self.board.send_attitude_target(roll=math.radians(roll_deg), pitch=math.radians(pitch_deg),
-                                            yaw=math.radians(yaw_deg))
-        self.last_board_s = self.board.board_time_s
+                                            yaw=math.radians(yaw_deg), stamp_s=at_board_s)
+        self.last_board_s = self.board.board_time_s if at_board_s is None else at_board_s
 
 
 def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:

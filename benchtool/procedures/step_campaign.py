@@ -203,9 +203,11 @@ def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender,
             break
         # never twice at one board time, to the 1 ms of a time_boot_ms stamp (no catch-up bursts)
         if now >= next_send and now >= last_sent + MIN_GAP_S:
-            guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"])
+            # stamped with `now`, which is before `end`: a send that goes out as board time passes the end
+            # still belongs to this hold (board_end_s is read later), never to the next interval
+            guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"], now)
             sidecar["references_sent"] += 1
-            last_sent = send.last_board_s  # read after the send: at least the stamp the message carried
+            last_sent = now
             next_send += period
             if next_send <= now - period:  # board time jumped (a loaded host): resume the rate from now
                 next_send = now + period

@@ -39,8 +39,9 @@ class ScriptedClockBoard:
                 self.echo(msg)
         return self.t
 
-    def send_attitude_target(self, roll: float, pitch: float, yaw: float) -> None:
-        self.sent.append((self.t, math.degrees(roll)))
+    def send_attitude_target(self, roll: float, pitch: float, yaw: float, stamp_s: float | None = None
+                             ) -> None:
+        self.sent.append((self.t if stamp_s is None else stamp_s, math.degrees(roll)))
         self.pending.append((self.t + self.echo_delay_s, roll))
 
     def attitude(self):
