@@ -21,6 +21,7 @@ from functools import cache, lru_cache
 
 import numpy as np
 
+from benchtool.records import mavdialect
 from benchtool.records.logdata import (
     Columns,
     LogData,
@@ -62,19 +63,17 @@ class MessageLayout:
     size: int
 
 
-@lru_cache(maxsize=1)
 def dialect():
     """pymavlink's ardupilotmega (MAVLink 2 module: it parses MAVLink 1 packets too)."""
-    from pymavlink.dialects.v20 import ardupilotmega
-
-    return ardupilotmega
+    return mavdialect.dialect()
 
 
-def _layout_of(cls) -> MessageLayout:
-    types_by_name = dict(zip(cls.fieldnames, cls.fieldtypes))
-    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+def _layout_of(msgid: int, msg: dict) -> MessageLayout:
+    """`msg`: the message's attributes as pymavlink's class has them (`mavdialect.describe`)."""
+    types_by_name = dict(zip(msg["fieldnames"], msg["fieldtypes"]))
+    lengths = dict(zip(msg["ordered_fieldnames"], msg["array_lengths"]))
     parts = []
-    for fname in cls.ordered_fieldnames:
+    for fname in msg["ordered_fieldnames"]:
         ctype, n = types_by_name[fname], lengths[fname]
         if ctype == "char":
             parts.append((fname, f"S{max(n, 1)}"))
@@ -83,32 +82,30 @@ def _layout_of(cls) -> MessageLayout:
         else:
             parts.append((fname, _CTYPES[ctype]))
     dtype = np.dtype(parts)
-    if dtype.itemsize != cls.unpacker.size:  # the dialect and our reading of it disagree: refuse
-        raise RuntimeError(f"{cls.msgname}: layout {dtype.itemsize} B != pymavlink's {cls.unpacker.size} B")
-    fields = tuple((f, types_by_name[f], lengths[f]) for f in cls.fieldnames)
-    return MessageLayout(
-        cls.id, cls.msgname, dtype, fields, dict(getattr(cls, "fieldunits_by_name", {}) or {}),
-        int(cls.crc_extra), int(cls.unpacker.size),
-    )
+    if dtype.itemsize != msg["size"]:  # the dialect and our reading of it disagree: refuse
+        raise RuntimeError(f"{msg['name']}: layout {dtype.itemsize} B != pymavlink's {msg['size']} B")
+    fields = tuple((f, types_by_name[f], lengths[f]) for f in msg["fieldnames"])
+    return MessageLayout(msgid, msg["name"], dtype, fields, dict(msg["units"]), int(msg["crc_extra"]),
+                         int(msg["size"]))
 
 
 @lru_cache(maxsize=1)
-def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, object]]:
-    classes = dialect().mavlink_map
-    ids = np.array(sorted(classes), dtype=np.int64)
-    extra = np.array([classes[i].crc_extra for i in ids], dtype=np.uint16)
-    size = np.array([classes[i].unpacker.size for i in ids], dtype=np.int64)
-    return ids, extra, size, dict(classes)
+def _tables() -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[int, dict]]:
+    msgs = mavdialect.messages()
+    ids = np.array(sorted(msgs), dtype=np.int64)
+    extra = np.array([msgs[i]["crc_extra"] for i in ids.tolist()], dtype=np.uint16)
+    size = np.array([msgs[i]["size"] for i in ids.tolist()], dtype=np.int64)
+    return ids, extra, size, msgs
 
 
 @cache
 def layout(msgid: int) -> MessageLayout:
-    return _layout_of(_tables()[3][msgid])
+    return _layout_of(msgid, _tables()[3][msgid])
 
 
 def message_names() -> dict[str, int]:
     """Every message type the dialect defines -> its id."""
-    return {cls.msgname: i for i, cls in _tables()[3].items()}
+    return {msg["name"]: i for i, msg in _tables()[3].items()}
 
 
 def read_tlog(
@@ -131,7 +128,7 @@ def read_tlog(
     packets, stats = locate_packets(data, verify=verify)
     log = LogData(kind="tlog", source=name, stats=stats)
     wanted = None if types is None else set(types)
-    names = {i: cls.msgname for i, cls in _tables()[3].items()}
+    names = {i: msg["name"] for i, msg in _tables()[3].items()}
     ids = packets["msgid"]
     order = np.argsort(ids.astype(np.uint16) if ids.size and ids.max() < 1 << 16 else ids, kind="stable")
     ids_sorted = packets["msgid"][order]

@@ -3,6 +3,7 @@ real DataFlash log."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -34,3 +35,19 @@ def synth_bin(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("bin") / "synth.bin"
     make_bin(path, n=1500, seed=5)
     return path
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _cache_dir(tmp_path_factory):
+    """The dialect cache of these tests in a temporary folder, not the user's."""
+    from benchtool.records import mavdialect
+
+    old = os.environ.get("BENCHTOOL_CACHE_DIR")
+    os.environ["BENCHTOOL_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
+    mavdialect.messages.cache_clear()
+    yield
+    mavdialect.messages.cache_clear()
+    if old is None:
+        os.environ.pop("BENCHTOOL_CACHE_DIR", None)
+    else:
+        os.environ["BENCHTOOL_CACHE_DIR"] = old

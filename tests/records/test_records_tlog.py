@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import json
 import struct
 
 import numpy as np
@@ -106,3 +107,30 @@ def test_several_systems_split_by_srcsystem():
     frame = read_tlog(data).get("ATTITUDE")
     parts = {s: len(g) for s, g in frame.groupby("srcSystem")}
     assert set(parts) == {1, 2, 3} and sum(parts.values()) == len(frame)
+
+
+def test_dialect_cache_holds_what_the_dialect_has(tmp_path, monkeypatch):
+    from benchtool.records import mavdialect
+
+    monkeypatch.setenv("BENCHTOOL_CACHE_DIR", str(tmp_path))
+    path = tmp_path / "ardupilotmega-v20.json"
+    expected = mavdialect.from_dialect()
+    assert len(expected) > 250 and expected[30]["name"] == "ATTITUDE"
+    try:
+        mavdialect.messages.cache_clear()
+        assert mavdialect.messages() == expected  # no cache yet: the dialect's, and the cache written
+        assert path.is_file()
+        mavdialect.messages.cache_clear()
+        assert mavdialect.messages() == expected  # read back from the cache
+        stored = json.loads(path.read_text())
+        stored["key"]["size"] += 1  # the dialect changed since: the cache is not used
+        stored["messages"]["30"]["crc_extra"] = 1
+        path.write_text(json.dumps(stored))
+        mavdialect.messages.cache_clear()
+        assert mavdialect.messages() == expected
+        path.write_text("{not json")
+        mavdialect.messages.cache_clear()
+        assert mavdialect.messages() == expected
+        assert json.loads(path.read_text())["messages"]["30"] == expected[30]  # rewritten
+    finally:
+        mavdialect.messages.cache_clear()
