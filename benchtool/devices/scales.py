@@ -296,27 +296,26 @@ class SerialScale:
             on_clock = math.inf
         return max(on_clock, time.monotonic() - wall)
 
-    def tare(self, samples: int = 10, timeout_s: float = 5.0) -> float:
-        """Software tare: the mean of the next `samples` readings becomes zero. Returns the offset (g)."""
-        vals: list[float] = []
+    def _next_samples(self, samples: int, timeout_s: float) -> list[Sample]:
+        """The next `samples` readings (ScaleError if they do not come within `timeout_s`)."""
+        out: list[Sample] = []
         last = self.latest().seq if self.latest() else -1
         deadline = time.monotonic() + timeout_s
-        while len(vals) < samples:
+        while len(out) < samples:
             s = self.wait_sample(last, max(0.05, deadline - time.monotonic()))
             last = s.seq
-            vals.append(s.raw * grammar.UNIT_TO_G.get(s.unit, 1.0))
+            out.append(s)
+        return out
+
+    def tare(self, samples: int = 10, timeout_s: float = 5.0) -> float:
+        """Software tare: the mean of the next `samples` readings becomes zero. Returns the offset (g)."""
+        vals = [s.raw * grammar.UNIT_TO_G.get(s.unit, 1.0) for s in self._next_samples(samples, timeout_s)]
         self.offset_g = sum(vals) / len(vals)
         return self.offset_g
 
     def mean_grams(self, samples: int = 20, timeout_s: float = 10.0) -> tuple[float, float]:
         """Mean and standard deviation of the next `samples` readings, in grams (after tare/calibration)."""
-        vals: list[float] = []
-        last = self.latest().seq if self.latest() else -1
-        deadline = time.monotonic() + timeout_s
-        while len(vals) < samples:
-            s = self.wait_sample(last, max(0.05, deadline - time.monotonic()))
-            last = s.seq
-            vals.append(s.grams)
+        vals = [s.grams for s in self._next_samples(samples, timeout_s)]
         mean = sum(vals) / len(vals)
         sd = math.sqrt(sum((v - mean) ** 2 for v in vals) / max(1, len(vals) - 1))
         return mean, sd
