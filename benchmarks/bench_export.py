@@ -8,9 +8,10 @@
    b) every message type, `benchtool export` vs a DFReader script that reads every message and writes
       one CSV per type. Target >= 10x.
 Values are compared after each pair: every row and field of benchtool's CSV against the peer's.
-Reported per process: wall time, CPU time (user + sys, steadier on a shared machine) and peak RSS.
+Reported per process: wall time, CPU time (user + sys, steadier on a shared machine) and peak RSS;
+for benchtool the median of `--repeat` runs (default 5) with their range, the peers run once.
 
-    python benchmarks/bench_export.py [--mb 40] [--work DIR] [--keep]
+    python benchmarks/bench_export.py [--mb 40] [--work DIR] [--keep] [--repeat 5]
 """
 
 from __future__ import annotations
@@ -70,6 +71,20 @@ def run(argv: list[str], stdout_path: Path | None = None) -> dict[str, float]:
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"failed ({status}): {' '.join(argv)}")
     return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "rss_MB": usage.ru_maxrss / 1024}
+
+
+def run_many(argv: list[str], times: int) -> dict[str, float]:
+    """`run` repeated: the median wall, CPU and peak RSS (a sub-second process is at the mercy of one
+    scheduling hiccup on a shared machine; the peer's long run averages those out by itself), with the
+    range of each."""
+    runs = [run(argv) for _ in range(max(1, times))]
+    out: dict[str, float] = {}
+    for key in ("wall_s", "cpu_s", "rss_MB"):
+        values = sorted(r[key] for r in runs)
+        out[key] = values[len(values) // 2]
+        out[key + "_range"] = (values[0], values[-1])
+    out["runs"] = len(runs)
+    return out
 
 
 def make_logs(work: Path, mb: float) -> tuple[Path, Path]:
@@ -203,7 +218,12 @@ def report(name: str, ours: dict, peer: dict, target: float, values: int) -> dic
     ratio_cpu = peer["cpu_s"] / ours["cpu_s"]
     print(f"{name}:")
     for who, r in (("benchtool", ours), ("pymavlink", peer)):
-        print(f"  {who}  wall {r['wall_s']:7.2f} s  cpu {r['cpu_s']:7.2f} s  peak {r['rss_MB']:7.0f} MB")
+        spread = ""
+        if r.get("runs", 1) > 1:
+            (w0, w1), (c0, c1) = r["wall_s_range"], r["cpu_s_range"]
+            spread = f"  (median of {r['runs']}: wall {w0:.2f}-{w1:.2f} s, cpu {c0:.2f}-{c1:.2f} s)"
+        print(f"  {who}  wall {r['wall_s']:7.2f} s  cpu {r['cpu_s']:7.2f} s  peak {r['rss_MB']:7.0f} MB"
+              + spread)
     verdict = "ok" if min(ratio_wall, ratio_cpu) >= target else "BELOW TARGET"
     print(f"  speed-up   wall {ratio_wall:6.1f}x  cpu {ratio_cpu:6.1f}x  (target {target:.0f}x: {verdict}); "
           f"{values} values identical")
@@ -216,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", default=None, help="folder for the logs and outputs (default: a temp dir)")
     parser.add_argument("--keep", action="store_true", help="keep the work folder")
     parser.add_argument("--skip-all-types", action="store_true", help="skip the (slow) every-type .bin pair")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="runs of each benchtool process, median reported (default 5; peers run once)")
     parser.add_argument("--step", choices=("make", "compare"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_export_"))
@@ -249,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
                           ([PY, "-c", DFREADER_PEER, str(binlog), str(work / "bin_dfreader_all")], None)))
         results = []
         for name, target, ours_argv, (peer_argv, peer_out) in pairs:
-            results.append((name, target, run(ours_argv), run(peer_argv, peer_out)))
+            results.append((name, target, run_many(ours_argv, args.repeat), run(peer_argv, peer_out)))
         extra = ["--skip-all-types"] if args.skip_all_types else []
         done = subprocess.run(me + ["--step", "compare"] + extra, capture_output=True, text=True)
         if done.returncode:
