@@ -134,3 +134,24 @@ def test_dialect_cache_holds_what_the_dialect_has(tmp_path, monkeypatch):
         assert json.loads(path.read_text())["messages"]["30"] == expected[30]  # rewritten
     finally:
         mavdialect.messages.cache_clear()
+
+
+def test_a_big_file_is_mapped_and_reads_as_its_bytes_do(all_types_tlog, tmp_path):
+    import mmap
+
+    from benchtool.records.logdata import _MAP_MIN, load_mapped
+
+    one = all_types_tlog.read_bytes()
+    big = (one * (_MAP_MIN // len(one) + 2))[:-7]  # over the mapping threshold, cut in the last packet
+    path = tmp_path / "big.tlog"
+    path.write_bytes(big)
+    assert isinstance(load_mapped(path).base.obj, mmap.mmap)  # a memoryview of the mapping
+    for types in (None, ["ATTITUDE", "SERVO_OUTPUT_RAW"]):
+        mapped, read = read_tlog(path, types=types), read_tlog(big, types=types)
+        assert mapped.stats.as_dict() == read.stats.as_dict()
+        assert mapped.stats.truncated == 1
+        assert set(mapped.messages) == set(read.messages)
+        for t in read.messages:
+            assert mapped.get(t).equals(read.get(t)), t
+    copies, per_copy = len(big) // len(one) + 1, read_tlog(one).counts()["ATTITUDE"]
+    assert read_tlog(path).counts()["ATTITUDE"] in (copies * per_copy, copies * per_copy - 1)  # last one cut
