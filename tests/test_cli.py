@@ -26,6 +26,7 @@ def test_unknown_verb_is_one_line_exit_2():
 
 def test_every_verb_has_help():
     for verb in VERBS:
-        proc = subprocess.run([sys.executable, "-m", "benchtool", verb, "--help"], capture_output=True, text=True)
+        proc = subprocess.run([sys.executable, "-m", "benchtool", verb, "--help"],
+                              capture_output=True, text=True)
         assert proc.returncode == 0, (verb, proc.stderr)
         assert "usage" in proc.stdout.lower()

@@ -62,7 +62,8 @@ def _p(*args, **kw) -> Param:
 #: Defaults are Table 5.1 (the one-axis stand) with the Table 3.1 theta values.
 ETC_PARAMS: tuple[Param, ...] = (
     _p("ETC_RULE", 0, "enum RuleCode", "triggering rule", 0, 5, integer=True),
-    _p("ETC_VARIANT", 0, "enum VariantCode", "0 corrected model, 1 thesis's printed forms", 0, 1, integer=True),
+    _p("ETC_VARIANT", 0, "enum VariantCode", "0 corrected model, 1 thesis's printed forms", 0, 1,
+       integer=True),
     _p("ETC_ALPHA", 0.1, "1", "alpha of rules (3.8) and (3.17)", 0.0, 1.0),
     _p("ETC_DELTA_E", 0.1, "1", "delta_e of rule (3.18) (absolute, or relative fraction)", 0.0, 10.0),
     _p("ETC_LOOP_HZ", 50, "Hz", "control loop (sampling) rate", 1, 1000, integer=True),
@@ -99,7 +100,8 @@ STOCK_PARAMS: tuple[Param, ...] = (
     _p("SYSID_THISMAV", 1, "1", "MAVLink system id", 1, 255, integer=True),
     _p("MOT_PWM_MIN", 1000, "us", "PWM sent for minimum throttle", 800, 2200, integer=True),
     _p("MOT_PWM_MAX", 2000, "us", "PWM sent for maximum throttle", 800, 2200, integer=True),
-    _p("RC_OVERRIDE_TIME", 3.0, "s", "RC_CHANNELS_OVERRIDE timeout (0 disables, -1 never times out)", -1, 120),
+    _p("RC_OVERRIDE_TIME", 3.0, "s", "RC_CHANNELS_OVERRIDE timeout (0 disables, -1 never times out)",
+       -1, 120),
     _p("SR0_EXTRA1", 50, "Hz", "ATTITUDE stream rate on the first link", 0, 400, integer=True),
     _p("SR0_EXTRA3", 2, "Hz", "SYS_STATUS/BATTERY_STATUS stream rate", 0, 50, integer=True),
     _p("BATT_CAPACITY", 2200, "mAh", "battery capacity", 0, 100000, integer=True),
