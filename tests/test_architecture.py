@@ -58,3 +58,18 @@ def test_no_module_past_600_lines():
         if (n := len(p.read_text(encoding="utf-8").splitlines())) > 650
     ]
     assert not long, f"modules past ~600 lines: {long}"
+
+
+def test_ruff_clean():
+    """The code base stays ruff clean (configuration in pyproject.toml)."""
+    import shutil
+    import subprocess
+    import sys
+
+    ruff = shutil.which("ruff", path=str(Path(sys.executable).parent)) or shutil.which("ruff")
+    if ruff is None:
+        pytest.skip("ruff not installed (it is in the test extra)")
+    root = PKG.parent
+    proc = subprocess.run([ruff, "check", "benchtool", "tests", "benchmarks"], cwd=root,
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stdout[-3000:]
