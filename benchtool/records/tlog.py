@@ -11,7 +11,9 @@ How it works, all with numpy over the whole file:
    65536) are resolved by preferring packets that chain (end exactly where another candidate's
    timestamp starts, or start where one ends), then by position, as a sequential reader would;
 4. packets are grouped by message id and each group's payloads (zero-extended when MAVLink 2 truncated
-   them) are viewed through a numpy structured dtype built from pymavlink's message class.
+   them) are viewed through a numpy structured dtype built from pymavlink's message class (its
+   attributes cached by `benchtool.records.mavdialect`, which spares the dialect's import).
+A big file is memory-mapped rather than read; reads past its end are zero-filled (`gather_rows`).
 """
 
 from __future__ import annotations
