@@ -23,7 +23,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -212,8 +212,3 @@ def start_plant(
             with contextlib.suppress(OSError):
                 stderr_path.unlink()
                 workdir.rmdir()
-
-
-def plant_command(*extra_args: str) -> Sequence[str]:
-    """The argv start_plant would run (for a user to copy into a second terminal)."""
-    return [sys.executable, "-m", "benchtool", "plant", *extra_args]

@@ -56,14 +56,3 @@ class Recorder:
         if self._f is not None:
             self._f.close()
             self._f = None
-
-
-def read_record(path: str | Path) -> list[dict[str, Any]]:
-    """All lines of a record file (a helper for tests and tools)."""
-    out = []
-    with Path(path).open(encoding="utf-8") as f:
-        for line in f:
-            line = line.strip()
-            if line:
-                out.append(json.loads(line))
-    return out

@@ -97,9 +97,6 @@ class ScaleEmulator:
             self._t0 = t
         return self.load_g(t) + self.drift_g_per_s * (t - self._t0) + self.rng.gauss(0.0, self.noise_g)
 
-    def net_g(self, t: float) -> float:
-        return self.gross_g(t) - self.zero_g - self.tare_g
-
     def stable(self, t: float) -> bool:
         """Stable when the load moved less than `stable_band_g` over the last `stable_window_s`."""
         lo, hi = min_max(self.load_g, t - self.stable_window_s, t)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from benchtool.model.controller import control, lyapunov_terms
 from benchtool.model.dynamics import OneAxisStand, rk4_step
 from benchtool.model.params import ControllerParams
-from benchtool.model.quaternion import IDENTITY, error_quaternion, from_euler, quat_conj, to_euler
+from benchtool.model.quaternion import IDENTITY, error_quaternion, from_euler, quat_conj
 from benchtool.model.rules import TriggerRule
 
 Array = NDArray[np.float64]
@@ -319,8 +319,3 @@ def summary(res: SimResult, settle_fraction: float = 0.02, phi_settle_deg: float
         "final_phi_deg": conv(np.degrees(res.phi[-1])),
         "final_theta_deg": conv(np.degrees(res.theta[-1])),
     }
-
-
-def euler_of_body(x: Array) -> tuple[Array, Array, Array]:
-    """Roll, pitch, yaw (rad) of a rigid-body state [q_b, w]."""
-    return to_euler(x[..., :4])
