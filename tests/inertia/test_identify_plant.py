@@ -9,6 +9,8 @@ import pytest
 
 from benchtool.analysis.identify import identify_log, identify_one_axis
 from benchtool.cli.inertia import main
+from benchtool.model.dynamics import OneAxisStand
+from benchtool.plant.launcher import start_plant
 from benchtool.records.logdata import read_log
 
 from .plant_log import record_steps
@@ -16,9 +18,8 @@ from .plant_log import record_steps
 
 @pytest.fixture(scope="module")
 def plant_run(tmp_path_factory):
-    launcher = pytest.importorskip("benchtool.plant.launcher")
     tlog = tmp_path_factory.mktemp("plant") / "steps.tlog"
-    with launcher.start_plant(speed=10.0) as plant:
+    with start_plant(speed=10.0) as plant:
         truth = plant.describe()
         record_steps(plant.mavlink_url, tlog, steps=8, hold_ms=3000)
     return read_log(tlog), truth, tlog
@@ -49,8 +50,7 @@ def test_plant_log_recovers_the_plants_J_within_5_percent(plant_run, torque):
 
 
 def test_one_axis_stand_of_the_model():
-    dyn = pytest.importorskip("benchtool.model.dynamics")
-    stand = dyn.OneAxisStand(J_roll=0.0145, viscous_Nms=0.003, coulomb_Nm=0.004)
+    stand = OneAxisStand(J_roll=0.0145, viscous_Nms=0.003, coulomb_Nm=0.004)
     rng = np.random.default_rng(7)
     dt, roll, p = 0.02, 0.0, 0.0
     t, rolls, rates, taus = [], [], [], []

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from pymavlink import quaternion
 
 from benchtool.model import quaternion as Q
 
@@ -42,7 +43,6 @@ def test_mavlink_round_trip():
 
 
 def test_euler_matches_pymavlink():
-    quaternion = pytest.importorskip("pymavlink.quaternion")
     for roll, pitch, yaw in RNG.uniform([-3, -1.4, -3], [3, 1.4, 3], size=(20, 3)):
         q = Q.from_euler(roll, pitch, yaw)
         ref = quaternion.Quaternion([roll, pitch, yaw])  # pymavlink takes euler, stores [w x y z]

@@ -8,12 +8,11 @@ import math
 import time
 
 import pytest
+from pymavlink import mavutil
 
+from benchtool.plant.launcher import start_plant
 from benchtool.protocols import board_contract as bc
 from benchtool.report import build_report
-
-launcher = pytest.importorskip("benchtool.plant.launcher")
-from pymavlink import mavutil  # noqa: E402
 
 M = mavutil.mavlink
 SPEED = 10.0
@@ -48,7 +47,7 @@ def _set_param(conn, name: str, value: float) -> None:
 @pytest.mark.slow
 def test_report_count_equals_the_plants_own(tmp_path):
     tlog = tmp_path / "run-318.tlog"
-    with launcher.start_plant(speed=SPEED, seed=4) as plant:
+    with start_plant(speed=SPEED, seed=4) as plant:
         conn = mavutil.mavlink_connection(plant.mavlink_url, source_system=255, dialect="ardupilotmega")
         try:
             conn.setup_logfile(str(tlog))
