@@ -78,10 +78,15 @@ class BoardSession:
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             try:
-                if self.stop_on_close(self.board):
-                    self.stop_problems = self.board.stop_motors()
-            except Exception as exc:  # stop_motors never raises; a predicate on a dead link might
-                self.stop_problems = [f"{type(exc).__name__}: {exc}"]
+                stop = self.stop_on_close(self.board)
+            except Exception as exc:  # a predicate on a dead link might raise: unknown means stop
+                self.stop_problems = [f"stop_on_close: {type(exc).__name__}: {exc}"]
+                stop = True
+            if stop:
+                try:
+                    self.stop_problems += self.board.stop_motors()
+                except Exception as exc:  # it should not raise; close() must not either
+                    self.stop_problems.append(f"stop_motors: {type(exc).__name__}: {exc}")
             if self.streams_before:
                 self.streams_restored = restore_rates(self.board, self.streams_before)
         finally:

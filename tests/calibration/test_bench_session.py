@@ -44,3 +44,19 @@ def test_session_restores_streams_and_turns_sigterm_into_a_stop():
         session.close()  # twice is harmless
     finally:
         fb.close()
+
+
+def test_close_stops_the_motors_when_its_predicate_cannot_tell():
+    fb = FakeBoard()
+    try:
+        def broken(_board):
+            raise ConnectionError("link gone")
+
+        session = BoardSession(MavlinkBoard(fb.url), heartbeat_timeout_s=3, stop_on_close=broken)
+        session.open()
+        session.close()
+        assert session.stop_problems == ["stop_on_close: ConnectionError: link gone"]
+        stops = {int(p[0]) for _, c, p in fb.commands if c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 1000}
+        assert stops == {1, 2, 3, 4}
+    finally:
+        fb.close()
