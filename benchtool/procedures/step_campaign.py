@@ -378,10 +378,10 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     board = MavlinkBoard(board_url, signing_key=signing_key, tlog_path=first)
     # on the way out: motors to minimum if the board is still armed (never leave it armed behind), then close
     session = BoardSession(board, heartbeat_timeout_s=heartbeat_timeout_s, stop_on_close=lambda b: b.armed)
-    session.open()
     bar = _Progress(progress, len(plan.runs))
     echo = bar.wrap(echo)
     try:
+        session.open()  # inside the try: whatever fails from here on, the bar and the link are closed
         try:
             board_checks = preflight_board(board, camp, echo)
             send = ReferenceSender(board, via)
