@@ -137,6 +137,8 @@ class BoardLink:
     # -- connection -----------------------------------------------------------------------------------
     def connect(self, heartbeat_timeout_s: float = 5.0) -> None:
         """Open the link, start the receive thread, wait for the vehicle's first heartbeat."""
+        if self.signing_key is not None and len(self.signing_key) != 32:  # before a port is opened
+            raise BoardError("signing key must be 32 bytes (MAVLink 2 signing)")
         mavutil = _mavutil()
         try:
             conn = mavutil.mavlink_connection(
@@ -149,13 +151,15 @@ class BoardLink:
         self._mavlink = mavutil.mavlink
         self._conn = conn
         conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
-        if self.signing_key is not None:
-            if len(self.signing_key) != 32:
-                raise BoardError("signing key must be 32 bytes (MAVLink 2 signing)")
-            conn.setup_signing(self.signing_key, sign_outgoing=True)
-        conn.logfile = self._tlog  # records nothing until start_tlog
-        if self.tlog_path is not None:
-            self.start_tlog(self.tlog_path)
+        try:
+            if self.signing_key is not None:
+                conn.setup_signing(self.signing_key, sign_outgoing=True)
+            conn.logfile = self._tlog  # records nothing until start_tlog
+            if self.tlog_path is not None:
+                self.start_tlog(self.tlog_path)
+        except BaseException:  # an unwritable tlog path: do not leave the port open behind the error
+            self.close()
+            raise
         self._running = True
         self._thread = threading.Thread(target=self._rx_loop, name="mavlink-rx", daemon=True)
         self._thread.start()

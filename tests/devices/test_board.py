@@ -6,7 +6,7 @@ import pytest
 from fakeboard_mavlink import FakeBoard
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from benchtool.devices.board import MavlinkBoard, NoHeartbeat, ParamError
+from benchtool.devices.board import BoardError, MavlinkBoard, NoHeartbeat, ParamError
 
 
 @pytest.fixture
@@ -66,3 +66,19 @@ def test_no_heartbeat():
             MavlinkBoard(fb.url).connect(heartbeat_timeout_s=0.5)
     finally:
         fb.close()
+
+
+def test_bad_signing_key_opens_no_port(fake):
+    with pytest.raises(BoardError, match="32 bytes"):
+        MavlinkBoard(fake.url, signing_key=b"short").connect(heartbeat_timeout_s=1)
+    b = MavlinkBoard(fake.url)  # the fake accepts one connection: the bad key must not have taken it
+    b.connect(heartbeat_timeout_s=3)
+    assert b.target_system == 1
+    b.close()
+
+
+def test_unwritable_tlog_closes_the_link(fake, tmp_path):
+    b = MavlinkBoard(fake.url, tlog_path=tmp_path / "no-such-folder" / "x.tlog")
+    with pytest.raises(FileNotFoundError):
+        b.connect(heartbeat_timeout_s=1)
+    assert b._conn is None  # the port is closed, not left open behind the error
