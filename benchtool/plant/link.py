@@ -222,9 +222,7 @@ class UdpLink(Transport):
         while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:  # ICMP port unreachable from a peer that went away
+            except OSError:  # nothing more to read now, or ICMP port unreachable from a peer that went away
                 return
             if self.kind == "udpin" and addr not in self.peers:
                 self.peers.append(addr)
@@ -236,9 +234,7 @@ class UdpLink(Transport):
         for addr in self.peers:
             try:
                 self.sock.sendto(data, addr)
-            except (BlockingIOError, ConnectionRefusedError):
-                self.bytes_dropped += len(data)
-            except OSError:
+            except OSError:  # a full buffer, a peer that went away (ConnectionRefusedError): dropped
                 self.bytes_dropped += len(data)
 
     def close(self) -> None:
@@ -291,9 +287,7 @@ class Pty(Transport):
     def _read(self, mask: int) -> None:
         try:
             data = os.read(self.master, 65536)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
+        except OSError:  # nothing to read now (BlockingIOError), or the terminal is gone
             return
         if data:
             self.on_data(0, data)
@@ -309,9 +303,7 @@ class Pty(Transport):
             n = os.write(self.master, data)
             if n < len(data):
                 self.bytes_dropped += len(data) - n
-        except (BlockingIOError, InterruptedError):
-            self.bytes_dropped += len(data)
-        except OSError:
+        except OSError:  # the terminal's buffer is full (BlockingIOError), or it is gone: dropped
             self.bytes_dropped += len(data)
 
     def close(self) -> None:
