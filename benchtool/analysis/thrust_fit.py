@@ -34,8 +34,7 @@ import numpy as np
 from scipy import stats
 
 from benchtool.analysis.thrust_input import G0, ThrustData
-
-PWM_OFFSET_US = 1000.0
+from benchtool.model.mixer import PWM_OFFSET_US  # the thesis's u = PWM - 1000 us, one definition
 
 
 class FitError(ValueError):
