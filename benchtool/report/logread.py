@@ -1,31 +1,10 @@
-"""Reading a log for the report: benchtool.records.read_log when it is available, else a pymavlink adapter.
-
-The adapter yields the same shape as records.LogData (messages: type -> DataFrame with a `timestamp` column
-in s and pymavlink's field names, array fields expanded as `data[0]`, `data[1]`...; params; units; stats;
-get()), so the report works before and after the fast readers land, and can be compared against them.
-"""
+"""Reading a log for the report: `benchtool.records.read_log` (tlog or DataFlash .bin), after a check that the
+path is a file (the report says "no such file" for a path that is not there)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import pandas as pd
-
-
-@dataclass
-class SimpleLogData:
-    """The subset of records.LogData the report uses."""
-
-    path: str
-    messages: dict[str, pd.DataFrame] = field(default_factory=dict)
-    params: dict[str, float] = field(default_factory=dict)
-    units: dict[str, Any] = field(default_factory=dict)
-    stats: dict[str, Any] = field(default_factory=dict)
-
-    def get(self, msg_type: str) -> pd.DataFrame | None:
-        return self.messages.get(msg_type)
 
 
 def load_log(path: str | Path) -> Any:
@@ -33,50 +12,6 @@ def load_log(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such file", str(path))
-    try:
-        from benchtool.records import read_log  # type: ignore[attr-defined]
+    from benchtool.records import read_log  # the readers' tables load with the first log, not at import
 
-        return read_log(path)
-    except ImportError:
-        # no records.read_log yet, or no reader yet for this kind of log (records.dataflash)
-        return read_with_pymavlink(path)
-
-
-def read_with_pymavlink(path: str | Path) -> SimpleLogData:
-    """Decode every message with pymavlink (slow but the reference decoding)."""
-    from pymavlink import mavutil
-
-    path = Path(path)
-    conn = mavutil.mavlink_connection(str(path), dialect="ardupilotmega", robust_parsing=True)
-    rows: dict[str, list[dict[str, Any]]] = {}
-    params: dict[str, float] = {}
-    bad = 0
-    try:
-        while True:
-            msg = conn.recv_match()
-            if msg is None:
-                break
-            mtype = msg.get_type()
-            if mtype == "BAD_DATA":
-                bad += 1
-                continue
-            d = msg.to_dict()
-            d.pop("mavpackettype", None)
-            row: dict[str, Any] = {"timestamp": float(getattr(msg, "_timestamp", 0.0) or 0.0)}
-            for k, v in d.items():
-                if isinstance(v, list | tuple):
-                    for i, x in enumerate(v):
-                        row[f"{k}[{i}]"] = x
-                else:
-                    row[k] = v
-            rows.setdefault(mtype, []).append(row)
-            if mtype == "PARAM_VALUE":
-                params[str(d.get("param_id", "")).rstrip("\x00")] = float(d.get("param_value", 0.0))
-            elif mtype == "PARM":
-                params[str(d.get("Name", ""))] = float(d.get("Value", 0.0))
-    finally:
-        close = getattr(conn, "close", None)
-        if close is not None:
-            close()
-    messages = {k: pd.DataFrame(v) for k, v in rows.items()}
-    return SimpleLogData(str(path), messages, params, {}, {"bad_data": bad, "reader": "pymavlink"})
+    return read_log(path)

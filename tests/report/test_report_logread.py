@@ -1,12 +1,13 @@
-"""The report's pymavlink adapter and records.read_log give the report the same frames."""
+"""pymavlink's reference decoding and the report's reader (records.read_log) give the same frames."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from pymavlink_reference import read_with_pymavlink
 from synth_logs import write_step_tlog
 
-from benchtool.report.logread import load_log, read_with_pymavlink
+from benchtool.report.logread import load_log
 
 
 def test_adapter_matches_the_fast_reader(tmp_path):
