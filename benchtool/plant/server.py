@@ -30,9 +30,10 @@ from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
 from benchtool.plant.truth import load_truth
+from benchtool.protocols.scales import PROTOCOLS
 
 SCALE_POLL_S = 0.0025  # board time between polls of the scale emulator (its rates are 10-80 Hz)
-SCALE_PROTOCOLS = ("hx711-lines", "mt-sics", "a-and-d", "sartorius")
+SCALE_PROTOCOLS = PROTOCOLS  # the scale grammars of benchtool.protocols.scales, one list
 #: most board time simulated between two reads of the input: ArduCopter's 400 Hz main loop
 POLL_STEP_S = 0.0025
 #: further behind the wall clock than this and board time slips: a quarter second of board time (a quarter
@@ -370,16 +371,11 @@ def install_signals(plant: Plant) -> None:
 
 
 def _make_scale(cfg: PlantConfig, physics: Physics):
-    try:
-        from benchtool.plant.scale_emulator import ScaleEmulator
-    except ImportError:
+    from benchtool.plant.scale_emulator import ScaleEmulator  # only a plant with a scale needs it
+
+    if cfg.scale_protocol not in SCALE_PROTOCOLS:
         raise PlantConfigError(
-            "the scale emulator (benchtool.plant.scale_emulator) is not available"
-        ) from None
-    protocols = tuple(getattr(ScaleEmulator, "PROTOCOLS", SCALE_PROTOCOLS))
-    if cfg.scale_protocol not in protocols:
-        raise PlantConfigError(
-            f"unknown scale protocol {cfg.scale_protocol!r} (choose from {', '.join(protocols)})"
+            f"unknown scale protocol {cfg.scale_protocol!r} (choose from {', '.join(SCALE_PROTOCOLS)})"
         )
     try:
         return ScaleEmulator(cfg.scale_protocol, physics.stand_load_g, seed=cfg.seed, **cfg.scale_options)
