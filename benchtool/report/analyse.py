@@ -112,10 +112,8 @@ def _identify(run: Run, axis: str) -> dict[str, Any]:
         return {"status": "skipped", "reason": "neither torque nor PWM is logged"}
     if axis == "yaw":
         return {"status": "skipped", "reason": "identification is for the one-axis stand (roll or pitch)"}
-    try:
-        from benchtool.analysis.identify import identify_one_axis, torque_from_pwm
-    except ImportError:
-        return {"status": "skipped", "reason": "benchtool.analysis.identify is not available"}
+    from benchtool.analysis.identify import identify_one_axis, torque_from_pwm  # scipy: only when it runs
+
     t, idx = np.unique(run.attitude["t_s"].to_numpy(float), return_index=True)
     ang = run.attitude[f"{axis}_rad"].to_numpy(float)[idx]
     rate = None
