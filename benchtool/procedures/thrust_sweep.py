@@ -154,7 +154,7 @@ def run_sweep(
     progress: Callable[[int, StepResult | None, dict[str, float]], None] | None = None,
 ) -> dict[str, Any]:
     """Run the plan inside an entered `guard`. Returns {"steps": [...], "tare_g": .., "noise_N": ..}."""
-    idle = getattr(board, "pwm_min", lambda: 1000.0)()
+    idle = board.pwm_min()  # MOT_PWM_MIN (1000 us when the board does not say)
     factor = config.lever_ratio * G0 / 1000.0  # grams on the scale -> newtons of thrust
     state: dict[str, Any] = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0,
                              "direction": "idle", "tared": False}
