@@ -56,6 +56,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
+from benchtool.protocols.attitude import euler_to_quat
 
 __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard", "NoHeartbeat", "ParamError"]
 
@@ -320,11 +321,7 @@ class MavlinkBoard(BoardLink, BoardParams):
         angles (rad, ZYX). Body rates are ignored unless given. Stamped (time_boot_ms) with `stamp_s` of board
         time, by default the latest board time."""
         if q_xyzw is None:
-            r, p, y = (roll or 0.0) / 2, (pitch or 0.0) / 2, (yaw or 0.0) / 2
-            cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
-            cy, sy = math.cos(y), math.sin(y)
-            q_wxyz = [cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                      cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy]
+            q_wxyz = list(euler_to_quat(roll or 0.0, pitch or 0.0, yaw or 0.0))
         else:
             x, yq, z, w = (float(v) for v in q_xyzw)
             q_wxyz = [w, x, yq, z]

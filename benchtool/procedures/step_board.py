@@ -16,6 +16,7 @@ from typing import Any
 from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
 from benchtool.procedures.campaign import Campaign, Plan
+from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
     ETC_PARAMS,
     EVENT_MESSAGE,
@@ -201,14 +202,6 @@ class LinkWatch:
         return now - self.when
 
 
-def _q_roll_pitch_deg(q: Any) -> tuple[float, float]:
-    """Roll and pitch (deg, ZYX) of a scalar-first quaternion (w, x, y, z), as MAVLink carries it."""
-    w, x, y, z = q
-    roll = math.degrees(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
-    pitch = math.degrees(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))))
-    return roll, pitch
-
-
 class EchoWatch:
     """A pymavlink message hook (runs in the driver's receive thread, on every message): the board time of the
     first ATTITUDE_TARGET, stamped at or after `since`, that shows the expected reference (to 0.5 deg)."""
@@ -231,7 +224,7 @@ class EchoWatch:
                 return
             roll_deg, pitch_deg, since = self._expect
             t = msg.time_boot_ms * 1e-3
-            roll, pitch = _q_roll_pitch_deg(msg.q)
+            roll, pitch = (math.degrees(a) for a in quat_to_euler(*msg.q)[:2])
             if t >= since and max(abs(roll - roll_deg), abs(pitch - pitch_deg)) < 0.5:
                 self.first_s = t
                 self._expect = None

@@ -5,6 +5,7 @@ import pytest
 from pymavlink import quaternion
 
 from benchtool.model import quaternion as Q
+from benchtool.protocols.attitude import euler_to_quat, quat_to_euler
 
 RNG = np.random.default_rng(7)
 
@@ -87,3 +88,12 @@ def test_integrate_body_exact_for_constant_rate():
 def test_normalize_rejects_zero():
     with pytest.raises(ValueError):
         Q.quat_normalize([0.0, 0.0, 0.0, 0.0])
+
+
+def test_scalar_mavlink_conversions_match_pymavlink_and_the_model():
+    for roll, pitch, yaw in RNG.uniform([-3, -1.4, -3], [3, 1.4, 3], size=(20, 3)):
+        wxyz = np.array(euler_to_quat(roll, pitch, yaw))
+        ref = np.array(quaternion.Quaternion([roll, pitch, yaw]).q)  # pymavlink: [w x y z]
+        assert np.allclose(wxyz, ref, atol=1e-12) or np.allclose(wxyz, -ref, atol=1e-12)
+        assert np.allclose(wxyz, Q.to_mavlink(Q.from_euler(roll, pitch, yaw)), atol=1e-12)
+        assert np.allclose(quat_to_euler(*wxyz), (roll, pitch, yaw), atol=1e-12)
