@@ -83,6 +83,12 @@ def test_streams_rates_and_faults():
 
 
 def test_seeded_noise_is_reproducible():
-    a = ScaleEmulator("hx711-lines", const(10.0), seed=3, noise_g=0.2)
-    b = ScaleEmulator("hx711-lines", const(10.0), seed=3, noise_g=0.2)
-    assert a.poll(5.0) == b.poll(5.0)
+    def lines(seed: int) -> list[bytes]:  # 2 s of output, polled every 10 ms as the plant does
+        em = ScaleEmulator("hx711-lines", const(10.0), seed=seed, noise_g=0.2)
+        return b"".join(em.poll(k * 0.01) for k in range(1, 201)).splitlines()
+
+    a, b, other = lines(3), lines(3), lines(4)
+    assert len(a) > 10 and a == b  # readings came, the same ones for the same seed
+    assert other != a  # and the noise is the seed's (a noiseless or unseeded emulator fails one of these)
+    values = [float(v) for v in a]
+    assert 0.1 < max(values) - min(values) < 2.0  # noise of the declared 0.2 g size on a 10 g load
