@@ -90,7 +90,9 @@ def test_plan_parameters_follow_the_runs_and_table_5_1():
 
 def test_plan_without_arm_never_arms():
     plan = build_plan(load_campaign("table5_2"), arm=False)
+    assert len(plan.runs) == 6 and all(r.steps for r in plan.runs)  # not vacuously true
     assert all(s.action not in ("arm", "disarm") for r in plan.runs for s in r.steps)
+    assert all([s.action for s in r.steps][-1] == "level" for r in plan.runs)
 
 
 def test_dry_run_json_shape():
