@@ -241,7 +241,8 @@ def test_no_heartbeat_and_no_scale(tmp_path):
                      speed=SPEED) as plant:
         proc = run_calibrate(plant, tmp_path / "noscale", "--scale-timeout", "1")
         assert proc.returncode == 1 and "sent no reading" in proc.stderr
-        assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))  # the motor never left minimum
+        outs = motor1_outputs(plant)  # the boot record at least: an empty list would pass vacuously
+        assert outs and not any(p > PWM_MIN for _, p in outs)  # the motor never left minimum
         assert_streams_restored(plant)  # changed before the scale was found silent: put back all the same
 
 
