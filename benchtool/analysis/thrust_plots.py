@@ -34,12 +34,7 @@ def plot_all(r: dict[str, Any], out: Path) -> list[str]:
                 label=f"c_T {lv['c_T_N_per_us']:.4g} N/us")
     ax.set_xlabel(f"u = PWM - {r['offset_us']:g} (us)")
     ax.set_ylabel("thrust (N)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "thrust_vs_pwm.png", dpi=110)
-    plt.close(fig)
-    names.append("thrust_vs_pwm.png")
+    names.append(_save(plt, fig, ax, out / "thrust_vs_pwm.png"))
 
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for lv in r["levels"]:
@@ -52,12 +47,7 @@ def plot_all(r: dict[str, Any], out: Path) -> list[str]:
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xlabel("u (us)")
     ax.set_ylabel("residual (N)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "residuals.png", dpi=110)
-    plt.close(fig)
-    names.append("residuals.png")
+    names.append(_save(plt, fig, ax, out / "residuals.png"))
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
     v = [lv["voltage_V"] for lv in r["levels"]]
@@ -71,10 +61,15 @@ def plot_all(r: dict[str, Any], out: Path) -> list[str]:
     ax.axhline(r["c_T_N_per_us"], ls="--", color="k", lw=0.8, label="recommended")
     ax.set_xlabel("resting voltage (V)")
     ax.set_ylabel("c_T (N/us)")
+    names.append(_save(plt, fig, ax, out / "cT_vs_voltage.png"))
+    return names
+
+
+def _save(plt: Any, fig: Any, ax: Any, path: Path) -> str:
+    """The finish every plot here shares: legend, light grid, tight layout, 110 dpi PNG; the file's name."""
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "cT_vs_voltage.png", dpi=110)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
-    names.append("cT_vs_voltage.png")
-    return names
+    return path.name

@@ -133,7 +133,9 @@ def test_cli_writes_outputs(tmp_path, capsys):
     assert cal["schema"] == "benchtool/calibration" and cal["schema_version"] >= 1
     parm = (tmp_path / "o" / "calibration.parm").read_text()
     assert "MOT_THST_EXPO," in parm and "MOT_BAT_VOLT_MAX,12.6" in parm
-    assert (tmp_path / "o" / "thrust_vs_pwm.png").stat().st_size > 1000
+    pngs = ["thrust_vs_pwm.png", "residuals.png", "cT_vs_voltage.png"]
+    assert cal["outputs"]["png"] == pngs
+    assert all((tmp_path / "o" / name).stat().st_size > 1000 for name in pngs)
 
 
 def test_real_xnova_steps(realdata, capsys):
