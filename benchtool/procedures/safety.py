@@ -112,9 +112,6 @@ class SafetyGuard:
         self._old_handlers: dict[int, Any] = {}
 
     # -- configuration --------------------------------------------------------------------------------
-    def add_stop(self, fn: Callable[[], Any]) -> None:
-        self._stops.append(fn)
-
     def watch(self, name: str, age_s: Callable[[], float], max_age_s: float = 1.0) -> None:
         """Trip when `age_s()` (seconds since `name` was last heard) exceeds `max_age_s`."""
         self._watches.append((name, age_s, max_age_s))
