@@ -41,7 +41,6 @@ from benchtool.protocols.board_contract import (
     ETC_PARAMS,
     PARAMS_BY_NAME,
     RULE_NAMES,
-    RuleCode,
     VariantCode,
 )
 
@@ -563,8 +562,3 @@ def build_plan(campaign: Campaign, *, arm: bool = False) -> Plan:
                                    reference=campaign.reference.steps,
                                    steps=tuple(steps), notes=spec.notes))
     return Plan(campaign=campaign, runs=tuple(runs))
-
-
-def rule_name(code: int) -> str:
-    """The campaign-file name of an ETC_RULE code."""
-    return next(name for name, c in RULE_NAMES.items() if c == RuleCode(code))
