@@ -142,7 +142,7 @@ def measure(speed: float, n_refs: int, hold_s: float, *, record: bool = True) ->
                     return abs(math.degrees(2 * math.atan2(m.q[1], m.q[0])) - d) < 0.5
 
                 ref.append(_wait_effect(client, t0, "ATTITUDE_TARGET", shows))
-        finally:
-            client.close()
             board_per_wall = (client.t_seen - b0) / (time.monotonic() - w0)
+        finally:  # (b0 is unset when it fails before arming: the rate must not mask that error)
+            client.close()
     return {"motor": motor, "reference": ref, "board_per_wall": [board_per_wall]}
