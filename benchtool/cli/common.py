@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
+import traceback
 from collections.abc import Callable
 from typing import Any, NoReturn
 
@@ -29,6 +32,22 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def check_number(flag: str, value: float | None, *, gt: float | None = None, ge: float | None = None,
+                 le: float | None = None, lt: float | None = None, unit: str = "") -> None:
+    """A UsageError naming `flag` unless `value` is finite and within the bounds given (None passes)."""
+    if value is None:
+        return
+    bounds = [(gt, "> {:g}", lambda b: value > b), (ge, ">= {:g}", lambda b: value >= b),
+              (le, "<= {:g}", lambda b: value <= b), (lt, "< {:g}", lambda b: value < b)]
+    wanted = [text.format(b) + unit for b, text, _ in bounds if b is not None]
+    ok = isinstance(value, int | float) and math.isfinite(value) and all(
+        holds(b) for b, _, holds in bounds if b is not None)
+    if not ok:
+        need = " ".join(["a finite number", " and ".join(wanted)]).strip()
+        raise UsageError(f"{flag} must be {need}, got {value:g}" if isinstance(value, int | float)
+                         else f"{flag} must be {need}, got {value!r}")
 
 
 def make_parser(verb: str, description: str) -> ArgumentParser:
@@ -76,4 +95,22 @@ def run_verb(verb: str, body: Callable[[], int | None]) -> int:
         return EXIT_USAGE
     except (BrokenPipeError, ConnectionError) as exc:
         print(f"benchtool {verb}: failed: connection: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as exc:
+        if exc.filename is None:  # a disk, device or system failure during the run
+            print(f"benchtool {verb}: failed: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_FAILED
+        # a path the user gave: a folder where a file was wanted (or the reverse), no permission, exists
+        print(f"benchtool {verb}: error: cannot use {exc.filename}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except UnicodeDecodeError:
+        print(f"benchtool {verb}: error: an input file is not text (UTF-8): binary data where a text file "
+              "was expected", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:  # noqa: BLE001 (the promise: one line, never a traceback)
+        if os.environ.get("BENCHTOOL_TRACEBACK"):
+            traceback.print_exc()
+        text = " ".join(str(exc).split()) or "no message"
+        print(f"benchtool {verb}: failed: internal error: {type(exc).__name__}: {text} "
+              "(a bug: please report it; BENCHTOOL_TRACEBACK=1 shows where)", file=sys.stderr)
         return EXIT_FAILED
