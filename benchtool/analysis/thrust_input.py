@@ -89,7 +89,10 @@ def _find(cols: dict[str, tuple[int, str]], *names: str) -> tuple[int, str] | No
 
 def read_tyto(path: Path) -> ThrustData:
     text = path.read_bytes().decode("utf-8-sig", errors="replace")
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error:  # binary data (a log?), a stray carriage return: not a CSV
+        raise ThrustInputError(f"{path}: not a CSV file (binary data or broken lines)") from None
     if not rows:
         raise ThrustInputError(f"{path}: empty file")
     header = rows[0]

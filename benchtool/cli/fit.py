@@ -12,7 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import UsageError, check_number, make_parser, print_json, run_verb
 
 G0 = 9.80665
 
@@ -22,6 +22,8 @@ def _range(text: str, what: str) -> tuple[float, float]:
         lo, hi = (float(x) for x in text.split(":"))
     except ValueError:
         raise UsageError(f"{what}: {text!r} is not LO:HI") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise UsageError(f"{what}: {text!r} needs finite numbers")
     if not lo < hi:
         raise UsageError(f"{what}: {text!r} needs LO < HI")
     return lo, hi
@@ -66,8 +68,19 @@ def _body(args) -> int:
     from benchtool.analysis.thrust_input import ThrustInputError, load
 
     window = None if args.window == "auto" else _range(args.window, "--window")
+    if window is not None and window[0] < 0:
+        raise UsageError(f"--window: {args.window!r} is in us above the PWM offset: LO must be >= 0")
     if args.battery_bins < 1:
         raise UsageError("--battery-bins must be at least 1")
+    # each of these goes straight into a reported number (tau_max, MOT_BAT_VOLT_*, the fit's window)
+    check_number("--offset", args.offset, ge=0, le=2200, unit=" us")
+    check_number("--arm-d", args.arm_d, gt=0, unit=" m")
+    check_number("--tolerance", args.tolerance, gt=0)
+    check_number("--slope-tolerance", args.slope_tolerance, gt=0)
+    if args.cells is not None and not 1 <= args.cells <= 24:
+        raise UsageError(f"--cells must be a cell count of 1 to 24, got {args.cells}")
+    if args.voltage_range and _range(args.voltage_range, "--voltage-range")[0] <= 0:
+        raise UsageError(f"--voltage-range: {args.voltage_range!r} needs positive voltages")
     opt = FitOptions(window=window, through_origin=not args.affine, battery_by=args.battery_by,
                      battery_bins=args.battery_bins, offset_us=args.offset, arm_d_m=args.arm_d,
                      voltage_range=(_range(args.voltage_range, "--voltage-range")
