@@ -76,20 +76,41 @@ def _validate(args) -> None:
         raise UsageError(f"--rate must be a positive frequency in Hz, got {args.rate}")
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f"--duration must be > 0 s, got {args.duration}")
+    if not (args.delta_e <= 1e100):  # squared in rule (3.18): past ~1e154 it overflows
+        raise UsageError(f"--delta-e must be <= 1e100, got {args.delta_e:g}")
     if args.runs < 1:
         raise UsageError(f"--runs must be >= 1, got {args.runs}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     if args.inertia_spread is not None and not (0.0 <= args.inertia_spread <= 0.5):
         raise UsageError(f"--inertia-spread must lie in [0, 0.5], got {args.inertia_spread}")
-    if args.substeps is not None and args.substeps < 1:
-        raise UsageError(f"--substeps must be >= 1, got {args.substeps}")
+    if args.substeps is not None and not 1 <= args.substeps <= 1000:
+        raise UsageError(f"--substeps must be 1-1000, got {args.substeps}")
     if args.jacobian_coords not in ("decomposition", "quaternion"):
         raise UsageError(f"unknown --jacobian-coords {args.jacobian_coords!r} (decomposition or quaternion)")
     if (args.figures or args.fast) and not args.out:
         raise UsageError("--figures and --fast need --out DIR")
     if args.initial_state not in ("printed", "angles"):
         raise UsageError(f"unknown --initial-state {args.initial_state!r} (printed or angles)")
-    if args.rate is not None and args.duration is not None and round(args.rate * args.duration) < 1:
-        raise UsageError("--duration is shorter than one sample at --rate")
+    if args.initial_state != "printed" and args.scenario != "table3.2" and not args.table:
+        raise UsageError("--initial-state applies to the table3.2 scenario only")
+
+
+#: samples x runs one batch may hold (the time series are kept in memory: ~0.5 GB at this size)
+MAX_BATCH_SAMPLES = 2_000_000
+
+
+def _validate_resolved(spec) -> None:
+    samples = round(spec.rate_hz * spec.duration_s)
+    if samples < 1:
+        raise UsageError(f"--duration {spec.duration_s:g} s is shorter than one sample at "
+                         f"{spec.rate_hz:g} Hz")
+    if samples * spec.runs > MAX_BATCH_SAMPLES:
+        raise UsageError(
+            f"{spec.rate_hz:g} Hz x {spec.duration_s:g} s x {spec.runs} run(s) = "
+            f"{samples * spec.runs:,} samples: more than one batch holds ({MAX_BATCH_SAMPLES:,}); "
+            "lower --rate, --duration or --runs"
+        )
 
 
 def _progress(total: int, enabled: bool):
@@ -130,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
             spec = spec.resolved()
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+        _validate_resolved(spec)
         show = sys.stderr.isatty() and not args.json
         bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
         try:
