@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 
 from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
@@ -103,6 +104,9 @@ def config_from_args(args):
         raise UsageError(f"--physics-hz must be 100-10000, got {args.physics_hz:g}")
     if args.stand_motor is not None and not 1 <= args.stand_motor <= 4:
         raise UsageError(f"--stand-motor must be 1-4, got {args.stand_motor}")
+    if args.com_offset is not None and not (math.isfinite(args.com_offset) and abs(args.com_offset) <= 1):
+        raise UsageError(f"--com-offset must be a finite distance within 1 m of the roll axis, "
+                         f"got {args.com_offset:g}")
     if args.soc is not None and not 0 <= args.soc <= 1:
         raise UsageError(f"--soc must be in [0, 1], got {args.soc:g}")
     if args.scale_protocol not in SCALE_PROTOCOLS:

@@ -169,7 +169,7 @@ def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict
         data = tomllib.loads(path.read_text())
     except FileNotFoundError as exc:
         raise PlantConfigError(f"airframe file not found: {path}") from exc
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise PlantConfigError(f"cannot read airframe file {path}: {exc}") from exc
     missing = [s for s in _SECTIONS if s not in data]
     if missing:
