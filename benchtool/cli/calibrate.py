@@ -13,27 +13,40 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchtool.cli.common import RunFailed, UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
 
 _UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
 
 
-def parse_duration(text: str, what: str) -> float:
-    m = re.fullmatch(r"\s*([0-9.]+)\s*(ms|s|min)?\s*", text)
+_NUMBER = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
+#: the limit quantities a sweep feeds its guard: any other name would never be checked
+LIMIT_NAMES = ("thrust_N", "current_A", "voltage_V")
+#: steps a plan may hold (a 0.0001 us step would list 8 million)
+MAX_PLAN_STEPS = 100_000
+
+
+def parse_duration(text: str, what: str, *, zero_ok: bool = False) -> float:
+    m = re.fullmatch(rf"\s*{_NUMBER}\s*(ms|s|min)?\s*", text)
     if not m:
         raise UsageError(f"{what}: {text!r} is not a duration (e.g. 2s, 500ms)")
-    return float(m.group(1)) * _UNIT_S[m.group(2) or "s"]
+    value = float(m.group(1)) * _UNIT_S[m.group(2) or "s"]
+    if not (value >= 0 if zero_ok else value > 0) or value == float("inf"):
+        raise UsageError(f"{what}: {text!r} must be a {'finite' if zero_ok else 'positive, finite'} duration")
+    return value
 
 
 def parse_settle(text: str) -> float | None:
     """'auto', or a spread threshold with a unit: 0.02N, 2g, 0.002kgf (as newtons)."""
     if text == "auto":
         return None
-    m = re.fullmatch(r"\s*([0-9.]+(?:[eE][-+]?[0-9]+)?)\s*(N|g|kgf|gf)?\s*", text)
+    m = re.fullmatch(rf"\s*{_NUMBER}\s*(N|g|kgf|gf)?\s*", text)
     if not m:
         raise UsageError(f"--settle: {text!r} is neither 'auto' nor a threshold like 0.02N or 2g")
     factor = {"N": 1.0, None: 1.0, "g": 9.80665e-3, "gf": 9.80665e-3, "kgf": 9.80665}[m.group(2)]
-    return float(m.group(1)) * factor
+    value = float(m.group(1)) * factor
+    if not 0 < value < float("inf"):  # 0: nothing ever settles; inf: everything does at once
+        raise UsageError(f"--settle: {text!r} must be a positive, finite threshold")
+    return value
 
 
 def parse_pwm(text: str) -> tuple[float, float, float]:
@@ -42,8 +55,10 @@ def parse_pwm(text: str) -> tuple[float, float, float]:
         lo, hi, step = (float(p) for p in parts)
     except ValueError:
         raise UsageError(f"--pwm: {text!r} is not LO:HI:STEP in us (e.g. 1100:1900:25)") from None
-    if not (800 <= lo <= hi <= 2200) or step <= 0:
+    if not (800 <= lo <= hi <= 2200) or not step > 0:
         raise UsageError(f"--pwm: {text!r} must satisfy 800 <= LO <= HI <= 2200 and STEP > 0")
+    if not 1 <= step < float("inf"):  # PWM outputs resolve 1 us
+        raise UsageError(f"--pwm: {text!r}: STEP must be a finite number of us, at least 1")
     return lo, hi, step
 
 
@@ -100,15 +115,31 @@ def _plan(args):
                         timeout_s=parse_duration(args.settle_timeout, "--settle-timeout"))
     for text in args.limit:
         try:
-            Limit.parse(text)
+            limit = Limit.parse(text)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+        if limit.name not in LIMIT_NAMES:  # a typo would be a limit that is never checked
+            raise UsageError(f"--limit {text!r}: a sweep can limit {', '.join(LIMIT_NAMES)}, "
+                             f"not {limit.name!r}")
+        check_number(f"--limit {text!r}: the bound", limit.bound)
     if args.repeat < 1:
         raise UsageError("--repeat must be at least 1")
+    if not 1 <= args.motor <= 16:
+        raise UsageError(f"--motor must be a board output 1-16, got {args.motor}")
+    check_number("--lever-ratio", args.lever_ratio, gt=0)
+    check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
+    check_number("--scale-timeout", args.scale_timeout, gt=0, unit=" s")
+    for flag, baud in (("--baud", args.baud), ("--scale-baud", args.scale_baud)):
+        if baud <= 0:
+            raise UsageError(f"{flag} must be a positive baud rate, got {baud}")
+    n_levels = math.floor((hi - lo) / step) + 1
+    if n_levels * args.repeat * (2 if args.sweep == "updown" else 1) > MAX_PLAN_STEPS:
+        raise UsageError(f"--pwm {args.pwm} x --repeat {args.repeat}: more than {MAX_PLAN_STEPS:,} steps")
     try:
         plan = plan_sweep(lo, hi, step, mode=args.sweep, repeat=args.repeat,
                           dwell_s=parse_duration(args.dwell, "--dwell"),
-                          cooldown_s=parse_duration(args.cooldown, "--cooldown"), seed=args.seed)
+                          cooldown_s=parse_duration(args.cooldown, "--cooldown", zero_ok=True),
+                          seed=args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     return plan, settle
@@ -156,7 +187,12 @@ def _run(args, plan, settle, typical_s: float) -> int:
     motor_timeout = parse_duration(args.motor_timeout, "--motor-timeout")
     if not 0.5 <= motor_timeout <= 10:
         raise UsageError("--motor-timeout must be between 0.5 s and 10 s")
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
     board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
     # SIGTERM before the guard is up raises SafetyStop too, so the streams are put back on every path
     session = BoardSession(board, heartbeat_timeout_s=args.heartbeat_timeout, handle_sigterm=True)
