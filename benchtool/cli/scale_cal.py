@@ -9,17 +9,18 @@ from __future__ import annotations
 
 import re
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from benchtool.cli.common import RunFailed, UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
 
 _MASS_UNITS = {"g": 1.0, "kg": 1000.0, "mg": 1e-3, "lb": 453.59237, "oz": 28.349523125}
 
 
 def parse_mass_g(text: str) -> float:
-    m = re.fullmatch(r"\s*([0-9.]+(?:[eE][-+]?[0-9]+)?)\s*(g|kg|mg|lb|oz)?\s*", text)
-    if not m or float(m.group(1)) <= 0:
+    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(g|kg|mg|lb|oz)?\s*", text)
+    if not m or not 0 < float(m.group(1)) < float("inf"):
         raise UsageError(f"--mass: {text!r} is not a positive mass (e.g. 500g, 0.5kg)")
     return float(m.group(1)) * _MASS_UNITS[m.group(2) or "g"]
 
@@ -53,6 +54,22 @@ def _body(args) -> int:
     mass_g = parse_mass_g(args.mass)
     if args.samples < 3:
         raise UsageError("--samples must be at least 3")
+    check_number("--wait", args.wait, gt=0, unit=" s")
+    if args.scale_baud <= 0:
+        raise UsageError(f"--scale-baud must be a positive baud rate, got {args.scale_baud}")
+    store = CalibrationStore(args.store)
+    # before anyone handles a mass: the store must be readable now and writable at the end
+    if store.path.is_dir():
+        raise UsageError(f"--store {store.path} is a folder, not a calibration file")
+    try:
+        store.get("")
+    except ScaleError as exc:
+        raise UsageError(str(exc)) from None
+    try:  # a probe file, since permission bits say nothing for root (or for /proc)
+        store.path.parent.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=store.path.parent).close()
+    except OSError as exc:
+        raise UsageError(f"--store {store.path}: cannot write there ({exc.strerror or exc})") from None
     interactive = sys.stdin.isatty() and not args.yes
     scale = SerialScale(args.scale, args.scale_protocol, baud=args.scale_baud, field=args.scale_field,
                         scale_id=args.scale_id)
@@ -68,10 +85,11 @@ def _body(args) -> int:
             _wait_for_mass(scale, mass_g, noise, args.wait)
         reading, sd = scale.mean_grams(args.samples)
         cal = calibrate_with_mass(scale, mass_g, reading)
-        store = CalibrationStore(args.store)
         store.put(cal, noise_g=noise, reading_sd_g=sd, url=args.scale)
     except ScaleError as exc:
         raise RunFailed(str(exc)) from None
+    except OSError as exc:
+        raise RunFailed(f"cannot write the calibration store {store.path}: {exc.strerror or exc}") from None
     finally:
         scale.close()
     summary = {"identity": cal.identity, "factor": cal.factor, "mass_g": mass_g, "reading": reading,

@@ -336,8 +336,10 @@ class CalibrationStore:
             return {"schema": "benchtool/scale-calibrations", "scales": {}}
         try:
             data = json.loads(self.path.read_text())
-        except (json.JSONDecodeError, OSError) as exc:
+        except (ValueError, OSError) as exc:  # ValueError: bad JSON or not UTF-8 text at all
             raise ScaleError(f"unreadable calibration store {self.path}: {exc}") from exc
+        if not isinstance(data, dict) or not isinstance(data.get("scales", {}), dict):
+            raise ScaleError(f"unreadable calibration store {self.path}: not a benchtool calibration store")
         data.setdefault("scales", {})
         return data
 
