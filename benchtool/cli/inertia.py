@@ -9,12 +9,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import UsageError, check_number, make_parser, print_json, run_verb
 from benchtool.provenance import provenance
 
 VERB = "inertia"
@@ -84,7 +86,10 @@ def _body(args: argparse.Namespace) -> int:
     if args.out:
         import json
 
-        Path(args.out).write_text(json.dumps(doc, indent=2, default=_jsonable) + "\n", encoding="utf-8")
+        try:
+            Path(args.out).write_text(json.dumps(doc, indent=2, default=_jsonable) + "\n", encoding="utf-8")
+        except OSError as exc:
+            raise UsageError(f"cannot write --out {args.out}: {exc.strerror or exc}") from None
     if args.json:
         print_json(doc)
     else:
@@ -112,6 +117,22 @@ def _params(args: argparse.Namespace, mode: str) -> dict[str, Any]:
     return {k: getattr(args, k) for k in _MODE_PARAMS[mode] if getattr(args, k) is not None}
 
 
+def _positive(text: str | None, dimension: str, flag: str, *, zero_ok: bool = False) -> float:
+    value = _quantity(text, dimension, flag)
+    if not (value >= 0 if zero_ok else value > 0):
+        raise UsageError(f"{flag} {text!r} must be {'>= 0' if zero_ok else 'positive'}")
+    return value
+
+
+@contextlib.contextmanager
+def _read_guard(path: str, what: str) -> Iterator[None]:
+    """The parts/pendulum readers meet binary data as UnicodeDecodeError: one line naming the file."""
+    try:
+        yield
+    except UnicodeDecodeError:
+        raise UsageError(f"{path}: not a text (TOML) {what} file") from None
+
+
 def _quantity(text: str | None, dimension: str, flag: str) -> float:
     from benchtool.records.parts_file import parse_quantity
 
@@ -130,11 +151,14 @@ def _parts(args: argparse.Namespace) -> dict[str, Any]:
     from benchtool.records.parts_file import PartsFileError, load_parts
 
     try:
-        pf = load_parts(args.parts)
+        with _read_guard(args.parts, "parts"):
+            pf = load_parts(args.parts)
     except PartsFileError as exc:
         raise UsageError(str(exc)) from None
-    if args.samples < 2:
-        raise UsageError("--samples must be at least 2")
+    if not 2 <= args.samples <= 1_000_000:
+        raise UsageError(f"--samples must be 2 to 1,000,000, got {args.samples}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     try:
         mp = mass_properties(pf.parts)
     except ValueError as exc:
@@ -169,6 +193,8 @@ def _point(text: str) -> tuple[float, float, float]:
         raise UsageError(f"--about {text!r}: three comma-separated numbers and a unit") from None
     if len(xyz) != 3:
         raise UsageError(f"--about {text!r}: three coordinates needed")
+    if not all(np.isfinite(xyz)):
+        raise UsageError(f"--about {text!r}: the coordinates must be finite")
     return xyz  # type: ignore[return-value]
 
 
@@ -226,22 +252,30 @@ def _pendulum(args: argparse.Namespace) -> dict[str, Any]:
             raise UsageError("--periods is required (timed periods in s, comma-separated)")
         times = [_quantity(v if v.strip()[-1:].isalpha() else v + "s", "time", "--periods")
                  for v in args.periods.split(",") if v.strip()]
-        swings, tare, g = args.swings, args.tare_kg_m2, args.g_m_s2 or G0
+        swings, tare, g = args.swings, args.tare_kg_m2, G0 if args.g_m_s2 is None else args.g_m_s2
     else:
         if not Path(args.pendulum).suffix == ".toml":
             raise UsageError(f"--pendulum {args.pendulum!r}: give bifilar, trifilar or a .toml file")
         try:
-            spec = load_pendulum(args.pendulum)
+            with _read_guard(args.pendulum, "pendulum"):
+                spec = load_pendulum(args.pendulum)
         except PartsFileError as exc:
             raise UsageError(str(exc)) from None
         kind, mass, length, spacing = spec.kind, spec.mass_kg, spec.length_m, spec.spacing_m
         times = spec.times_s
         swings, tare, g = spec.swings_per_timing, spec.tare_kg_m2, spec.g_m_s2
+    from_file = args.pendulum not in KINDS
+    check_number(f"{args.pendulum}: tare_kg_m2" if from_file else "--tare-kg-m2", tare, ge=0)
+    # Earth's surface gravity spans 9.76-9.84 m/s^2: 0 once fell back to 9.80665, 98.1 went through
+    check_number(f"{args.pendulum}: g_m_s2" if from_file else "--g-m-s2", g, ge=9.7, le=9.9, unit=" m/s^2")
     try:
         res = pendulum_inertia(kind, mass, length, spacing, times, swings_per_timing=swings, tare_kg_m2=tare,
                                g=g)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if not res.J_kg_m2 > 0:
+        raise UsageError(f"J = {res.J_kg_m2:.6g} kg m^2 after subtracting the tare {tare:g}: the tare is "
+                         "larger than what was measured")
     lo, hi = res.ci95_kg_m2
     what = "wire spacing" if kind == "bifilar" else "attachment radius"
     text = "\n".join([
@@ -265,11 +299,19 @@ def _identify(args: argparse.Namespace) -> dict[str, Any]:
         motors = tuple(int(m) for m in args.motors.split(","))
     except ValueError:
         raise UsageError(f"--motors {args.motors!r}: two output numbers, e.g. 3,4") from None
-    if len(motors) != 2 or not all(1 <= m <= 16 for m in motors):
-        raise UsageError(f"--motors {args.motors!r}: two output numbers in 1..16")
-    lag = None if args.lag == "auto" else _quantity(args.lag, "time", "--lag")
-    window = _quantity(args.window, "time", "--window")
-    arm = _quantity(args.arm, "length", "--arm") if args.arm else None
+    if len(motors) != 2 or not all(1 <= m <= 16 for m in motors) or motors[0] == motors[1]:
+        raise UsageError(f"--motors {args.motors!r}: two different output numbers in 1..16")
+    lag = None if args.lag == "auto" else _positive(args.lag, "time", "--lag", zero_ok=True)
+    window = _positive(args.window, "time", "--window")
+    arm = _positive(args.arm, "length", "--arm") if args.arm else None
+    # each scales the torque: zero or negative gave J = 0 or J < 0 as a result
+    check_number("--ct-N-per-us", args.ct_N_per_us, gt=0, unit=" N/us")
+    check_number("--ct-per-volt", args.ct_per_volt, unit=" per V")
+    check_number("--ct-ref-V", args.ct_ref_V, gt=0, unit=" V")
+    check_number("--from-s", args.from_s, unit=" s")
+    check_number("--to-s", args.to_s, unit=" s")
+    if args.from_s is not None and args.to_s is not None and not args.from_s < args.to_s:
+        raise UsageError(f"--from-s {args.from_s:g} must be before --to-s {args.to_s:g}")
     if (args.ct_per_volt is None) != (args.ct_ref_V is None):
         raise UsageError("--ct-per-volt and --ct-ref-V go together")
     if args.ct_per_volt is not None and args.ct_N_per_us is None:
@@ -290,6 +332,9 @@ def _identify(args: argparse.Namespace) -> dict[str, Any]:
             window_s=window, t_range_s=t_range)
     except ValueError as exc:
         raise UsageError(f"{args.identify}: {exc}") from None
+    if not res.J_kg_m2 > 0:
+        raise UsageError(f"{args.identify}: identified J = {res.J_kg_m2:.6g} kg m^2 is not positive: check "
+                         "c_T, d and --motors (the sign of the torque)")
     out = {"method": "identification", "log": str(args.identify), "axis": args.axis,
            "torque_source": series.torque_source, "clock": series.clock, **res.to_dict()}
     lines = [f"{args.identify}: {args.axis}, {res.n} attitude samples, {res.n_windows} windows of motion "
