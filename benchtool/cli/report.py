@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
 
@@ -49,6 +50,12 @@ def main(argv: list[str] | None = None) -> int:
         from benchtool.report.build import ReportInputError, build_report
 
         window_s = parse_duration_s(args.window)
+        try:  # before any log is read: an unwritable --out is the user's to fix
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise UsageError(f"--out {args.out} exists and is not a directory") from None
+        except OSError as exc:
+            raise UsageError(f"cannot create --out {args.out}: {exc.strerror or exc}") from None
         try:
             report = build_report(
                 args.logs, args.out, window_s=window_s, progress=not args.json, window_from=args.window_from

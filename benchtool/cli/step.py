@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from benchtool.cli.common import RunFailed, UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
 
 
 def _parser():
@@ -51,6 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from benchtool.procedures.campaign import CampaignError, build_plan, load_campaign
 
+        check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
+        if args.out.exists() and not args.out.is_dir():
+            raise UsageError(f"--out {args.out} exists and is not a folder")
         try:
             campaign = load_campaign(args.campaign, calibration=args.calibration, inertia=args.inertia,
                                      check_ranges=not args.no_contract_ranges)
