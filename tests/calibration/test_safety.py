@@ -24,11 +24,11 @@ def test_completion_and_exception():
     rec = Recorder()
     with SafetyGuard([rec]) as g:
         pass
-    assert g.reason == "completed" and rec.calls >= 1
+    assert g.reason == "completed" and rec.calls == 2  # the stop, then once more on the way out
     rec2 = Recorder()
     with pytest.raises(ZeroDivisionError), SafetyGuard([rec2]) as g2:
         raise ZeroDivisionError("boom")
-    assert g2.reason.startswith("exception: ZeroDivisionError") and rec2.calls >= 1
+    assert g2.reason.startswith("exception: ZeroDivisionError") and rec2.calls == 2
 
 
 def test_limits_parse_and_trip():
@@ -43,7 +43,7 @@ def test_limits_parse_and_trip():
         g.update(thrust_N=7.9, voltage_V=22.0)
         assert not g.tripped
         g.update(voltage_V=19.7)
-    assert g.reason.startswith("limit voltage_V>=19.8 crossed") and rec.calls >= 1
+    assert g.reason.startswith("limit voltage_V>=19.8 crossed") and rec.calls == 2  # at the trip, on exit
     with pytest.raises(SafetyStop):
         g.command(lambda: None)  # refused after a trip
 
@@ -60,6 +60,7 @@ def test_watchdog_trips_from_its_thread():
         assert rec.calls == 1
         g.check()
     assert g.reason == "scale silent: 1.50 s > 1 s"
+    assert rec.calls == 2 and len(g.stop_times_s) == 2  # the watchdog's stop, and the exit's
 
 
 @pytest.mark.parametrize("sig,exc", [(signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, SafetyStop)])
@@ -69,5 +70,5 @@ def test_signals(sig, exc):
     with pytest.raises(exc), SafetyGuard([rec]) as g:
         os.kill(os.getpid(), sig)
         threading.Event().wait(1.0)  # the handler interrupts this
-    assert g.reason == sig.name and rec.calls >= 1
+    assert g.reason == sig.name and rec.calls == 2  # in the handler, and on exit
     assert signal.getsignal(sig) == before
