@@ -12,6 +12,6 @@ def load_log(path: str | Path) -> Any:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(2, "no such file", str(path))
-    from benchtool.records import read_log  # the readers' tables load with the first log, not at import
+    from benchtool.records import read_log  # imported with the first log read, not with the report
 
     return read_log(path)
