@@ -275,3 +275,19 @@ def test_calibrate_binary_scale_store_on_a_live_plant(tmp_path, junk):
                     "--scale-protocol", "mt-sics", "--yes", "--out", str(tmp_path / "c"), "--pwm",
                     "1100:1200:100", "--dwell", "0.3s", "--scale-store", junk["binary.bin"], timeout=60)
     _assert_one_line(proc, 2, "unreadable calibration store")
+
+
+def _strict_json(text: str):
+    def refuse(name: str):
+        raise AssertionError(f"{name} in --json output: not JSON (jq and other strict readers refuse it)")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_output_is_strict_json_with_null_for_nan(capsys, realdata):
+    """Two plateaus in the window, two parameters: no confidence interval. It was printed as NaN."""
+    assert main(["fit", str(realdata / "xNova-SR-steps.csv"), "--window", "140:200", "--affine",
+                 "--json"]) == 0
+    s = _strict_json(capsys.readouterr().out)
+    assert s["levels"][0]["ci95_N_per_us"] is None
+    assert s["levels"][0]["c_T_N_per_us"] > 0

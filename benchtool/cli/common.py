@@ -55,10 +55,23 @@ def make_parser(verb: str, description: str) -> ArgumentParser:
 
 
 def print_json(obj: Any) -> None:
-    """One JSON object on stdout (numpy scalars and arrays converted)."""
-    json.dump(obj, sys.stdout, default=_json_default, indent=None)
-    sys.stdout.write("\n")
+    """One JSON object on stdout (numpy scalars and arrays converted; NaN and infinities as null, since
+    strict JSON readers such as jq refuse the NaN that Python's json writes)."""
+    text = json.dumps(obj, default=_json_default, indent=None)
+    if "NaN" in text or "Infinity" in text:  # maybe only inside a string: then the round trip changes nothing
+        text = json.dumps(_finite_or_none(json.loads(text)), indent=None, allow_nan=False)
+    sys.stdout.write(text + "\n")
     sys.stdout.flush()
+
+
+def _finite_or_none(o: Any) -> Any:
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite_or_none(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_finite_or_none(v) for v in o]
+    return o
 
 
 def _json_default(o: Any) -> Any:
