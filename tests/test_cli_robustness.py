@@ -83,6 +83,7 @@ USAGE_CASES = [
     (["plant", "--airframe", "{binary.bin}", "--describe"], 2, "airframe"),
     (["plant", "--airframe", "{trunc.toml}", "--describe"], 2, "airframe"),
     (["plant", "--com-offset", "nan", "--describe", "--json"], 2, "--com-offset"),
+    (["plant", "--scale-rate", "0", "--describe"], 2, "--scale-rate"),
     # calibrate: NaN PWM step ("cannot convert float NaN"), a hang on a 0.0001 us step, typo'd limits never
     # checked, --motor 0 "completing" a sweep with no thrust, zero dwell/settle, NaN timeouts
     (["calibrate", "--dry-run", "--pwm", "1900:1100:25"], 2, "--pwm"),
@@ -152,6 +153,7 @@ USAGE_CASES = [
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--heartbeat-timeout", "nan"], 2,
      "--heartbeat-timeout"),
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--out", "{empty}"], 2, "not a folder"),
+    (["step", "--dry-run", "--campaign", "table5_2", "--runs", ",,"], 2, "--runs"),
     # report / export
     (["report", "{binary.bin}", "--out", "/proc/benchtool-x"], 2, "--out"),
     (["report", "{binary.bin}", "--out", "{empty}", "--json"], 2, "--out"),

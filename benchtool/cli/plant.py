@@ -124,6 +124,8 @@ def config_from_args(args):
     }
     if any(not (v >= 0 and v < 1e6) for v in scale_options.values()):
         raise UsageError("--scale-rate/--scale-noise/--scale-drift must be non-negative numbers")
+    if args.scale_rate is not None and not 1 <= args.scale_rate <= 200:  # 0: a scale that never streams
+        raise UsageError(f"--scale-rate must be 1-200 Hz (real scales: 10-80), got {args.scale_rate:g}")
     return PlantConfig(
         mavlink=None if args.mavlink_pty else args.mavlink,
         mavlink_pty=args.mavlink_pty,

@@ -60,7 +60,9 @@ def main(argv: list[str] | None = None) -> int:
         except CampaignError as exc:
             raise UsageError(str(exc)) from None
         plan = build_plan(campaign, arm=args.arm)
-        only = [r.strip() for r in args.runs.split(",") if r.strip()] if args.runs else None
+        only = [r.strip() for r in args.runs.split(",") if r.strip()] if args.runs is not None else None
+        if only == []:  # "--runs ''" or "--runs ,": not a request for every run
+            raise UsageError(f"--runs {args.runs!r}: no run ids (comma-separated, e.g. periodic,3.12)")
         if only:
             ids = [r.id for r in plan.runs]
             bad = [r for r in only if r not in ids]
