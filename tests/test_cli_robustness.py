@@ -293,3 +293,22 @@ def test_json_output_is_strict_json_with_null_for_nan(capsys, realdata):
     s = _strict_json(capsys.readouterr().out)
     assert s["levels"][0]["ci95_N_per_us"] is None
     assert s["levels"][0]["c_T_N_per_us"] > 0
+
+
+@pytest.mark.parametrize("exc,code,needle", [
+    (IsADirectoryError(21, "Is a directory", "some/folder"), 2, "cannot use some/folder: Is a directory"),
+    (PermissionError(13, "Permission denied", "/root/x"), 2, "cannot use /root/x"),
+    (OSError(28, "No space left on device"), 1, "failed: No space left on device"),
+    (UnicodeDecodeError("utf-8", b"\xff", 0, 1, "invalid start byte"), 2,
+     "not text"),
+    (RuntimeError("two\nlines"), 1, "internal error: RuntimeError: two lines"),
+])
+def test_run_verb_last_resort_is_one_line(capsys, exc, code, needle):
+    from benchtool.cli.common import run_verb
+
+    def body():
+        raise exc
+
+    assert run_verb("demo", body) == code
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and needle in err and "Traceback" not in err, err
