@@ -220,6 +220,10 @@ def _run(args, plan, settle, typical_s: float) -> int:
             scale.calibration = store.get(scale.identity)
         except ScaleError as exc:
             raise UsageError(str(exc)) from None
+        if scale.calibration is None and args.scale_protocol == "hx711-lines":
+            # an HX711 line is whatever the sketch prints (often raw counts): say it is read as grams
+            print(f"benchtool calibrate: warning: no stored calibration for scale {scale.identity!r}: its "
+                  "numbers are taken as grams (benchtool scale-cal stores one)", file=sys.stderr)
         params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
         meta = provenance(
             "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
