@@ -154,6 +154,9 @@ USAGE_CASES = [
      "--heartbeat-timeout"),
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--out", "{empty}"], 2, "not a folder"),
     (["step", "--dry-run", "--campaign", "table5_2", "--runs", ",,"], 2, "--runs"),
+    (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--out", "/proc/benchtool-x"], 2,
+     "cannot create --out"),
+    (["fit", "x.csv", "--out", "/proc/benchtool-x"], 2, "no such file or folder"),
     # report / export
     (["report", "{binary.bin}", "--out", "/proc/benchtool-x"], 2, "--out"),
     (["report", "{binary.bin}", "--out", "{empty}", "--json"], 2, "--out"),
@@ -164,6 +167,7 @@ USAGE_CASES = [
     (["demo", "--speed", "nan", "--out", "{folder}/d"], 2, "--speed"),
     (["demo", "--speed", "-3", "--out", "{folder}/d", "--json"], 2, "--speed"),
     (["demo", "--out", "{empty}"], 2, "not a folder"),
+    (["demo", "--out", "/proc/benchtool-x"], 2, "cannot create --out"),
 ]
 
 
@@ -193,6 +197,14 @@ def test_fit_real_tyto_file_as_benchtool_and_log_as_csv(capsys, realdata):
     one_line_error(capsys, ["fit", str(realdata / "xNova-SR-steps.csv"), "--format", "benchtool"], 2,
                    "not a benchtool raw.csv")
     one_line_error(capsys, ["fit", str(realdata / "ardupilot-test.BIN")], 2, "not a CSV")
+
+
+def test_fit_unwritable_out_is_named(capsys, realdata, junk):
+    tyto = str(realdata / "xNova-SR-steps.csv")
+    one_line_error(capsys, ["fit", tyto, "--window", "100:600", "--out", "/proc/benchtool-x"], 2,
+                   "cannot create --out")
+    one_line_error(capsys, ["fit", tyto, "--window", "100:600", "--out", junk["empty"], "--json"], 2,
+                   "not a folder")
 
 
 def test_fit_real_tyto_given_window_is_a_number(capsys, realdata):

@@ -50,6 +50,19 @@ def check_number(flag: str, value: float | None, *, gt: float | None = None, ge:
                          else f"{flag} must be {need}, got {value!r}")
 
 
+def ensure_out_dir(path: str | os.PathLike, flag: str = "--out") -> None:
+    """Create an output folder, or a UsageError saying why it cannot be (a file there, no such place)."""
+    from pathlib import Path
+
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{flag} {out} exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create {flag} {out}: {exc.strerror or exc}") from None
+
+
 def make_parser(verb: str, description: str) -> ArgumentParser:
     return ArgumentParser(prog=f"benchtool {verb}", description=description)
 

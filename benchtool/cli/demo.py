@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.cli.common import RunFailed, check_number, ensure_out_dir, make_parser, print_json, run_verb
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -26,8 +26,8 @@ def main(argv: list[str] | None = None) -> int:
 
         # the plant's own bounds (benchtool plant --speed)
         check_number("--speed", args.speed, gt=0, le=1000)
-        if args.out.exists() and not args.out.is_dir():
-            raise UsageError(f"--out {args.out} exists and is not a folder")
+        if not args.dry_run:
+            ensure_out_dir(args.out)
         if args.dry_run:
             plan = demo_plan(args.quick)
             subst = {"board": "tcp:127.0.0.1:5760", "scale": "/dev/pts/N", "out": str(args.out)}

@@ -12,7 +12,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-from benchtool.cli.common import UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.cli.common import (
+    UsageError,
+    check_number,
+    ensure_out_dir,
+    make_parser,
+    print_json,
+    run_verb,
+)
 
 G0 = 9.80665
 
@@ -131,7 +138,7 @@ def _text(s: dict[str, Any]) -> str:
 def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:
     from benchtool.provenance import provenance
 
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_out_dir(out)
     params = {k: (str(v) if isinstance(v, Path) else v) for k, v in args.items()}
     pngs: list[str] = []
     if not no_plots:

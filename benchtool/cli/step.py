@@ -5,7 +5,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.cli.common import (
+    RunFailed,
+    UsageError,
+    check_number,
+    ensure_out_dir,
+    make_parser,
+    print_json,
+    run_verb,
+)
 
 
 def _parser():
@@ -72,6 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             return _dry_run(plan, only, args)
         if not args.board:
             raise UsageError("--board URL is needed (or --dry-run)")
+        ensure_out_dir(args.out)
         if args.arm and not args.yes:
             _confirm_arming(campaign.name)
         return _run(plan, only, args)
