@@ -183,6 +183,23 @@ def _expand(arg: str, junk: dict[str, str]) -> str:
     return arg
 
 
+@pytest.mark.parametrize("setting,value,needle", [
+    ("J_roll_kgm2", '"heavy"', "must be a finite number"),   # was accepted; the plant then made up physics
+    ("J_roll_kgm2", "nan", "must be a finite number"),
+    ("J_roll_kgm2", "-1", "must not be negative"),
+    ("cells", "0", "must be > 0"),
+    ("lag_s", None, "motors.lag_s: missing"),                 # was a KeyError traceback
+])
+def test_plant_airframe_values_are_checked(capsys, tmp_path, setting, value, needle):
+    text = (REPO / "calibrations" / "thesis-stand.toml").read_text().splitlines()
+    lines = [ln for ln in text if not ln.startswith(f"{setting} =")]
+    if value is not None:
+        lines = [f"{setting} = {value}" if ln.startswith(f"{setting} =") else ln for ln in text]
+    af = tmp_path / "airframe.toml"
+    af.write_text("\n".join(lines) + "\n")
+    one_line_error(capsys, ["plant", "--airframe", str(af), "--describe", "--json"], 2, needle)
+
+
 # --- the real data ---------------------------------------------------------------------------------------
 @pytest.mark.parametrize("name,code,needle", [
     ("xNova-SR-steps.csv", 2, "no interval"),      # through the origin no auto window passes (docs/fit.md)

@@ -162,6 +162,37 @@ def _default_board_params() -> dict[str, float]:
     return {p.name: float(p.default) for p in bc.ALL_PARAMS}
 
 
+#: airframe settings that may be negative (all others are magnitudes), and those that must not be zero
+_SIGNED = {("stand", "com_offset_m")}
+_NONZERO = {("stand", "J_roll_kgm2"), ("stand", "arm_d_m"), ("stand", "mass_kg"), ("battery", "cells"),
+            ("battery", "capacity_mAh"), ("motors", "sat_scale_us"), ("thrust_stand", "lever_ratio")}
+
+
+def _check_airframe(data: dict, path: Path) -> None:
+    """Every setting of the default airframe present, a finite number (or list of them), not negative
+    unless signed: a typo'd or missing value is one line naming it, not a crash or a plant that makes
+    up physics."""
+    reference = tomllib.loads(DEFAULT_AIRFRAME.read_text()) if path != DEFAULT_AIRFRAME else data
+    for section in _SECTIONS:
+        if not isinstance(data[section], dict):
+            raise PlantConfigError(f"airframe file {path}: [{section}] must be a table")
+        for key, ref in reference.get(section, {}).items():
+            name = f"airframe file {path}: {section}.{key}"
+            if key not in data[section]:
+                raise PlantConfigError(f"{name}: missing")
+            value = data[section][key]
+            values = value if isinstance(ref, list) and isinstance(value, list) else [value]
+            finite = all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                         for v in values)
+            if isinstance(ref, list) != isinstance(value, list) or not finite:
+                raise PlantConfigError(f"{name}: must be {'a list of ' if isinstance(ref, list) else 'a '}"
+                                       f"finite number{'s' if isinstance(ref, list) else ''}, got {value!r}")
+            if (section, key) not in _SIGNED and min(values) < 0:
+                raise PlantConfigError(f"{name}: must not be negative, got {value!r}")
+            if (section, key) in _NONZERO and min(values) <= 0:
+                raise PlantConfigError(f"{name}: must be > 0, got {value!r}")
+
+
 def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict | None = None) -> Truth:
     """Read an airframe TOML (default calibrations/thesis-stand.toml) and draw the seeded parts."""
     path = Path(path) if path is not None else DEFAULT_AIRFRAME
@@ -178,6 +209,7 @@ def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict
         if key not in data[section]:
             raise PlantConfigError(f"unknown airframe setting {section}.{key}")
         data[section][key] = value
+    _check_airframe(data, path)
     rng = random.Random(f"benchtool-plant-truth-{seed}")
     a = data["motors"]["asymmetry_pct"] / 100.0
     est = data["estimator"]
