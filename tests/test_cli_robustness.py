@@ -94,6 +94,7 @@ USAGE_CASES = [
     (["calibrate", "--dry-run", "--repeat", "100000", "--json"], 2, "steps"),
     (["calibrate", "--dry-run", "--dwell", "1.2.3"], 2, "--dwell"),
     (["calibrate", "--dry-run", "--dwell", "0"], 2, "--dwell"),
+    (["calibrate", "--dry-run", "--dwell", "1e-9s"], 2, "shorter than"),  # no reading to average
     (["calibrate", "--dry-run", "--dwell", "2parsecs"], 2, "--dwell"),
     (["calibrate", "--dry-run", "--settle", "0N"], 2, "--settle"),
     (["calibrate", "--dry-run", "--settle", "1e999N"], 2, "--settle"),

@@ -25,13 +25,15 @@ LIMIT_NAMES = ("thrust_N", "current_A", "voltage_V")
 MAX_PLAN_STEPS = 100_000
 
 
-def parse_duration(text: str, what: str, *, zero_ok: bool = False) -> float:
+def parse_duration(text: str, what: str, *, zero_ok: bool = False, min_s: float = 0.0) -> float:
     m = re.fullmatch(rf"\s*{_NUMBER}\s*(ms|s|min)?\s*", text)
     if not m:
         raise UsageError(f"{what}: {text!r} is not a duration (e.g. 2s, 500ms)")
     value = float(m.group(1)) * _UNIT_S[m.group(2) or "s"]
     if not (value >= 0 if zero_ok else value > 0) or value == float("inf"):
         raise UsageError(f"{what}: {text!r} must be a {'finite' if zero_ok else 'positive, finite'} duration")
+    if value < min_s:
+        raise UsageError(f"{what}: {text!r} is shorter than {min_s:g} s (a scale reads ~10 times a second)")
     return value
 
 
@@ -111,7 +113,7 @@ def _plan(args):
 
     lo, hi, step = parse_pwm(args.pwm)
     settle = SettleSpec(threshold_N=parse_settle(args.settle),
-                        window_s=parse_duration(args.settle_window, "--settle-window"),
+                        window_s=parse_duration(args.settle_window, "--settle-window", min_s=0.1),
                         timeout_s=parse_duration(args.settle_timeout, "--settle-timeout"))
     for text in args.limit:
         try:
@@ -137,7 +139,7 @@ def _plan(args):
         raise UsageError(f"--pwm {args.pwm} x --repeat {args.repeat}: more than {MAX_PLAN_STEPS:,} steps")
     try:
         plan = plan_sweep(lo, hi, step, mode=args.sweep, repeat=args.repeat,
-                          dwell_s=parse_duration(args.dwell, "--dwell"),
+                          dwell_s=parse_duration(args.dwell, "--dwell", min_s=0.1),
                           cooldown_s=parse_duration(args.cooldown, "--cooldown", zero_ok=True),
                           seed=args.seed)
     except ValueError as exc:
