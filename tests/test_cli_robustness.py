@@ -74,8 +74,11 @@ USAGE_CASES = [
     (["simulate", "--duration", "1e-9"], 2, "shorter than one sample"),
     (["simulate", "--seed", "-1", "--runs", "3"], 2, "--seed"),
     (["simulate", "--rule", "3.18", "--delta-e", "1e308", "--json"], 2, "--delta-e"),
-    (["simulate", "--rate", "1e9", "--duration", "1"], 2, "samples"),
+    (["simulate", "--rate", "1e9", "--duration", "1"], 2, "--rate"),
+    (["simulate", "--rate", "1000", "--duration", "3000"], 2, "samples"),
     (["simulate", "--substeps", "100000"], 2, "--substeps"),
+    (["simulate", "--rate", "1e-3", "--duration", "2000"], 2, "--rate"),  # 1e6 RK4 steps a sample: a hang
+    (["simulate", "--rate", "1000", "--duration", "1000", "--substeps", "1000"], 2, "RK4 steps"),
     (["simulate", "--scenario", "stand-step", "--initial-state", "angles"], 2, "--initial-state"),
     (["simulate", "--rule", "bogus"], 2, "unknown rule"),
     (["simulate", "--variant", "bogus"], 2, "unknown variant"),

@@ -74,6 +74,8 @@ def _validate(args) -> None:
         raise UsageError(f"--delta-e must be > 0, got {args.delta_e}")
     if args.rate is not None and not (args.rate > 0 and math.isfinite(args.rate)):
         raise UsageError(f"--rate must be a positive frequency in Hz, got {args.rate}")
+    if args.rate is not None and not 1 <= args.rate <= 100_000:  # a control loop's sampling frequency
+        raise UsageError(f"--rate must be 1-100000 Hz, got {args.rate:g}")
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise UsageError(f"--duration must be > 0 s, got {args.duration}")
     if not (args.delta_e <= 1e100):  # squared in rule (3.18): past ~1e154 it overflows
@@ -98,6 +100,8 @@ def _validate(args) -> None:
 
 #: samples x runs one batch may hold (the time series are kept in memory: ~0.5 GB at this size)
 MAX_BATCH_SAMPLES = 2_000_000
+#: RK4 steps (samples x substeps x runs) one run may take: ~0.5 ms each, so about 7 hours
+MAX_RK4_STEPS = 50_000_000
 
 
 def _validate_resolved(spec) -> None:
@@ -111,6 +115,12 @@ def _validate_resolved(spec) -> None:
             f"{samples * spec.runs:,} samples: more than one batch holds ({MAX_BATCH_SAMPLES:,}); "
             "lower --rate, --duration or --runs"
         )
+    from benchtool.sim.core import default_substeps
+
+    substeps = spec.substeps or default_substeps(spec.rate_hz)
+    if samples * substeps * spec.runs > MAX_RK4_STEPS:
+        raise UsageError(f"{samples * spec.runs:,} samples x {substeps} RK4 steps each: more than "
+                         f"{MAX_RK4_STEPS:,} steps; lower --duration, --runs or --substeps")
 
 
 def _progress(total: int, enabled: bool):
