@@ -275,10 +275,15 @@ class _Table:
         return value
 
     def number(self, key: str, default: float | None = None, *, required: bool = False,
-               positive: bool = False, minimum: float | None = None) -> float | None:
+               positive: bool = False, minimum: float | None = None,
+               maximum: float | None = None) -> float | None:
         value = self.get(key, float, default, required=required)
         if value is None:
             return None
+        if not math.isfinite(value):
+            raise CampaignError(self.path(key), f"must be a finite number, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise CampaignError(self.path(key), f"must be <= {maximum:g}, got {value!r}")
         if positive and not value > 0:
             raise CampaignError(self.path(key), f"must be > 0, got {value!r}")
         if minimum is not None and value < minimum:
@@ -405,11 +410,16 @@ def _check_range(field_name: str, pname: str, value: float) -> None:
                             f"[{p.minimum:g}, {p.maximum:g}] {p.units}")
 
 
+#: One reference held longer than this is a typo, not an experiment (a battery lasts minutes).
+MAX_HOLD_S = 3600.0
+
+
 def _parse_reference(t: _Table) -> Reference:
     via = t.get("via", str, "attitude_target")
     if via not in REFERENCE_VIA:
         raise CampaignError(t.path("via"), f"must be one of {', '.join(REFERENCE_VIA)}, got {via!r}")
-    rate_hz = t.number("rate_hz", 20.0)
+    # a board takes references at most at its loop rate (ETC_LOOP_HZ <= 1000)
+    rate_hz = t.number("rate_hz", 20.0, maximum=1000.0)
     if rate_hz < MIN_REFERENCE_RATE_HZ:
         raise CampaignError(t.path("rate_hz"), f"must be >= {MIN_REFERENCE_RATE_HZ:g} Hz, got {rate_hz!r}")
     repeat = t.get("repeat", int, 1)
@@ -424,7 +434,8 @@ def _parse_reference(t: _Table) -> Reference:
         s = _Table(item, f"{t.path('step')}[{i}]")
         step = ReferenceStep(
             roll_deg=s.number("roll_deg", 0.0), pitch_deg=s.number("pitch_deg", 0.0),
-            yaw_deg=s.number("yaw_deg", 0.0), hold_s=s.number("hold_s", required=True, positive=True))
+            yaw_deg=s.number("yaw_deg", 0.0), hold_s=s.number("hold_s", required=True, positive=True,
+                                                            maximum=MAX_HOLD_S))
         for key in ("roll_deg", "pitch_deg"):
             value = getattr(step, key)
             if abs(value) >= 90:
