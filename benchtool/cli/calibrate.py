@@ -13,7 +13,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.cli.common import (
+    RunFailed,
+    UsageError,
+    check_number,
+    ensure_out_dir,
+    make_parser,
+    print_json,
+    run_verb,
+)
 
 _UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
 
@@ -189,12 +197,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
     motor_timeout = parse_duration(args.motor_timeout, "--motor-timeout")
     if not 0.5 <= motor_timeout <= 10:
         raise UsageError("--motor-timeout must be between 0.5 s and 10 s")
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+    ensure_out_dir(out)
     board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
     # SIGTERM before the guard is up raises SafetyStop too, so the streams are put back on every path
     session = BoardSession(board, heartbeat_timeout_s=args.heartbeat_timeout, handle_sigterm=True)
