@@ -14,6 +14,7 @@ import selectors
 import socket
 import struct
 import termios
+import time
 import tty
 from collections.abc import Callable
 
@@ -24,6 +25,74 @@ DataCallback = Callable[[int, bytes], None]
 
 _PTY_STALE_BYTES = 8192  # unread bytes in a pty beyond which we assume no client has it open
 _TCP_BACKLOG_LIMIT = 1 << 20  # a client that stops reading loses data beyond 1 MiB rather than stall us
+_SIOCOUTQNSD = 0x894B  # Linux: bytes in a TCP send queue not yet sent (SIOCOUTQ also counts unacked ones)
+_SOCK_DIAG_BY_FAMILY = 20
+_NETLINK_SOCK_DIAG = 4
+#: a client that has consumed nothing for this long (wall) no longer holds board time (it has stopped
+#: reading, or no client has the pty open): the others, and board time, go on without it
+STALL_WALL_S = 2.0
+
+
+class _Consumer:
+    """Whether one peer is reading: its unconsumed backlog fell between two measurements recently."""
+
+    def __init__(self, seen_wall: float = -1e9) -> None:
+        self.last = 0
+        self.seen_wall = seen_wall  # -1e9: not seen consuming yet
+
+    def update(self, backlog: int, now_wall: float) -> bool:
+        if backlog < self.last:
+            self.seen_wall = now_wall
+        self.last = backlog
+        return now_wall - self.seen_wall <= STALL_WALL_S
+
+
+def _ioctl_int(fd: object, req: int) -> int | None:
+    try:
+        return struct.unpack("i", fcntl.ioctl(fd, req, b"\0\0\0\0"))[0]  # type: ignore[arg-type]
+    except (OSError, ValueError):
+        return None
+
+
+class PeerQueue:
+    """Unread bytes in the receive queue of the local peer of a TCP connection (Linux sock_diag).
+
+    On loopback what a slow client has not read yet sits mostly in ITS receive queue (autotuned up to
+    tcp_rmem's maximum, megabytes), not in our send queue, so our side alone cannot see the backlog.
+    The plant binds loopback only, so its clients are local and their sockets can be looked up.
+    """
+
+    def __init__(self) -> None:
+        try:
+            self.nl: socket.socket | None = socket.socket(socket.AF_NETLINK, socket.SOCK_DGRAM,
+                                                          _NETLINK_SOCK_DIAG)
+            self.nl.setblocking(False)
+        except (OSError, AttributeError):
+            self.nl = None
+
+    def rqueue(self, conn: socket.socket) -> int | None:
+        """The peer socket's unread bytes, or None when it cannot be seen (not local, no sock_diag)."""
+        if self.nl is None:
+            return None
+        try:
+            lhost, lport = conn.getsockname()[:2]
+            rhost, rport = conn.getpeername()[:2]
+            # the peer's socket id: its source is our destination
+            sockid = (struct.pack("!HH", rport, lport) + socket.inet_aton(rhost) + bytes(12)
+                      + socket.inet_aton(lhost) + bytes(12) + struct.pack("=III", 0, 0xFFFFFFFF, 0xFFFFFFFF))
+            req = struct.pack("=BBBBI", socket.AF_INET, socket.IPPROTO_TCP, 0, 0, 0xFFFFFFFF) + sockid
+            self.nl.send(struct.pack("=IHHII", 16 + len(req), _SOCK_DIAG_BY_FAMILY, 1, 0, 0) + req)
+            reply = self.nl.recv(8192)
+        except OSError:
+            return None
+        if len(reply) < 16 + 76 or struct.unpack_from("=H", reply, 4)[0] != _SOCK_DIAG_BY_FAMILY:
+            return None  # NLMSG_ERROR: no such socket here
+        return struct.unpack_from("=I", reply, 16 + 4 + 48 + 4)[0]  # inet_diag_msg.idiag_rqueue
+
+    def close(self) -> None:
+        if self.nl is not None:
+            self.nl.close()
+            self.nl = None
 
 
 def parse_endpoint(url: str) -> tuple[str, str, int]:
@@ -53,6 +122,11 @@ class Transport:
         self.on_peer: Callable[[], None] = lambda: None  # a client connected (TCP) or first wrote (udpin)
         self.sel: selectors.BaseSelector | None = None
         self.bytes_dropped = 0
+        self.bytes_sent = 0
+
+    def backlog(self, now_wall: float) -> int:
+        """Bytes sent that the slowest reading peer has not consumed yet (0: no such signal, as for UDP)."""
+        return 0
 
     def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
         self.sel = sel
@@ -91,6 +165,26 @@ class TcpServer(Transport):
         self.clients: dict[int, socket.socket] = {}  # channel id -> socket
         self._next_chan = 0
         self.pending: dict[int, bytearray] = {}
+        self.consumers: dict[int, _Consumer] = {}
+        self.peerq = PeerQueue()
+
+    def unconsumed(self, chan: int) -> int:
+        """Our own unsent buffer, the kernel's unsent bytes, and what the (local) peer has not read."""
+        conn, buf = self.clients.get(chan), self.pending.get(chan)
+        if conn is None or buf is None:
+            return 0
+        peer = self.peerq.rqueue(conn)
+        if peer is None:  # a remote peer: all we can see is our send queue (unacked bytes included)
+            return len(buf) + (_ioctl_int(conn, termios.TIOCOUTQ) or 0)
+        return len(buf) + (_ioctl_int(conn, _SIOCOUTQNSD) or 0) + peer
+
+    def backlog(self, now_wall: float) -> int:
+        worst = 0
+        for chan in list(self.clients):
+            n = self.unconsumed(chan)
+            if self.consumers[chan].update(n, now_wall):
+                worst = max(worst, n)
+        return worst
 
     def register(self, sel: selectors.BaseSelector, on_data: DataCallback) -> None:
         super().register(sel, on_data)
@@ -107,6 +201,7 @@ class TcpServer(Transport):
         chan = self._next_chan
         self.clients[chan] = conn
         self.pending[chan] = bytearray()
+        self.consumers[chan] = _Consumer(time.monotonic())  # a client that just connected is reading
         assert self.sel is not None
         self.sel.register(conn, selectors.EVENT_READ, lambda m, c=chan: self._io(c, m))
         self.on_peer()
@@ -149,6 +244,7 @@ class TcpServer(Transport):
     def _drop(self, chan: int) -> None:
         conn = self.clients.pop(chan, None)
         self.pending.pop(chan, None)
+        self.consumers.pop(chan, None)
         if conn is not None:
             assert self.sel is not None
             with contextlib.suppress(KeyError, ValueError):
@@ -156,6 +252,7 @@ class TcpServer(Transport):
             conn.close()
 
     def send(self, data: bytes) -> None:
+        self.bytes_sent += len(data)
         for chan in list(self.clients):
             buf = self.pending[chan]
             if buf:
@@ -182,6 +279,7 @@ class TcpServer(Transport):
             with contextlib.suppress(KeyError, ValueError):
                 self.sel.unregister(self.lsock)
         self.lsock.close()
+        self.peerq.close()
 
     def describe(self) -> dict[str, object]:
         return {
@@ -272,6 +370,11 @@ class Pty(Transport):
         os.set_blocking(self.master, False)
         self.path = os.ttyname(self.slave)
         self._sends = 0
+        self.consumer = _Consumer()
+
+    def backlog(self, now_wall: float) -> int:
+        n = self._pending()
+        return n if self.consumer.update(n, now_wall) else 0
 
     def _pending(self) -> int:
         """Bytes written but not yet read by the client."""
@@ -299,6 +402,8 @@ class Pty(Transport):
             # and a client that opens the port later must not first read seconds-old messages
             with contextlib.suppress(OSError):
                 termios.tcflush(self.slave, termios.TCIFLUSH)
+            self.consumer.last = 0  # our flush, not a reader: no sign of consumption
+        self.bytes_sent += len(data)
         try:
             n = os.write(self.master, data)
             if n < len(data):

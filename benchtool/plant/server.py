@@ -43,6 +43,13 @@ POLL_STEP_S = 0.0025
 #: a shared host, and with a bound of 0.1 s board time slipped dozens of times a second).
 _MAX_LAG_WALL_S = 0.25
 _MAX_LAG_BOARD_S = 0.25
+#: backpressure on stream links (TCP, pty) above speed 1: board time waits while a reading client has more
+#: than this much board time's output unconsumed (our buffer + the kernel's queues), so a client that parses
+#: slower than the plant streams sees board time slow down instead of falling seconds behind it
+BACKLOG_BOARD_S = 0.1
+_BACKLOG_MIN_B = 512  # the floor of that budget in bytes (the streams make ~8 kB per board second)
+_BACKLOG_CHECK_WALL_S = 0.0005  # measure the backlog at most this often while running (a syscall or two)
+_HOLD_POLL_WALL_S = 0.001  # while held: how often the backlog is measured again (input is read meanwhile)
 
 
 @dataclass
@@ -138,6 +145,11 @@ class Plant:
             self.board = None
         self.t = 0.0
         self.slips = 0
+        self.holds = 0  # times board time waited for a client to consume its backlog
+        self.held_wall_s = 0.0
+        # at speed 1 and below a client of a real board keeps up by design (and a real board never waits)
+        self._backpressure = cfg.speed > 1.0 and self.link.kind in ("tcpin", "pty")
+        self._next_check = 0.0
         self._replay_started = False
         self._clock_running = not cfg.wait_client
         self.wall0 = time.monotonic()
@@ -220,6 +232,35 @@ class Plant:
             # cannot keep up: let board time slip rather than race through the backlog
             self.wall0 += lag / self.cfg.speed
             self.slips += 1
+
+    def backlog_budget_b(self) -> int:
+        """Bytes of output allowed unconsumed: BACKLOG_BOARD_S of board time at the output rate so far."""
+        rate = self.link.bytes_sent / self.t if self.t > 1.0 else 0.0
+        return max(_BACKLOG_MIN_B, int(BACKLOG_BOARD_S * rate))
+
+    def _over_budget(self) -> bool:
+        if not self._backpressure:
+            return False
+        now = time.monotonic()
+        if now < self._next_check:
+            return False
+        self._next_check = now + _BACKLOG_CHECK_WALL_S
+        return self.link.backlog(now) > self.backlog_budget_b()
+
+    def _hold(self) -> None:
+        """Board time stands still until the client has consumed most of its backlog; input is handled
+        meanwhile (at the held board time) and what it makes is sent. Nothing is dropped or reordered."""
+        self.holds += 1
+        start = time.monotonic()
+        while not self._stop:
+            self._read_input(_HOLD_POLL_WALL_S)  # also writes out our buffer as the socket drains
+            self._flush()
+            if self.link.backlog(time.monotonic()) <= self.backlog_budget_b() // 2:
+                break
+        now = time.monotonic()
+        self.held_wall_s += now - start
+        self.wall0 = now - self.t / self.cfg.speed  # board time resumes where it stood: it slowed, not jumped
+        self._next_check = now + _BACKLOG_CHECK_WALL_S
 
     def _read_input(self, timeout: float | None) -> None:
         """Handle whatever bytes have arrived (waiting up to `timeout` wall seconds for some)."""
@@ -318,6 +359,9 @@ class Plant:
             target = self.now()
             nxt = self.sched.next_time()
             if nxt is not None and nxt <= target:
+                if self._over_budget():  # a client is behind: wait for it rather than stream past it
+                    self._hold()
+                    continue
                 self._read_input(0.0)  # the board reads its input before every tick, at board time t
                 if not self._stop:
                     self._tick(target)
@@ -338,7 +382,12 @@ class Plant:
 
     def shutdown(self) -> dict[str, Any]:
         """Motors to minimum, then close everything. Idempotent."""
-        summary: dict[str, Any] = {"t_s": self.t, "slips": self.slips}
+        summary: dict[str, Any] = {
+            "t_s": self.t,
+            "slips": self.slips,
+            "holds": self.holds,
+            "held_wall_s": round(self.held_wall_s, 3),
+        }
         if self.board is not None and not self.closed:
             from benchtool.plant.commands import stop_outputs
 
