@@ -64,14 +64,16 @@ class _Reader:
     def drain(self) -> None:
         """Everything queued for us right now, as fast as the kernel hands it over."""
         self.sock.setblocking(False)
-        while True:
+        got = bytearray()
+        while True:  # the bytes first, parsed afterwards: the drain must not give the plant time to run on
             try:
                 data = self.sock.recv(1 << 20)
             except BlockingIOError:
-                return
+                break
             if not data:
-                return
-            self.feed(data)
+                break
+            got += data
+        self.feed(bytes(got))
 
 
 def test_a_slow_tcp_reader_is_never_more_than_the_budget_behind_and_loses_nothing():
