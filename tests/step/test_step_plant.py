@@ -144,8 +144,10 @@ def test_table5_2_end_to_end(tmp_path, files):
         # accelerated plant's clock moves in jumps, and no client can send between them.)
         t_first, t_last = steps[0]["board_start_s"], steps[-1]["board_end_s"]
         sent = sorted(t for t in sat_stamps if t_first - 2e-3 <= t < t_last)  # (stamps are truncated to ms)
+        near = sorted(t for t in sat_stamps if t_first - 0.1 <= t < t_last + 0.1)
         assert len(sent) == len(set(sent)) == sum(s["sent"] for s in steps), (
-            len(sent), len(set(sent)), [s["sent"] for s in steps])
+            len(sent), len(set(sent)), [s["sent"] for s in steps], t_first, t_last, near[:3], near[-3:],
+            [(s["board_start_s"], s["board_end_s"]) for s in steps])
         assert all(s["sent"] >= 1 for s in steps)
 
 
