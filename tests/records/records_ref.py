@@ -106,8 +106,8 @@ def make_tlog(
     return data
 
 
-def pymavlink_tlog(path: Path) -> dict[str, list[dict]]:
-    """pymavlink's reading of a tlog: type -> list of {timestamp, srcSystem, srcComponent, **fields}.
+def _pymavlink_tlog_rows(path: Path):
+    """pymavlink's good messages of a tlog, in order: (message, row, byte offset of its magic byte).
 
     mavutil keeps the dialect and protocol version in module globals; select MAVLink 2 (which reads
     MAVLink 1 packets too) so a log's first packet does not decide for everyone.
@@ -117,7 +117,6 @@ def pymavlink_tlog(path: Path) -> dict[str, list[dict]]:
 
     mavutil.set_dialect("ardupilotmega")
     conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
-    out: dict[str, list[dict]] = defaultdict(list)
     try:
         while True:
             m = conn.recv_msg()
@@ -134,11 +133,18 @@ def pymavlink_tlog(path: Path) -> dict[str, list[dict]]:
                 if name in row:
                     row[f"msg_{name}"] = row.pop(name)
             row["timestamp"] = m._timestamp
-            row["srcSystem"] = m.get_srcSystem()
-            row["srcComponent"] = m.get_srcComponent()
-            out[mtype].append(row)
+            yield m, row, conn.f.tell() - len(m.get_msgbuf())
     finally:
         conn.close()
+
+
+def pymavlink_tlog(path: Path) -> dict[str, list[dict]]:
+    """pymavlink's reading of a tlog: type -> list of {timestamp, srcSystem, srcComponent, **fields}."""
+    out: dict[str, list[dict]] = defaultdict(list)
+    for m, row, _ in _pymavlink_tlog_rows(path):
+        row["srcSystem"] = m.get_srcSystem()
+        row["srcComponent"] = m.get_srcComponent()
+        out[m.get_type()].append(row)
     return dict(out)
 
 
@@ -317,32 +323,7 @@ def pymavlink_dataflash_at(path: Path) -> dict[tuple[str, int], dict]:
 
 def pymavlink_tlog_at(path: Path) -> dict[tuple[str, int], dict]:
     """pymavlink's good tlog messages keyed by (type, byte offset of the magic byte)."""
-    os.environ["MAVLINK20"] = "1"
-    from pymavlink import mavutil
-
-    mavutil.set_dialect("ardupilotmega")
-    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
-    out = {}
-    try:
-        while True:
-            m = conn.recv_msg()
-            if m is None:
-                if conn.f.tell() >= conn.filesize:
-                    break
-                continue
-            mtype = m.get_type()
-            if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN"):
-                continue
-            row = m.to_dict()
-            row.pop("mavpackettype", None)
-            for name in ("timestamp", "srcSystem", "srcComponent"):
-                if name in row:
-                    row[f"msg_{name}"] = row.pop(name)
-            row["timestamp"] = m._timestamp
-            out[(mtype, conn.f.tell() - len(m.get_msgbuf()))] = row
-    finally:
-        conn.close()
-    return out
+    return {(m.get_type(), offset): row for m, row, offset in _pymavlink_tlog_rows(path)}
 
 
 def corrupt(data: bytes, rng: np.random.Generator) -> bytes:
