@@ -16,6 +16,18 @@ from benchtool.procedures.bench_session import BoardSession
 from benchtool.procedures.safety import SafetyStop
 
 
+def _motor_stops(fb: FakeBoard, want: set[int], timeout_s: float = 3.0) -> set[int]:
+    """The motors the fake board has seen a minimum-PWM motor test for. stop_motors does not wait for
+    acknowledgements, so the last commands may still be in flight when close() returns: wait for them."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        stops = {int(p[0]) for _, c, p in list(fb.commands)
+                 if c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 1000}
+        if stops >= want or time.monotonic() > deadline:
+            return stops
+        time.sleep(0.01)
+
+
 def test_session_restores_streams_and_turns_sigterm_into_a_stop():
     fb = FakeBoard()
     try:
@@ -39,8 +51,7 @@ def test_session_restores_streams_and_turns_sigterm_into_a_stop():
         assert fb.intervals[mav.MAVLINK_MSG_ID_ATTITUDE] == 20000
         assert fb.intervals[mav.MAVLINK_MSG_ID_SYS_STATUS] == -1
         assert signal.getsignal(signal.SIGTERM) is before_handler
-        stops = {int(p[0]) for _, c, p in fb.commands if c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 1000}
-        assert stops == {1, 2, 3, 4}
+        assert _motor_stops(fb, {1, 2, 3, 4}) == {1, 2, 3, 4}
         session.close()  # twice is harmless
     finally:
         fb.close()
@@ -56,7 +67,6 @@ def test_close_stops_the_motors_when_its_predicate_cannot_tell():
         session.open()
         session.close()
         assert session.stop_problems == ["stop_on_close: ConnectionError: link gone"]
-        stops = {int(p[0]) for _, c, p in fb.commands if c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 1000}
-        assert stops == {1, 2, 3, 4}
+        assert _motor_stops(fb, {1, 2, 3, 4}) == {1, 2, 3, 4}
     finally:
         fb.close()
