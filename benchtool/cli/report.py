@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
-from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import UsageError, ensure_out_dir, make_parser, print_json, run_verb
 
 _DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s|min)?\s*$")
 
@@ -50,12 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         from benchtool.report.build import ReportInputError, build_report
 
         window_s = parse_duration_s(args.window)
-        try:  # before any log is read: an unwritable --out is the user's to fix
-            Path(args.out).mkdir(parents=True, exist_ok=True)
-        except FileExistsError:
-            raise UsageError(f"--out {args.out} exists and is not a directory") from None
-        except OSError as exc:
-            raise UsageError(f"cannot create --out {args.out}: {exc.strerror or exc}") from None
+        ensure_out_dir(args.out)  # before any log is read: an unwritable --out is the user's to fix
         try:
             report = build_report(
                 args.logs, args.out, window_s=window_s, progress=not args.json, window_from=args.window_from

@@ -33,6 +33,17 @@ _NETLINK_SOCK_DIAG = 4
 STALL_WALL_S = 2.0
 
 
+
+def _bind(sock: socket.socket, addr: tuple[str, int], what: str, action: str) -> None:
+    """Bind, or close the socket and raise the one-line configuration error (port in use, or why not)."""
+    try:
+        sock.bind(addr)
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise PlantConfigError(f"{what} is in use") from None
+        raise PlantConfigError(f"cannot {action}: {exc.strerror}") from None
+
 class _Consumer:
     """Whether one peer is reading: its unconsumed backlog fell between two measurements recently."""
 
@@ -152,13 +163,7 @@ class TcpServer(Transport):
         self.host = host
         self.lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self.lsock.bind((host, port))
-        except OSError as exc:
-            self.lsock.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise PlantConfigError(f"port {port} on {host} is in use") from None
-            raise PlantConfigError(f"cannot listen on {host}:{port}: {exc.strerror}") from None
+        _bind(self.lsock, (host, port), f"port {port} on {host}", f"listen on {host}:{port}")
         self.lsock.listen(4)
         self.lsock.setblocking(False)
         self.port = self.lsock.getsockname()[1]
@@ -297,17 +302,12 @@ class UdpLink(Transport):
         self.kind = kind
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.peers: list[tuple[str, int]] = []
-        try:
-            if kind == "udpin":
-                self.sock.bind((host, port))
-            else:
-                self.sock.bind((host if host.startswith("127.") else "", 0))
-                self.peers.append((host, port))
-        except OSError as exc:
-            self.sock.close()
-            if exc.errno == errno.EADDRINUSE:
-                raise PlantConfigError(f"UDP port {port} on {host} is in use") from None
-            raise PlantConfigError(f"cannot bind UDP {host}:{port}: {exc.strerror}") from None
+        if kind == "udpin":
+            _bind(self.sock, (host, port), f"UDP port {port} on {host}", f"bind UDP {host}:{port}")
+        else:
+            _bind(self.sock, (host if host.startswith("127.") else "", 0), f"UDP port {port} on {host}",
+                  f"bind UDP {host}:{port}")
+            self.peers.append((host, port))
         self.sock.setblocking(False)
         self.host = host
         self.port = self.sock.getsockname()[1] if kind == "udpin" else port
