@@ -72,6 +72,9 @@ def test_tlog_swapped_on_one_link_and_listeners(board, tmp_path):
     a, b = _boot_ms(tmp_path / "a.tlog"), _boot_ms(tmp_path / "b.tlog")
     assert len(a) >= 10 and len(b) >= 10
     assert max(a) < min(b)  # one after the other, nothing in both
+    # listeners run after pymavlink has logged a message: once a later SYSTEM_TIME has been received, every
+    # message the tlogs hold has been through the listener too
+    board.wait_message("SYSTEM_TIME")
     assert "SYSTEM_TIME" in seen and "HEARTBEAT" in seen
     assert seen.count("SYSTEM_TIME") >= len(a) + len(b)
 
