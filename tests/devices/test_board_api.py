@@ -59,14 +59,20 @@ def _boot_ms(path) -> list[int]:
     return out
 
 
+def _receive(board, mtype: str, n: int) -> None:
+    """Wait until n more messages of mtype have been received (each is logged before it is counted)."""
+    for _ in range(n):
+        board.wait_message(mtype)
+
+
 def test_tlog_swapped_on_one_link_and_listeners(board, tmp_path):
     seen: list[str] = []
     board.add_listener(lambda msg: seen.append(msg.get_type()))
     board.start_tlog(tmp_path / "a.tlog")
-    board.wait_board_time(board.board_time_s + 0.3)
+    _receive(board, "SYSTEM_TIME", 12)  # counted in messages, not time: a loaded host delays the fake's clock
     board.start_tlog(tmp_path / "b.tlog")
     assert board.tlog_file == str(tmp_path / "b.tlog")
-    board.wait_board_time(board.board_time_s + 0.3)
+    _receive(board, "SYSTEM_TIME", 12)
     board.stop_tlog()
     assert board.tlog_file is None
     a, b = _boot_ms(tmp_path / "a.tlog"), _boot_ms(tmp_path / "b.tlog")
