@@ -208,7 +208,7 @@ def test_plant_airframe_values_are_checked(capsys, tmp_path, setting, value, nee
 @pytest.mark.parametrize("name,code,needle", [
     ("xNova-SR-steps.csv", 2, "no interval"),      # through the origin no auto window passes (docs/fit.md)
     ("xNova-SR-steps-up.csv", 2, "no interval"),
-    ("xNova-SR-ramp.csv", 2, "a ramp has no plateaus"),
+    ("xNova-SR-ramp.csv", 2, "closest: ["),  # a ramp is read now; through the origin no window passes either
 ])
 def test_fit_tyto_real_files_refuse_auto_window_in_one_line(capsys, realdata, name, code, needle):
     one_line_error(capsys, ["fit", str(realdata / name), "--format", "tyto", "--json"], code, needle)

@@ -34,29 +34,26 @@ import numpy as np
 from scipy import stats
 
 from benchtool.analysis.thrust_input import G0, ThrustData
+from benchtool.analysis.thrust_plateaus import (  # noqa: F401 (find_plateaus: part of this module's API)
+    Plateau,
+    averaged_plateaus,
+    classify,
+    find_plateaus,
+    ramp_plateaus,
+)
+from benchtool.analysis.thrust_window import (  # noqa: F401 (window_ok: part of this module's API)
+    auto_window,
+    closest_window,
+    describe_closest,
+    linearity,
+    passes,
+    window_ok,
+)
 from benchtool.model.mixer import PWM_OFFSET_US  # the thesis's u = PWM - 1000 us, one definition
 
 
 class FitError(ValueError):
     """The data cannot give the fit asked for (no plateau, no window...)."""
-
-
-@dataclass
-class Plateau:
-    pwm_us: float
-    u_us: float
-    thrust_N: float
-    sd_N: float
-    se_N: float
-    n: int
-    t_s: float
-    voltage_V: float
-    current_A: float
-    sweep: int
-    direction: str
-    source: str
-    resting_V: float = math.nan
-    level: int = 0
 
 
 @dataclass
@@ -70,79 +67,66 @@ class LineFit:
     n: int
 
 
-# --- 1. plateaus ------------------------------------------------------------------------------------------
-def _plateau(d: ThrustData, idx: np.ndarray, direction: str, offset: float) -> Plateau:
-    f = d.thrust_N[idx]
-    n = len(idx)
-    sd = float(np.std(f, ddof=1)) if n > 1 else 0.0
-    sweep = int(d.sweep[idx[0]]) if d.sweep is not None and np.isfinite(d.sweep[idx[0]]) else 0
-    pwm = float(np.mean(d.pwm_us[idx]))
-    return Plateau(pwm, pwm - offset, float(np.mean(f)), sd, sd / math.sqrt(n), n, float(np.mean(d.t_s[idx])),
-                   float(np.nanmean(d.voltage_V[idx])) if np.isfinite(d.voltage_V[idx]).any() else math.nan,
-                   float(np.nanmean(d.current_A[idx])) if np.isfinite(d.current_A[idx]).any() else math.nan,
-                   sweep, direction, d.source)
-
-
-def _runs(pwm: np.ndarray, tol: float) -> list[tuple[int, int]]:
-    runs, start = [], 0
-    for i in range(1, len(pwm) + 1):
-        if i == len(pwm) or abs(pwm[i] - pwm[start]) > tol or abs(pwm[i] - pwm[i - 1]) > tol:
-            runs.append((start, i))
-            start = i
-    return runs
-
-
-def find_plateaus(d: ThrustData, *, min_s: float = 1.0, settle_s: float = 0.5, pwm_tol_us: float = 0.5,
-                  offset_us: float = PWM_OFFSET_US) -> list[Plateau]:
-    out: list[Plateau] = []
-    if d.settled is not None and d.step is not None:  # benchtool: the recorder flagged settled samples
-        ok = d.settled > 0.5
-        for a, b in _runs(np.where(ok, d.step, -1.0), 0.0):
-            if not ok[a] or b - a < 3:
-                continue
-            direction = str(d.direction[a]) if d.direction is not None else "up"
-            out.append(_plateau(d, np.arange(a, b), direction, offset_us))
-        return out
-    prev_pwm = None
-    for a, b in _runs(d.pwm_us, pwm_tol_us):
-        t = d.t_s[a:b]
-        if b - a < 3 or t[-1] - t[0] < min_s:
-            continue
-        keep = np.arange(a, b)[t >= t[0] + settle_s]
-        if len(keep) < 3:
-            continue
-        f = d.thrust_N[keep]
-        half = len(f) // 2
-        se = float(np.std(f, ddof=1)) / math.sqrt(len(f)) if len(f) > 1 else 0.0
-        if abs(f[half:].mean() - f[:half].mean()) > max(6 * se, 0.03 * abs(f.mean()), 2e-3):
-            continue  # still moving: not a plateau
-        pwm = float(np.mean(d.pwm_us[keep]))
-        direction = "up" if prev_pwm is None or pwm >= prev_pwm else "down"
-        prev_pwm = pwm
-        out.append(_plateau(d, keep, direction, offset_us))
-    return out
-
-
-# --- 2. sign and zero -------------------------------------------------------------------------------------
+# --- 2. sign, levels and zero ------------------------------------------------------------------------------
 def detect_sign(plateaus: list[Plateau]) -> int:
+    """The sign of the thrust-PWM slope over the plateaus above the offset; FitError (with the numbers)
+    when there are too few PWM levels or the thrust does not rise with PWM (a dead load cell)."""
     u = np.array([p.u_us for p in plateaus])
     f = np.array([p.thrust_N for p in plateaus])
-    if len(set(u.round(3))) < 2:
-        raise FitError(f"settled plateaus at {len(set(u.round(3)))} PWM level(s) only: a fit needs two or "
-                       "more (a ramp has no plateaus)")
-    slope = np.polyfit(u, f, 1)[0]
+    levels = sorted(set(u.round(3)))
+    span = f"thrust {f.min():.4g} to {f.max():.4g} N" if len(f) else "no thrust"
+    if len(levels) < 2:
+        raise FitError(f"plateaus at {len(levels)} PWM level(s) only ({span}): a fit needs two or more")
+    above = u > 0.5
+    if above.sum() >= 2 and len(set(u[above].round(3))) >= 2:
+        u, f = u[above], f[above]
+    slope, icpt = np.polyfit(u, f, 1)
+    resid = f - (icpt + slope * u)
+    noise = max(float(np.sqrt(np.mean(resid ** 2))), float(np.median([p.se_N for p in plateaus])), 1e-4)
+    rise = abs(slope) * float(np.ptp(u))
+    if rise < 5 * noise or rise < 0.01 * max(abs(f).max(), 1e-9):
+        raise FitError(f"the thrust does not rise with PWM: {len(set(u.round(3)))} PWM levels "
+                       f"{u.min() + 0.0:g}-{u.max():g} us above the offset, {span} (a rise of {rise:.3g} N "
+                       f"against {noise:.2g} N of scatter): a dead or disconnected load cell?")
     return 1 if slope >= 0 else -1
 
 
-def apply_sign_and_zero(plateaus: list[Plateau], sign: int) -> tuple[list[Plateau], float]:
-    """Flip the sign; subtract the zero read with the motor stopped (u <= 0), if the data has it."""
+def apply_sign_and_zero(plateaus: list[Plateau], sign: int, tare: str | float = "auto"
+                        ) -> tuple[list[Plateau], float, dict]:
+    """Flip the sign; report the thrust at the lowest command; subtract the zero: `tare` "auto" subtracts
+    the reading with the motor stopped (u <= 0) when the data has one, "none" nothing, a number that."""
     for p in plateaus:
         p.thrust_N *= sign
+    lowest = min(p.u_us for p in plateaus)
+    at_min = [p for p in plateaus if abs(p.u_us - lowest) < 1.0]
+    f_min = float(np.average([p.thrust_N for p in at_min], weights=[max(p.n, 1) for p in at_min]))
     rest = [p for p in plateaus if p.u_us <= 0.5]
-    zero = float(np.average([p.thrust_N for p in rest], weights=[p.n for p in rest])) if rest else 0.0
+    f_max = max(p.thrust_N for p in plateaus)
+    info: dict = {"thrust_at_min_N": f_min, "at_u_us": lowest, "motor_stopped_at_min": bool(rest),
+                  "mode": str(tare)}
+    if tare == "none":
+        zero, how = 0.0, "not tared (--tare none)"
+    elif tare == "auto":
+        if rest:
+            zero = float(np.average([p.thrust_N for p in rest], weights=[max(p.n, 1) for p in rest]))
+            how = f"tared: subtracted {zero:.4g} N read with the motor stopped"
+        else:
+            zero = 0.0
+            how = (f"not tared: no reading with the motor stopped (the lowest command, u = {lowest:g} us, "
+                   "spins it), the scale's zero taken as true")
+    else:
+        zero, how = float(tare), f"tared: subtracted {float(tare):.4g} N (--tare)"
+    se_min = max((p.se_N for p in at_min), default=0.0)
+    if f_min < -max(3 * se_min, 0.01 * abs(f_max), 2e-3):
+        info["windmilling"] = True
+        how += (f"; the thrust at the lowest command is below zero ({f_min:.4g} N): a windmilling propeller "
+                "(air turning it against the motor) or a scale zeroed under load")
+    else:
+        info["windmilling"] = False
+    info.update({"subtracted_N": zero, "note": how})
     for p in plateaus:
         p.thrust_N -= zero
-    return [p for p in plateaus if p.u_us > 0.5], zero
+    return [p for p in plateaus if p.u_us > 0.5], zero, info
 
 
 # --- 3. battery level -------------------------------------------------------------------------------------
@@ -223,49 +207,6 @@ def fit_line(u: np.ndarray, f: np.ndarray, through_origin: bool = True) -> LineF
     return LineFit(c, a, se, ci, r2, math.sqrt(float(r @ r) / n), n)
 
 
-def _arrays(ps: list[Plateau]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return (np.array([p.u_us for p in ps]), np.array([p.thrust_N for p in ps]),
-            np.array([p.se_N for p in ps]))
-
-
-# --- 5. the window ------------------------------------------------------------------------------------------
-def window_ok(ps: list[Plateau], through_origin: bool, *, slope_tol: float = 0.04, resid_tol: float = 0.02
-              ) -> bool:
-    u, f, se = _arrays(ps)
-    fit = fit_line(u, f, through_origin)
-    if fit.c_T <= 0:
-        return False
-    resid = f - (fit.intercept_N + fit.c_T * u)
-    if np.any(np.abs(resid) > resid_tol * np.abs(f) + 3 * se + 1e-3):
-        return False
-    levels = sorted(set(np.round(u, 0)))
-    means = [(lv, f[np.abs(u - lv) < 1.0].mean(), np.sqrt((se[np.abs(u - lv) < 1.0] ** 2).mean()
-                                                            / max(1, int((np.abs(u - lv) < 1.0).sum()))))
-             for lv in levels]
-    for (u0, f0, s0), (u1, f1, s1) in zip(means, means[1:], strict=False):
-        slope = (f1 - f0) / (u1 - u0)
-        if abs(slope - fit.c_T) > slope_tol * fit.c_T + 3 * math.hypot(s0, s1) / (u1 - u0):
-            return False
-    return True
-
-
-def auto_window(ps: list[Plateau], through_origin: bool = True, *, min_levels: int = 4,
-                slope_tol: float = 0.04, resid_tol: float = 0.02) -> tuple[float, float] | None:
-    """The widest [u_lo, u_hi] (at plateau PWM levels) that passes `window_ok`; None if there is none."""
-    levels = sorted(set(np.round([p.u_us for p in ps], 0)))
-    best: tuple[float, float] | None = None
-    for i in range(len(levels)):
-        for j in range(len(levels) - 1, i + min_levels - 2, -1):
-            lo, hi = levels[i], levels[j]
-            if best is not None and hi - lo <= best[1] - best[0]:
-                break
-            inside = [p for p in ps if lo - 1.0 <= p.u_us <= hi + 1.0]
-            if window_ok(inside, through_origin, slope_tol=slope_tol, resid_tol=resid_tol):
-                best = (float(lo), float(hi))
-                break
-    return best
-
-
 # --- 6. across levels ---------------------------------------------------------------------------------------
 def hysteresis(ps: list[Plateau], window: tuple[float, float]) -> dict[str, float | int]:
     """Down minus up thrust at the same PWM (same sweep where possible), inside the window."""
@@ -316,35 +257,74 @@ class FitOptions:
     cells: int | None = None
     min_s: float = 1.0
     settle_s: float = 0.5
+    tare: str | float = "auto"  # "auto", "none" or newtons to subtract
+    test: str | None = None  # None: classified per file; "steps", "averaged-steps" or "ramp"
+    ramp_bin_us: float | None = None  # None: from the ramp's sampling
+    motor_tau_s: float | None = None  # None: estimated from the data's steps, or bounded by the hysteresis
+    min_window_us: float = 0.0  # --window auto: the narrowest window worth having
+
+
+def collect_plateaus(datas: list[ThrustData], opt: FitOptions
+                     ) -> tuple[list[Plateau], list[dict], list[tuple[ThrustData, dict]]]:
+    """Plateaus from every file by its kind of test; the kinds (and why); the ramps with their bins."""
+    plateaus: list[Plateau] = []
+    kinds, ramps = [], []
+    for d in datas:
+        kind, why = (opt.test, "given (--test)") if opt.test else classify(d, min_s=opt.min_s)
+        kinds.append({"source": d.source, "kind": kind, "why": why})
+        if kind == "ramp":
+            ps, info = ramp_plateaus(d, bin_us=opt.ramp_bin_us, offset_us=opt.offset_us, min_s=opt.min_s,
+                                     settle_s=opt.settle_s)
+            ramps.append((d, info))
+            kinds[-1]["bin_us"] = info["bin_us"]
+        elif kind == "averaged-steps":
+            ps = averaged_plateaus(d, offset_us=opt.offset_us)
+        else:
+            ps = find_plateaus(d, min_s=opt.min_s, settle_s=opt.settle_s, offset_us=opt.offset_us)
+        kinds[-1]["plateaus"] = len(ps)
+        plateaus += ps
+    return plateaus, kinds, ramps
+
+
+def _auto(by_level: list[list[Plateau]], opt: FitOptions) -> tuple[float, float]:
+    kw = {"slope_tol": opt.slope_tol, "resid_tol": opt.resid_tol, "min_width_us": opt.min_window_us}
+    rich = [ps for ps in by_level if len({round(p.u_us) for p in ps}) >= 4]
+    wins = [w for w in (auto_window(ps, opt.through_origin, **kw) for ps in rich) if w is not None]
+    if not wins:
+        wide = f" at least {opt.min_window_us:g} us wide" if opt.min_window_us else ""
+        closest = closest_window(rich[0], opt.through_origin, **kw) if rich else None
+        hint = (": " + describe_closest(closest, opt.resid_tol, opt.slope_tol)) if closest else (
+            f" ({max((len({round(p.u_us) for p in ps}) for ps in by_level), default=0)} PWM levels)")
+        raise FitError(f"--window auto: no interval of 4 or more PWM levels{wide} fits within the tolerance "
+                       f"({opt.resid_tol:.0%} residuals, {opt.slope_tol:.0%} segment slopes){hint}")
+    window = (max(w[0] for w in wins), min(w[1] for w in wins))
+    if window[1] <= window[0]:
+        raise FitError(f"--window auto: the levels' windows do not overlap ({wins})")
+    return window
 
 
 def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
-    plateaus: list[Plateau] = []
-    for d in datas:
-        plateaus += find_plateaus(d, min_s=opt.min_s, settle_s=opt.settle_s, offset_us=opt.offset_us)
+    from benchtool.analysis.thrust_ramp import RampTooFast, ramp_report
+
+    if opt.through_origin and opt.tare == "none":
+        raise FitError("a through-origin fit needs tared data: --tare auto (or a value in N), or --affine")
+    plateaus, kinds, ramps = collect_plateaus(datas, opt)
     if not plateaus:
-        raise FitError("no settled plateau found in the data")
+        what = ", ".join(sorted({k["kind"] for k in kinds}))
+        raise FitError(f"no settled plateau found in the data (read as {what}: "
+                       f"{'; '.join(k['why'] for k in kinds)})")
     sign = detect_sign(plateaus)
-    plateaus, zero = apply_sign_and_zero(plateaus, sign)
+    plateaus, zero, tare = apply_sign_and_zero(plateaus, sign, opt.tare)
     if not plateaus:
         raise FitError("no settled plateau above the PWM offset")
     r_ohm, r_note = fit_resistance(datas)
-    if opt.battery_by == "sweep" and all(d.fmt == "tyto" for d in datas) and len(datas) == 1:
+    if opt.battery_by == "sweep" and all(d.fmt != "benchtool" for d in datas) and len(datas) == 1:
         raise FitError("--battery-by sweep needs benchtool raw.csv files (a sweep column) or several files")
     nlev = assign_levels(plateaus, r_ohm, by=opt.battery_by, bins=opt.battery_bins)
     by_level = [[p for p in plateaus if p.level == k] for k in range(nlev)]
 
     if opt.window is None:
-        wins = [auto_window(ps, opt.through_origin, slope_tol=opt.slope_tol, resid_tol=opt.resid_tol)
-                for ps in by_level if len({round(p.u_us) for p in ps}) >= 4]
-        wins = [w for w in wins if w is not None]
-        if not wins:
-            raise FitError(f"--window auto: no interval of 4 or more PWM levels fits within the tolerance "
-                           f"({opt.resid_tol:.0%} residuals, {opt.slope_tol:.0%} segment slopes)")
-        window = (max(w[0] for w in wins), min(w[1] for w in wins))
-        if window[1] <= window[0]:
-            raise FitError(f"--window auto: the levels' windows do not overlap ({wins})")
-        window_how = "auto"
+        window, window_how = _auto(by_level, opt), "auto"
     else:
         window, window_how = opt.window, "given"
     lo, hi = window
@@ -354,8 +334,9 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
         ins = [p for p in ps if lo - 1.0 <= p.u_us <= hi + 1.0]
         if len(ins) < 2:
             continue
-        u, f, _ = _arrays(ins)
+        u, f = np.array([p.u_us for p in ins]), np.array([p.thrust_N for p in ins])
         fit = fit_line(u, f, opt.through_origin)
+        lin = linearity(ins, opt.through_origin)
         v_term = np.array([p.voltage_V for p in ins])
         loaded = float((u ** 2 @ v_term) / (u @ u)) if np.isfinite(v_term).all() else math.nan
         levels.append({
@@ -364,6 +345,9 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
             "c_T_kgf_per_us": fit.c_T / G0, "intercept_N": fit.intercept_N, "r2": fit.r2,
             "residual_rms_N": fit.rms_N, "n": fit.n, "n_samples": int(sum(p.n for p in ins)),
             "tau_max_N_m": opt.arm_d_m * fit.c_T * (hi - lo),
+            "max_residual_N": lin["max_residual_N"], "max_residual_rel": lin["max_residual_rel"],
+            "worst_segment_slope_rel": lin["worst_segment_slope_rel"],
+            "linear_within_tolerance": passes(lin, opt.slope_tol, opt.resid_tol),
         })
     if not levels:
         raise FitError(f"no battery level has two plateaus inside the window [{lo:g}, {hi:g}] us")
@@ -387,7 +371,15 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
         "tau_max_N_m": opt.arm_d_m * rec * (hi - lo), "arm_d_m": opt.arm_d_m,
         "tolerance": {"resid_rel": opt.resid_tol, "segment_slope_rel": opt.slope_tol},
         "plateaus": [asdict(p) for p in plateaus],
+        "test": kinds, "tare": tare,
+        "read": [{"path": d.source, "format": d.fmt, "esc": d.esc, **d.read} for d in datas],
     }
+    if ramps:
+        try:
+            result["ramp"] = ramp_report(ramps, plateaus, window, opt.through_origin, tau_s=opt.motor_tau_s,
+                                         resid_tol=opt.resid_tol, hysteresis=result["hysteresis"])
+        except RampTooFast as exc:
+            raise FitError(str(exc)) from None
     result["ardupilot"] = ardupilot_params(plateaus, window, opt, levels)
     return result
 

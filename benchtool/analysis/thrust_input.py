@@ -1,33 +1,28 @@
-"""Thrust-stand data in: benchtool's raw.csv and Tyto Robotics RCbenchmark CSVs, as one `ThrustData`.
+"""Thrust-stand data in: benchtool's raw.csv, Tyto Robotics RCbenchmark CSVs and home-built stands' CSVs,
+as one `ThrustData`.
 
-Tyto files are read as they come: a UTF-8 byte-order mark, a trailing comma on every line (an empty last
-column), units in the column names (``ESC signal (µs)`` or ``ESC (µs)``, ``Thrust (N)`` / ``(kgf)`` /
-``(gf)`` / ``(g)``, ``Voltage (V)``, ``Current (A)``). Thrust is converted to newtons from the header's unit;
-an unknown unit is an error, never a guess.
+Tyto and generic files are read by `benchtool.analysis.thrust_table` (units from the header or the command
+line, every quirk of real exports read or refused in one line, every row not used counted). Thrust is
+converted to newtons from the header's unit; an unknown unit is an error, never a guess.
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchtool.analysis.thrust_table import (  # noqa: F401 (re-exported: the fit's units)
+    G0,
+    THRUST_UNITS_TO_N,
+    TableOptions,
+    ThrustInputError,
+    read_table,
+)
 from benchtool.records.rawcsv import RawCsvError, is_rawcsv, read_rawcsv
-
-G0 = 9.80665
-THRUST_UNITS_TO_N = {"N": 1.0, "kgf": G0, "kg": G0, "gf": G0 / 1000.0, "g": G0 / 1000.0,
-                     "lbf": 4.4482216152605, "mN": 1e-3}
-_COL = re.compile(r"^\s*(?P<name>[^()\[\]]+?)\s*[(\[](?P<unit>[^)\]]*)[)\]]\s*$")
-
-
-class ThrustInputError(ValueError):
-    """Bad input data: missing columns, unknown units, unreadable file."""
 
 
 @dataclass
@@ -46,6 +41,11 @@ class ThrustData:
     meta: dict[str, Any] = field(default_factory=dict)
     sha256: str = ""
     thrust_unit: str = "N"
+    speed_rad_s: np.ndarray | None = None  # the motor's speed, when the file has it (windmilling evidence)
+    weight: np.ndarray | None = None  # samples each row averaged (an averaged step export that says so)
+    phase: np.ndarray | None = None  # benchtool: tare / settle / dwell / ramp / cooldown per sample
+    read: dict[str, Any] = field(default_factory=dict)  # what the reader counted (ReadCounts.as_dict())
+    esc: str = "us"  # what the ESC column held and how it was read
 
 
 def sniff_format(path: Path) -> str:
@@ -77,70 +77,34 @@ def read_benchtool(path: Path) -> ThrustData:
                       col("current_A"), settled=col("settled", 1.0), step=col("step"),
                       sweep=col("sweep", 0.0),
                       direction=(c["direction"][keep] if "direction" in c else None),
-                      meta={"meta": raw.meta, "stop": raw.stop}, sha256=_sha(path))
+                      meta={"meta": raw.meta, "stop": raw.stop}, sha256=_sha(path),
+                      phase=(phase[keep] if phase is not None else None),
+                      read={"data_rows": n, "used_rows": int(keep.sum()), "skipped_rows": 0,
+                            "left_out_tare_and_cooldown": int(n - keep.sum())})
 
 
-def _find(cols: dict[str, tuple[int, str]], *names: str) -> tuple[int, str] | None:
-    for n in names:
-        if n in cols:
-            return cols[n]
-    return None
+def read_tyto(path: Path, options: TableOptions | None = None) -> ThrustData:
+    return _read_other(path, "tyto", options or TableOptions())
 
 
-def read_tyto(path: Path) -> ThrustData:
-    text = path.read_bytes().decode("utf-8-sig", errors="replace")
-    try:
-        rows = list(csv.reader(io.StringIO(text)))
-    except csv.Error:  # binary data (a log?), a stray carriage return: not a CSV
-        raise ThrustInputError(f"{path}: not a CSV file (binary data or broken lines)") from None
-    if not rows:
-        raise ThrustInputError(f"{path}: empty file")
-    header = rows[0]
-    cols: dict[str, tuple[int, str]] = {}
-    for i, h in enumerate(header):
-        m = _COL.match(h)
-        if m:
-            cols[m.group("name").strip().lower()] = (i, m.group("unit").strip())
-        elif h.strip():
-            cols[h.strip().lower()] = (i, "")
-    pwm = _find(cols, "esc signal", "esc")
-    thrust = _find(cols, "thrust")
-    time_c = _find(cols, "time")
-    missing = [n for n, c in (("ESC signal (µs)", pwm), ("Thrust (N|kgf|gf|g)", thrust), ("Time (s)", time_c))
-               if c is None]
-    if missing:
-        raise ThrustInputError(f"{path}: missing column(s) {', '.join(missing)} (is this a Tyto CSV?)")
-    assert pwm is not None and thrust is not None and time_c is not None
-    unit = thrust[1]
-    if unit not in THRUST_UNITS_TO_N:
-        raise ThrustInputError(f"{path}: unknown thrust unit {unit!r} in column {header[thrust[0]]!r}")
-    if pwm[1] not in ("µs", "us", "μs"):
-        raise ThrustInputError(f"{path}: ESC column unit {pwm[1]!r} is not microseconds")
-    if time_c[1] not in ("s", ""):
-        raise ThrustInputError(f"{path}: time unit {time_c[1]!r} is not seconds")
-    volt, amp = _find(cols, "voltage"), _find(cols, "current")
-
-    def num(row: list[str], c: tuple[int, str] | None) -> float:
-        if c is None or c[0] >= len(row) or not row[c[0]].strip():
-            return np.nan
-        try:
-            return float(row[c[0]])
-        except ValueError:
-            return np.nan
-
-    data = [r for r in rows[1:] if r and any(x.strip() for x in r)]
-    arr = {k: np.array([num(r, c) for r in data]) for k, c in
-           (("t", time_c), ("pwm", pwm), ("f", thrust), ("v", volt), ("i", amp))}
-    good = np.isfinite(arr["pwm"]) & np.isfinite(arr["f"]) & np.isfinite(arr["t"])
-    if good.sum() == 0:
-        raise ThrustInputError(f"{path}: no rows with time, ESC signal and thrust")
-    thrust_n = arr["f"][good] * THRUST_UNITS_TO_N[unit]
-    return ThrustData(str(path), "tyto", arr["t"][good], arr["pwm"][good], thrust_n, arr["v"][good],
-                      arr["i"][good], sha256=_sha(path), thrust_unit=unit)
+def read_csv(path: Path, options: TableOptions) -> ThrustData:
+    """A home-built stand's CSV: the columns named in `options` (--pwm-column, --thrust-column...)."""
+    return _read_other(path, "csv", options)
 
 
-def load(path: str | Path, fmt: str | None = None) -> list[ThrustData]:
-    """One file, or every raw*.csv (benchtool) / *.csv (tyto) in a folder, sweeps numbered across files."""
+def _read_other(path: Path, fmt: str, options: TableOptions) -> ThrustData:
+    raw = path.read_bytes()
+    t = read_table(raw, str(path), fmt, options)
+    return ThrustData(str(path), fmt, t["t_s"], t["pwm_us"], t["thrust_N"], t["voltage_V"], t["current_A"],
+                      sha256=hashlib.sha256(raw).hexdigest(), thrust_unit=t["thrust_unit"],
+                      speed_rad_s=t["speed_rad_s"], weight=t["weight"], read=t["counts"].as_dict(),
+                      esc=t["esc"], meta={"columns": t["columns"], "n_columns": t["n_columns"]})
+
+
+def load(path: str | Path, fmt: str | None = None, options: TableOptions | None = None) -> list[ThrustData]:
+    """One file, or every raw*.csv (benchtool) / *.csv (tyto, csv) in a folder, sweeps numbered across
+    files. `options` names the columns of a generic CSV and says what unit-less ESC values are."""
+    options = options or TableOptions()
     p = Path(path)
     if p.is_dir():
         files = sorted(p.rglob("raw*.csv")) if fmt in (None, "benchtool") else []
@@ -157,7 +121,10 @@ def load(path: str | Path, fmt: str | None = None) -> list[ThrustData]:
         kind = fmt or sniff_format(f)
         if kind == "benchtool" and sniff_format(f) != "benchtool":
             raise ThrustInputError(f"{f}: not a benchtool raw.csv (try --format tyto)")
-        out.append(read_benchtool(f) if kind == "benchtool" else read_tyto(f))
+        if kind == "benchtool":
+            out.append(read_benchtool(f))
+        else:
+            out.append(_read_other(f, "csv" if kind == "csv" else "tyto", options))
     offset = 0.0
     for d in out:  # keep sweeps distinct across files
         if d.sweep is None:

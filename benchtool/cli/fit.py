@@ -36,11 +36,47 @@ def _range(text: str, what: str) -> tuple[float, float]:
     return lo, hi
 
 
+def _tare(text: str) -> str | float:
+    if text in ("auto", "none"):
+        return text
+    try:
+        value = float(text.removesuffix("N"))
+    except ValueError:
+        raise UsageError(f"--tare: {text!r} is neither auto, none nor a thrust in N") from None
+    check_number("--tare", value)
+    return value
+
+
 def build_parser():
     p = make_parser("fit", "Fit the thrust constant c_T (N per us of pulse width) over the linear PWM "
                            "window, per battery level.")
-    p.add_argument("input", help="a raw.csv (benchtool calibrate) or Tyto CSV, or a folder of them")
-    p.add_argument("--format", choices=("benchtool", "tyto"), help="input format (default: sniffed)")
+    p.add_argument("input", help="a raw.csv (benchtool calibrate), a Tyto CSV or another stand's CSV "
+                                 "(--format csv), or a folder of them")
+    p.add_argument("--format", choices=("benchtool", "tyto", "csv"),
+                   help="input format (default: sniffed, benchtool or tyto); csv: a home-built stand's, "
+                        "with --pwm-column, --thrust-column and --thrust-unit")
+    p.add_argument("--pwm-column", help="csv: the ESC pulse-width column (us)")
+    p.add_argument("--thrust-column", help="csv: the thrust column")
+    p.add_argument("--thrust-unit", choices=("gf", "kgf", "N", "g", "kg", "lbf", "mN"),
+                   help="csv: the thrust column's unit (when the header does not say)")
+    p.add_argument("--voltage-column", help="csv: the battery voltage column (V)")
+    p.add_argument("--current-column", help="csv: the current column (A)")
+    p.add_argument("--time-column", help="csv: the time column (default: one named time, t, millis...)")
+    p.add_argument("--time-unit", choices=("s", "ms", "us"), help="csv: the time column's unit")
+    p.add_argument("--esc-unit", choices=("us", "dshot"),
+                   help="what an ESC column without a unit holds: us, or DShot commands (read as "
+                        "ArduPilot's equivalent 1000-2000 us)")
+    p.add_argument("--test", choices=("steps", "averaged-steps", "ramp"),
+                   help="the kind of test (default: recognised per file)")
+    p.add_argument("--ramp-bin", type=float, metavar="US",
+                   help="ramps: PWM bin width in us (default: 25-200 us, three samples per bin)")
+    p.add_argument("--motor-tau", type=float, metavar="S",
+                   help="ramps: the motor's time constant in s (default: from the steps in the data)")
+    p.add_argument("--tare", default="auto",
+                   help="auto (default: subtract the thrust read with the motor stopped), none, or a "
+                        "value in N to subtract")
+    p.add_argument("--min-window", type=float, default=0.0, metavar="US",
+                   help="--window auto: the narrowest window to accept, in us (default: 4 PWM levels)")
     p.add_argument("--window", default="auto",
                    help="LO:HI in us above the PWM offset (e.g. 100:600), or 'auto' (default)")
     model = p.add_mutually_exclusive_group()
@@ -72,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _body(args) -> int:
     from benchtool.analysis.thrust_fit import FitError, FitOptions, fit_thrust
-    from benchtool.analysis.thrust_input import ThrustInputError, load
+    from benchtool.analysis.thrust_input import TableOptions, ThrustInputError, load
 
     window = None if args.window == "auto" else _range(args.window, "--window")
     if window is not None and window[0] < 0:
@@ -88,13 +124,32 @@ def _body(args) -> int:
         raise UsageError(f"--cells must be a cell count of 1 to 24, got {args.cells}")
     if args.voltage_range and _range(args.voltage_range, "--voltage-range")[0] <= 0:
         raise UsageError(f"--voltage-range: {args.voltage_range!r} needs positive voltages")
+    tare = _tare(args.tare)
+    for flag, value in (("--ramp-bin", args.ramp_bin), ("--motor-tau", args.motor_tau)):
+        if value is not None:
+            check_number(flag, value, gt=0)
+    check_number("--min-window", args.min_window, ge=0, unit=" us")
+    csv_flags = [f"--{k.replace('_', '-')}" for k in ("pwm_column", "thrust_column", "thrust_unit",
+                                                       "voltage_column", "current_column", "time_column",
+                                                       "time_unit") if getattr(args, k) is not None]
+    if csv_flags and args.format != "csv":
+        raise UsageError(f"{', '.join(csv_flags)}: only with --format csv")
+    if args.format == "csv" and not (args.pwm_column and args.thrust_column):
+        raise UsageError("--format csv needs --pwm-column NAME and --thrust-column NAME "
+                         "(and --thrust-unit when the header does not give one)")
+    table = TableOptions(esc_unit=args.esc_unit, pwm_column=args.pwm_column, thrust_column=args.thrust_column,
+                         thrust_unit=args.thrust_unit, voltage_column=args.voltage_column,
+                         current_column=args.current_column, time_column=args.time_column,
+                         time_unit=args.time_unit)
     opt = FitOptions(window=window, through_origin=not args.affine, battery_by=args.battery_by,
                      battery_bins=args.battery_bins, offset_us=args.offset, arm_d_m=args.arm_d,
                      voltage_range=(_range(args.voltage_range, "--voltage-range")
                                     if args.voltage_range else None),
-                     resid_tol=args.tolerance, slope_tol=args.slope_tolerance, cells=args.cells)
+                     resid_tol=args.tolerance, slope_tol=args.slope_tolerance, cells=args.cells,
+                     tare=tare, test=args.test, ramp_bin_us=args.ramp_bin, motor_tau_s=args.motor_tau,
+                     min_window_us=args.min_window)
     try:
-        datas = load(args.input, args.format)
+        datas = load(args.input, args.format, table)
         result = fit_thrust(datas, opt)
     except (ThrustInputError, FitError) as exc:
         raise UsageError(str(exc)) from None
@@ -113,11 +168,15 @@ def _body(args) -> int:
 
 def _summary(r: dict[str, Any]) -> dict[str, Any]:
     keys = ("c_T_N_per_us", "c_T_kgf_per_us", "recommendation_reason", "window_us", "window_how", "model",
-            "c_T_vs_voltage", "sign", "zero_offset_N", "R_ohm", "hysteresis", "tau_max_N_m", "ardupilot")
+            "c_T_vs_voltage", "sign", "zero_offset_N", "R_ohm", "hysteresis", "tau_max_N_m", "ardupilot",
+            "test", "tare", "read")
     out = {k: r[k] for k in keys}
+    out["ramp"] = r.get("ramp")
     out["levels"] = [{k: lv[k] for k in ("voltage_V", "loaded_voltage_V", "c_T_N_per_us", "ci95_N_per_us",
                                           "c_T_kgf_per_us", "r2", "residual_rms_N", "n", "n_samples",
-                                          "tau_max_N_m")} for lv in r["levels"]]
+                                          "tau_max_N_m", "max_residual_N", "max_residual_rel",
+                                          "worst_segment_slope_rel", "linear_within_tolerance")}
+                     for lv in r["levels"]]
     out["plateaus"] = len(r["plateaus"])
     return out
 
@@ -130,9 +189,57 @@ def _text(s: dict[str, Any]) -> str:
     for lv in s["levels"]:
         lines.append(f"  level {lv['voltage_V']:.2f} V: c_T {lv['c_T_N_per_us']:.5g} "
                      f"+/- {lv['ci95_N_per_us']:.2g}"
-                     f" N/us (95 %), R2 {lv['r2']:.4f}, rms {lv['residual_rms_N']:.3g} N, n {lv['n']}")
+                     f" N/us (95 %), R2 {lv['r2']:.4f}, rms {lv['residual_rms_N']:.3g} N, max residual "
+                     f"{100 * lv['max_residual_rel']:.1f} %, n {lv['n']}"
+                     + ("" if lv["linear_within_tolerance"] else " (not linear within the tolerance)"))
     lines.append(f"  tau_max = {s['tau_max_N_m']:.4g} N.m")
+    for k in s["test"]:
+        lines.append(f"  {k['source']}: read as {k['kind']} ({k['why']}), {k['plateaus']} plateaus")
+    for rd in s["read"]:
+        if rd.get("skipped_rows") or rd.get("blank_lines") or rd.get("comment_lines") or \
+                rd.get("out_of_time_order") or rd.get("short_rows") or rd.get("long_rows"):
+            lines.append(f"  {rd['path']}: {read_text(rd)}")
+    tare = s["tare"]
+    lines.append(f"  thrust at the lowest command ({tare['at_u_us']:.4g} us above the offset): "
+                 f"{tare['thrust_at_min_N']:.4g} N; {tare['note']}")
+    ramp = s.get("ramp")
+    if ramp:
+        lines.append("  ramp: " + ramp_text(ramp, s["hysteresis"]))
     return "\n".join(lines)
+
+
+def read_text(rd: dict[str, Any]) -> str:
+    """The reader's counts in words (only what is not zero)."""
+    parts = [f"{rd.get('used_rows', 0)} of {rd.get('data_rows', 0)} rows used"]
+    for key, what in (("skipped_empty", "empty"), ("skipped_not_a_number", "not a number")):
+        for col, n in (rd.get(key) or {}).items():
+            parts.append(f"{n} skipped ({col!r} {what})")
+    for key, what in (("dshot_special_commands", "skipped (DShot special commands 1-47)"),
+                      ("out_of_time_order", "out of time order (kept in file order)"),
+                      ("short_rows", "shorter than the header"), ("long_rows", "longer than the header"),
+                      ("message_commas_repaired", "with a comma in the message column (joined)"),
+                      ("blank_lines", "blank lines"), ("comment_lines", "comment lines"),
+                      ("esc_above_2000_us", "above 2000 us (kept)")):
+        if rd.get(key):
+            parts.append(f"{rd[key]} {what}")
+    for col, n in (rd.get("empty_optional") or {}).items():
+        parts.append(f"{n} empty {col!r} cells (kept as unknown)")
+    return ", ".join(parts)
+
+
+def ramp_text(ramp: dict[str, Any], hyst: dict[str, Any]) -> str:
+    rates = ", ".join(f"{k} {v:.3g} us/s" for k, v in ramp["rate_us_per_s"].items())
+    fits = ", ".join(f"c_T {k} {ramp[k]['c_T_N_per_us']:.5g} N/us (R2 {ramp[k]['r2']:.4f})"
+                     for k in ("up", "down") if ramp.get(k))
+    tau = ramp["motor_tau"]
+    tau_text = (f"motor tau {tau['tau_s']:.3g} s" if tau.get("tau_s") else
+                f"motor tau < {tau['tau_upper_s']:.3g} s" if tau.get("tau_upper_s") else "motor tau unknown")
+    lag = (f", lag {ramp['lag_us']:.3g} us ({ramp['lag_is']}), c_T bias per direction "
+           f"{100 * ramp['c_T_bias_rel_per_direction']:.2g} %" if ramp.get("lag_us") is not None else "")
+    hy = (f"; hysteresis (down - up) {hyst['mean_down_minus_up_N']:+.3g} N mean, {hyst['max_abs_N']:.3g} N "
+          f"max ({100 * hyst['mean_relative']:+.2g} %) over {hyst['pairs']} PWM bins"
+          if hyst.get("pairs") else "")
+    return f"{rates}, {ramp['bin_us']:g} us bins; {fits}; {tau_text} ({tau['how']}){lag}{hy}"
 
 
 def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:

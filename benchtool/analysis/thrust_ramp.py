@@ -1,0 +1,117 @@
+"""A ramp read as quasi-static data: the up and the down ramp fitted apart, the hysteresis between them, and
+the ramp rate against the motor's time constant.
+
+Why the time constant: a first-order motor (time constant tau) on a ramp of r us/s delivers the thrust of
+the PWM r tau earlier, so each direction's curve is shifted by r tau (the up ramp reads low, the down ramp
+high). Over a window, a through-origin slope moves by about r tau mean(u) / mean(u²) relatively (the
+up/down mean cancels it to first order). A ramp is quasi-static when that bias is within the residual
+tolerance; otherwise the fit refuses with the numbers. tau is given (--motor-tau), estimated from the step
+transitions in the data, or, failing both, bounded by the hysteresis (if all of the down-minus-up thrust
+were lag, tau = hysteresis / (2 r c_T)); a bound only reports, never refuses.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from benchtool.analysis.thrust_input import ThrustData
+from benchtool.analysis.thrust_plateaus import Plateau, motor_tau
+
+
+class RampTooFast(ValueError):
+    """The ramp moves too fast for its thrust to be read as static."""
+
+
+def ramp_rates(d: ThrustData, dirs: np.ndarray, sweeps: np.ndarray) -> dict[str, float]:
+    """us/s per direction: the least-squares slope of PWM against time over each (sweep, direction) run,
+    the median over runs."""
+    out: dict[str, float] = {}
+    for direction in ("up", "down"):
+        rates = []
+        for s in np.unique(sweeps):
+            idx = np.flatnonzero((dirs == direction) & (sweeps == s))
+            if len(idx) >= 3 and np.isfinite(d.t_s[idx]).all() and np.ptp(d.t_s[idx]) > 0:
+                rates.append(abs(float(np.polyfit(d.t_s[idx], d.pwm_us[idx], 1)[0])))
+        if rates:
+            out[direction] = float(np.median(rates))
+    return out
+
+
+def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], window: tuple[float, float],
+                through_origin: bool, *, tau_s: float | None, resid_tol: float, hysteresis: dict[str, Any]
+                ) -> dict[str, Any]:
+    """The ramp's numbers; raises RampTooFast when a known tau makes it too fast for a quasi-static fit."""
+    from benchtool.analysis.thrust_fit import FitError, fit_line
+
+    lo, hi = window
+    rates: dict[str, float] = {}
+    bins, samples_per_s = [], []
+    tau_info: dict[str, Any] = {"tau_s": tau_s, "how": "given (--motor-tau)"} if tau_s else {}
+    for d, info in datas:
+        for k, v in ramp_rates(d, info["directions"], info["sweeps"]).items():
+            rates[k] = max(rates.get(k, 0.0), v)
+        bins.append(info["bin_us"])
+        dt = np.diff(d.t_s[np.isfinite(d.t_s)])
+        if len(dt) and np.median(dt) > 0:
+            samples_per_s.append(1.0 / float(np.median(dt)))
+        if not tau_info:
+            tau_info = motor_tau(d)
+    rate = max(rates.values()) if rates else math.nan
+    fits: dict[str, Any] = {}
+    for direction in ("up", "down"):
+        ins = [p for p in plateaus
+               if p.direction == direction and lo - 1 <= p.u_us <= hi + 1 and p.level == 0]
+        if len({round(p.u_us) for p in ins}) >= 2:
+            u = np.array([p.u_us for p in ins])
+            f = np.array([p.thrust_N for p in ins])
+            try:
+                fit = fit_line(u, f, through_origin)
+            except FitError:
+                continue
+            fits[direction] = {"c_T_N_per_us": fit.c_T, "ci95_N_per_us": fit.ci95, "r2": fit.r2, "n": fit.n}
+    window_u = np.array([p.u_us for p in plateaus if lo - 1 <= p.u_us <= hi + 1] or [lo, hi])
+    shape = float(window_u.mean() / (window_u ** 2).mean()) if (window_u ** 2).mean() > 0 else math.nan
+    out: dict[str, Any] = {
+        "rate_us_per_s": rates, "bin_us": max(bins) if bins else None,
+        "samples_per_s": float(np.median(samples_per_s)) if samples_per_s else None,
+        "us_per_sample": rate / float(np.median(samples_per_s)) if samples_per_s and rates else None,
+        "up": fits.get("up"), "down": fits.get("down"),
+    }
+    if "up" in fits and "down" in fits:
+        cu, cd = fits["up"]["c_T_N_per_us"], fits["down"]["c_T_N_per_us"]
+        out["c_T_down_minus_up_N_per_us"] = cd - cu
+        out["c_T_down_minus_up_rel"] = (cd - cu) / ((cu + cd) / 2) if cu + cd else math.nan
+    tau = tau_info.get("tau_s")
+    bound = tau_info.get("tau_upper_s")
+    hyst = hysteresis.get("mean_down_minus_up_N")
+    c_mean = np.mean([f["c_T_N_per_us"] for f in fits.values()]) if fits else math.nan
+    if tau is None and hyst is not None and rate > 0 and c_mean > 0:
+        if hyst > 0:
+            lag_bound = hyst / (2 * rate * c_mean)
+            bound = lag_bound if bound is None else min(bound, lag_bound)
+            tau_info["how"] += "; bounded by the hysteresis (as if all of it were lag)"
+        else:
+            tau_info["how"] += ("; the hysteresis has the opposite sign to a lag (down below up: the battery "
+                                "sagging or the motor warming), so it bounds nothing")
+    tau_info["tau_upper_s"] = bound
+    out["motor_tau"] = tau_info
+    used = tau if tau is not None else bound
+    if used is not None and rate > 0:
+        lag = rate * used
+        bias = lag * shape
+        out.update({"lag_us": lag, "c_T_bias_rel_per_direction": bias,
+                    "lag_is": "known" if tau is not None else "an upper bound"})
+        if tau is not None and bias > resid_tol:
+            raise RampTooFast(
+                f"the ramp is too fast for a quasi-static reading: {rate:.3g} us/s x motor tau {tau:.3g} s "
+                f"({tau_info['how']}) = {lag:.3g} us of lag, a {100 * bias:.1f} % bias in c_T per direction "
+                f"over [{lo:g}, {hi:g}] us (tolerance {100 * resid_tol:g} %): ramp slower than "
+                f"{resid_tol / (tau * shape):.3g} us/s, or fit a step test")
+        out["quasi_static"] = bias <= resid_tol
+    else:
+        out["quasi_static"] = None
+        out["lag_us"] = None
+    return out
