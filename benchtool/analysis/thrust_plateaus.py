@@ -95,7 +95,10 @@ def classify(d: ThrustData, *, min_s: float = 1.0, pwm_tol_us: float = 0.5) -> t
     if not np.isfinite(d.t_s).any():
         return "averaged-steps", "no time column and no ESC value held: one row per step"
     on_integers = np.mean(np.abs(d.pwm_us - np.round(d.pwm_us)) < 0.01) >= 0.9
-    if len(steps) and on_integers and moving.mean() >= 0.8:
+    dt = np.diff(d.t_s)
+    # one row per step: rows a step's dwell apart (a ramp logged on a grid is sampled faster)
+    slow_rows = not np.isfinite(dt).all() or float(np.median(np.abs(dt))) >= 0.75
+    if len(steps) and on_integers and slow_rows and moving.mean() >= 0.8:
         grid = float(np.round(steps.min()))
         if grid >= 1 and np.all(np.abs(steps / grid - np.round(steps / grid)) * grid < 0.01):
             return "averaged-steps", (f"every row a new ESC value on a {grid:g} us grid: one averaged "

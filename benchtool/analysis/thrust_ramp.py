@@ -7,7 +7,8 @@ high). Over a window, a through-origin slope moves by about r tau mean(u) / mean
 up/down mean cancels it to first order). A ramp is quasi-static when that bias is within the residual
 tolerance; otherwise the fit refuses with the numbers. tau is given (--motor-tau), estimated from the step
 transitions in the data, or, failing both, bounded by the hysteresis (if all of the down-minus-up thrust
-were lag, tau = hysteresis / (2 r c_T)); a bound only reports, never refuses.
+were lag, tau = hysteresis / (2 r c_T)); a bound refuses only when the up and down c_T also differ by more
+than twice the tolerance (the lag is then plainly there).
 """
 
 from __future__ import annotations
@@ -110,6 +111,14 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
                 f"({tau_info['how']}) = {lag:.3g} us of lag, a {100 * bias:.1f} % bias in c_T per direction "
                 f"over [{lo:g}, {hi:g}] us (tolerance {100 * resid_tol:g} %): ramp slower than "
                 f"{resid_tol / (tau * shape):.3g} us/s, or fit a step test")
+        split = abs(out.get("c_T_down_minus_up_rel", 0.0))
+        if tau is None and bias > resid_tol and split > 2 * resid_tol:
+            raise RampTooFast(
+                f"the ramp looks too fast for a quasi-static reading: at {rate:.3g} us/s the up and down "
+                f"ramps' c_T differ by {100 * split:.1f} % with the down ramp above (a lag's sign); if all "
+                f"of it is lag, motor tau <= {used:.3g} s, {lag:.3g} us of lag, a {100 * bias:.1f} % bias in "
+                f"c_T per direction over [{lo:g}, {hi:g}] us (tolerance {100 * resid_tol:g} %): give "
+                f"--motor-tau if it is less, ramp slower, or fit a step test")
         out["quasi_static"] = bias <= resid_tol
     else:
         out["quasi_static"] = None

@@ -153,9 +153,9 @@ def _repair(row: list[str], width: int, message: Column | None, counts: ReadCoun
     """Rows longer than the header: an unquoted comma in the message column is joined back; other extra
     cells (empty ones, from a trailing comma) are dropped. Shorter rows are padded with empty cells."""
     if len(row) > width:
-        extra = row[width:]
-        if message is not None and any(x.strip() for x in extra):
-            k = len(row) - width
+        k = len(row) - width
+        m = message.index if message is not None else -1
+        if m >= 0 and row[m].strip() and any(x.strip() for x in row[m + 1:m + 1 + k]):
             joined = ",".join(row[message.index:message.index + k + 1])
             row = row[:message.index] + [joined] + row[message.index + k + 1:]
             counts.message_commas_repaired += 1
