@@ -69,6 +69,10 @@ def read_benchtool(path: Path) -> ThrustData:
         raise ThrustInputError(f"{path}: no samples")
     phase = c.get("phase")
     keep = np.ones(n, bool) if phase is None else np.array([p not in ("tare", "cooldown") for p in phase])
+    if phase is not None and "ramp" in set(phase):
+        # a ramp sweep: its idle (tare) samples stay, never a plateau (settled 0), for the step from idle
+        # to the first level that shows the motor's time constant
+        keep = np.array([p != "cooldown" for p in phase])
 
     def col(name: str, default: float = np.nan) -> np.ndarray:
         return (c[name] if name in c else np.full(n, default))[keep]

@@ -150,6 +150,9 @@ def averaged_plateaus(d: ThrustData, *, offset_us: float = 1000.0) -> list[Plate
 
 def ramp_directions(d: ThrustData, pwm_tol_us: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """Per sample: "up", "down" or "hold", and the sweep number (a new one at each turn from down to up)."""
+    if d.phase is not None and d.direction is not None and d.sweep is not None:  # benchtool: recorded
+        dirs = np.where(d.phase == "ramp", d.direction, "hold").astype(object)
+        return dirs, np.nan_to_num(d.sweep.astype(float))
     p = d.pwm_us
     n = len(p)
     dirs = np.full(n, "hold", dtype=object)
@@ -168,9 +171,8 @@ def ramp_directions(d: ThrustData, pwm_tol_us: float = 0.5) -> tuple[np.ndarray,
         if s != "hold":
             last = s
         sweep[i] = k
-    if d.phase is not None:  # benchtool: only the ramp's own samples are on the ramp
-        dirs[d.phase != "ramp"] = "hold"
-    return dirs, sweep
+    base = float(np.nanmin(d.sweep)) if d.sweep is not None and np.isfinite(d.sweep).any() else 0.0
+    return dirs, sweep + base  # numbered after the files before this one
 
 
 def auto_ramp_bin(d: ThrustData, dirs: np.ndarray) -> float:
@@ -223,8 +225,7 @@ def ramp_plateaus(d: ThrustData, *, bin_us: float | None = None, offset_us: floa
         se = noise * math.sqrt(1 / len(sel) + (x.mean() ** 2 / sxx if sxx > 0 else 0.0))
         out.append(Plateau(offset_us + centre, centre, value, noise, se, len(sel), float(np.mean(d.t_s[sel])),
                            _mean(d.voltage_V[sel]), _mean(d.current_A[sel]),
-                           s + (int(np.nanmin(d.sweep)) if d.sweep is not None and len(d.sweep) else 0),
-                           direction, d.source))
+                           s, direction, d.source))
     info = {"bin_us": width, "noise_N": noise, "directions": dirs, "sweeps": sweep}
     return out, info
 

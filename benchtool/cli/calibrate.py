@@ -72,6 +72,16 @@ def parse_pwm(text: str) -> tuple[float, float, float]:
     return lo, hi, step
 
 
+def _ramp_rate(text: str) -> float:
+    try:
+        value = float(text.removesuffix("us/s"))
+    except ValueError:
+        raise UsageError(f"--ramp-rate: {text!r} is not a rate in us/s (e.g. 20)") from None
+    if not 0.1 <= value <= 10000:  # a rate of 0 never ends; an infinite one is a step
+        raise UsageError(f"--ramp-rate: {text!r} must be 0.1-10000 us/s")
+    return value
+
+
 def build_parser():
     p = make_parser("calibrate", "Sweep a motor's PWM through the board while reading the scale; every "
                                  "raw sample goes to OUT/raw.csv as it is taken.")
@@ -87,7 +97,10 @@ def build_parser():
     p.add_argument("--motor", type=int, default=1, help="board output of the motor (1-based)")
     p.add_argument("--servo", action="store_true", help="drive it with DO_SET_SERVO instead of a motor test")
     p.add_argument("--pwm", default="1100:1900:25", help="LO:HI:STEP in us (default 1100:1900:25)")
-    p.add_argument("--sweep", default="up", choices=("up", "down", "updown", "random"))
+    p.add_argument("--sweep", default="up", choices=("up", "down", "updown", "random", "ramp"),
+                   help="step order, or ramp: a step to LO, then a ramp to HI and back (STEP unused)")
+    p.add_argument("--ramp-rate", default="20", metavar="US_PER_S",
+                   help="--sweep ramp: the ramp's rate in us per second of board time (default 20)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random sweep order")
     p.add_argument("--dwell", default="2s", help="averaging time per step after it settled (default 2s)")
     p.add_argument("--settle", default="auto", help="'auto' or a spread threshold (0.02N, 2g)")
@@ -149,7 +162,7 @@ def _plan(args):
         plan = plan_sweep(lo, hi, step, mode=args.sweep, repeat=args.repeat,
                           dwell_s=parse_duration(args.dwell, "--dwell", min_s=0.1),
                           cooldown_s=parse_duration(args.cooldown, "--cooldown", zero_ok=True),
-                          seed=args.seed)
+                          seed=args.seed, ramp_us_per_s=_ramp_rate(args.ramp_rate))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     return plan, settle
@@ -166,8 +179,9 @@ def _body(args) -> int:
                         "limits": args.limit})
         else:
             for s in plan:
-                print(f"step {s.index:3d}  sweep {s.sweep}  {s.direction:8s} {s.pwm_us:7.1f} us  "
-                      f"dwell {s.dwell_s:g} s")
+                what = (f"ramp {s.ramp_us_per_s:g} us/s, {s.dwell_s:g} s" if s.ramp_us_per_s > 0
+                        else f"dwell {s.dwell_s:g} s")
+                print(f"step {s.index:3d}  sweep {s.sweep}  {s.direction:8s} {s.pwm_us:7.1f} us  {what}")
             print(f"{len(plan)} steps; expected {typical:.0f} s (worst case {worst:.0f} s) of board time")
         return 0
     missing = [o for o, v in (("--board", args.board), ("--scale", args.scale),

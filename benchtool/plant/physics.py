@@ -39,6 +39,10 @@ class Physics:
             mo["cT_per_volt"],
         )
         self.u_lo, self.u_hi, self.u_dead = mo["u_lin_lo_us"], mo["u_lin_hi_us"], mo["u_dead_us"]
+        # the rotor model (airframe [rotor] model = "rotor"): a real rotor's curve, no linear window
+        self.rotor = dict(truth.airframe["rotor"]) if truth.thrust_model == "rotor" else None
+        if self.rotor is not None:
+            self.u_dead = self.rotor["start_us"]
         self.k_power = mo["power_W_per_N15"]
         self.capacity_As = ba["capacity_mAh"] * 3.6
         self.r_int = ba["internal_resistance_ohm"]
@@ -126,13 +130,22 @@ class Physics:
         u_eff, u_cmd, thrust, gain, failed = self.u_eff, self.u_cmd, self.thrust, self.gain, self.failed
         c = max(self.cT_ref * (1.0 + self.cT_per_volt * (v - self.cT_ref_V)), 0.0)  # Truth.c_T, inlined
         lo, hi = self.u_lo, self.u_hi
+        rotor = self.rotor
+        if rotor is not None:  # Truth.rotor_thrust_N, inlined: the voltage factor once per step
+            vf = (max(v, 0.0) / rotor["ref_voltage_V"]) ** rotor["voltage_exponent"]
+            r0, r1, r2, r3 = (rotor["start_N"], rotor["lin_N_per_us"], rotor["quad_N_per_us2"],
+                              rotor["cubic_N_per_us3"])
         for i in range(4):
             u = u_cmd[i] + (u_eff[i] - u_cmd[i]) * a
             u_eff[i] = u
             if failed[i] or u <= self.u_dead:
                 thrust[i] = 0.0
                 continue
-            f = gain[i] * (c * u if lo <= u <= hi else tr.thrust_N(u, v))
+            if rotor is not None:
+                x = min(u, 1000.0) - self.u_dead
+                f = gain[i] * vf * max(r0 + x * (r1 + x * (r2 + x * r3)), 0.0)
+            else:
+                f = gain[i] * (c * u if lo <= u <= hi else tr.thrust_N(u, v))
             thrust[i] = f
             power += f * math.sqrt(f)
         # roll: drive torque, bearing friction (viscous + dry with stiction), centre-of-mass offset

@@ -18,6 +18,12 @@ from benchtool.plant.errors import PlantConfigError
 DEFAULT_AIRFRAME = Path(__file__).resolve().parents[2] / "calibrations" / "thesis-stand.toml"
 
 _SECTIONS = ("stand", "motors", "battery", "estimator", "thrust_stand")
+#: thrust models of the optional [rotor] section: "linear" (the thesis's curve, the [motors] settings) or
+#: "rotor" (a real rotor's curve, a cubic from the start-up with a voltage power law, fitted to the shared
+#: Tyto xNova data)
+THRUST_MODELS = ("linear", "rotor")
+_ROTOR_KEYS = ("start_us", "start_N", "lin_N_per_us", "quad_N_per_us2", "cubic_N_per_us3", "ref_voltage_V",
+               "voltage_exponent")
 
 
 @dataclass
@@ -35,14 +41,40 @@ class Truth:
     def s(self, section: str, key: str) -> Any:
         return self.airframe[section][key]
 
+    @property
+    def thrust_model(self) -> str:
+        return str(self.airframe.get("rotor", {}).get("model", "linear"))
+
     def c_T(self, voltage_V: float) -> float:
-        """True slope of the thrust curve in the linear window (N/us) at a terminal voltage."""
+        """True slope of the thrust curve in the linear window (N/us) at a terminal voltage. The rotor
+        model has no linear window: its c_T is the through-origin least-squares slope of its curve over
+        the window [u_lin_lo_us, u_lin_hi_us] at 50 us levels (what a step sweep there fits)."""
         m = self.airframe["motors"]
+        if self.thrust_model == "rotor":
+            return self.c_T_over(voltage_V, _levels(m["u_lin_lo_us"], m["u_lin_hi_us"], 50.0))
         c = m["cT_ref_N_per_us"] * (1.0 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
         return max(c, 0.0)  # a collapsed pack gives no thrust, never negative thrust
 
+    def c_T_over(self, voltage_V: float, u_levels_us: list[float]) -> float:
+        """The through-origin least-squares slope of the true static curve over these pulse widths."""
+        num = sum(u * self.thrust_N(u, voltage_V) for u in u_levels_us)
+        den = sum(u * u for u in u_levels_us)
+        return num / den if den else 0.0
+
+    def rotor_thrust_N(self, u_us: float, voltage_V: float) -> float:
+        """The rotor model: 0 up to start_us, then (V / ref_voltage_V)^voltage_exponent (start_N + a x +
+        b x^2 + c x^3), x = u - start_us (the ESC starts the motor at start_us with a jump of start_N)."""
+        r = self.airframe["rotor"]
+        x = min(u_us, 1000.0) - r["start_us"]
+        if x <= 0 or voltage_V <= 0:
+            return 0.0
+        shape = r["start_N"] + x * (r["lin_N_per_us"] + x * (r["quad_N_per_us2"] + x * r["cubic_N_per_us3"]))
+        return max(shape, 0.0) * (voltage_V / r["ref_voltage_V"]) ** r["voltage_exponent"]
+
     def thrust_N(self, u_us: float, voltage_V: float) -> float:
         """True static thrust of a nominal motor (gain 1) at pulse width u above 1000 us."""
+        if self.thrust_model == "rotor":
+            return self.rotor_thrust_N(u_us, voltage_V)
         m = self.airframe["motors"]
         c = self.c_T(voltage_V)
         lo, hi, dead = m["u_lin_lo_us"], m["u_lin_hi_us"], m["u_dead_us"]
@@ -130,11 +162,18 @@ class Truth:
             "linear_window_us": [m["u_lin_lo_us"], m["u_lin_hi_us"]],
             "motor_lag_s": m["lag_s"],
             "motor_gain": self.motor_gain,
-            "c_T_model": "c_T(V) = max(0, cT_ref (1 + cT_per_volt (V - cT_ref_voltage_V)))",
+            "thrust_model": self.thrust_model,
+            "c_T_model": ("c_T(V) = max(0, cT_ref (1 + cT_per_volt (V - cT_ref_voltage_V)))"
+                          if self.thrust_model == "linear" else
+                          "c_T(V): the through-origin least-squares slope of the rotor curve over "
+                          "linear_window_us at 50 us levels"),
             "c_T_vs_voltage": [{"voltage_V": v, "c_T_N_per_us": self.c_T(v)} for v in volts],
             "thrust_curve": (
                 "F = 0 for u <= u_dead; c_T lo ((u - dead)/(lo - dead))^2 below lo; c_T u in [lo, hi]; "
                 "c_T (hi + s (1 - exp(-(u - hi)/s))) above hi; times motor_gain[i]"
+                if self.thrust_model == "linear" else
+                "F = 0 for u <= start_us; (V / ref_voltage_V)^voltage_exponent (start_N + lin x + quad x^2 + "
+                "cubic x^3), x = u - start_us; times motor_gain[i] ([rotor])"
             ),
             "noise": {
                 "roll_noise_rad": math.radians(self.s("estimator", "roll_noise_deg")),
@@ -193,6 +232,34 @@ def _check_airframe(data: dict, path: Path) -> None:
                 raise PlantConfigError(f"{name}: must be > 0, got {value!r}")
 
 
+def _levels(lo: float, hi: float, step: float) -> list[float]:
+    n = int((hi - lo) / step + 1e-9)
+    return [lo + k * step for k in range(n + 1)]
+
+
+def _check_rotor(data: dict, path: Path) -> None:
+    """The optional [rotor] section: a known model and, for "rotor", every coefficient a finite number."""
+    rotor = data.get("rotor")
+    if rotor is None:
+        return
+    name = f"airframe file {path}: rotor"
+    if not isinstance(rotor, dict):
+        raise PlantConfigError(f"{name}: [rotor] must be a table")
+    model = rotor.get("model", "linear")
+    if model not in THRUST_MODELS:
+        raise PlantConfigError(f"{name}.model: {model!r} is not one of {', '.join(THRUST_MODELS)}")
+    if model == "linear":
+        return
+    for key in _ROTOR_KEYS:
+        value = rotor.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise PlantConfigError(f"{name}.{key}: must be a finite number, got {value!r}")
+    if rotor["ref_voltage_V"] <= 0 or rotor["start_us"] < 0 or rotor["voltage_exponent"] < 0:
+        raise PlantConfigError(f"{name}: ref_voltage_V must be > 0, start_us and voltage_exponent >= 0")
+    for key in sorted(set(rotor) - set(_ROTOR_KEYS) - {"model"}):
+        raise PlantConfigError(f"unknown airframe setting rotor.{key}")
+
+
 def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict | None = None) -> Truth:
     """Read an airframe TOML (default calibrations/thesis-stand.toml) and draw the seeded parts."""
     path = Path(path) if path is not None else DEFAULT_AIRFRAME
@@ -206,10 +273,11 @@ def load_truth(path: str | Path | None = None, *, seed: int = 0, overrides: dict
     if missing:
         raise PlantConfigError(f"airframe file {path} lacks section(s) {', '.join(missing)}")
     for (section, key), value in (overrides or {}).items():
-        if key not in data[section]:
+        if section not in data or key not in data[section]:
             raise PlantConfigError(f"unknown airframe setting {section}.{key}")
         data[section][key] = value
     _check_airframe(data, path)
+    _check_rotor(data, path)
     rng = random.Random(f"benchtool-plant-truth-{seed}")
     a = data["motors"]["asymmetry_pct"] / 100.0
     est = data["estimator"]

@@ -29,7 +29,7 @@ from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.rawcsv import RawCsvWriter
 
 G0 = 9.80665
-SWEEP_MODES = ("up", "down", "updown", "random")
+SWEEP_MODES = ("up", "down", "updown", "random", "ramp")
 
 #: The streams during a sweep (Hz): what it reads, faster, and the fast attitude/controller streams off, since
 #: on an accelerated plant (or a slow host) parsing them would delay every reading. They stay so until the
@@ -46,7 +46,8 @@ class Step:
     sweep: int  # repetition number
     direction: str  # "up", "down", "random" or "cooldown"
     pwm_us: float
-    dwell_s: float
+    dwell_s: float  # a ramp: its duration
+    ramp_us_per_s: float = 0.0  # > 0: a ramp from the previous step's PWM to pwm_us at this rate
 
 
 @dataclass(frozen=True)
@@ -80,12 +81,30 @@ def pwm_levels(lo: float, hi: float, step: float) -> list[float]:
 
 
 def plan_sweep(lo: float, hi: float, step: float, *, mode: str = "up", repeat: int = 1, dwell_s: float = 2.0,
-               cooldown_s: float = 0.0, idle_pwm_us: float = 1000.0, seed: int = 0) -> list[Step]:
-    """The steps of a sweep; a cooldown (at `idle_pwm_us`) between repetitions when `cooldown_s` > 0."""
+               cooldown_s: float = 0.0, idle_pwm_us: float = 1000.0, seed: int = 0,
+               ramp_us_per_s: float = 20.0) -> list[Step]:
+    """The steps of a sweep; a cooldown (at `idle_pwm_us`) between repetitions when `cooldown_s` > 0.
+
+    "ramp": a step to `lo` (settled and averaged like any step: a plateau, and a step response that shows
+    the motor's time constant), then a ramp up to `hi` and back down to `lo` at `ramp_us_per_s`, sampled
+    continuously (benchtool fit reads it as quasi-static data, the up and down ramps apart)."""
     if mode not in SWEEP_MODES:
         raise ValueError(f"unknown sweep {mode!r} (choose from {', '.join(SWEEP_MODES)})")
     if repeat < 1:
         raise ValueError("repeat must be at least 1")
+    if mode == "ramp":
+        if not ramp_us_per_s > 0 or not hi > lo:
+            raise ValueError(f"a ramp needs LO < HI and a positive rate (got {lo:g}:{hi:g}, "
+                             f"{ramp_us_per_s:g} us/s)")
+        ramp_s = (hi - lo) / ramp_us_per_s
+        plan: list[Step] = []
+        for k in range(repeat):
+            if k and cooldown_s > 0:
+                plan.append(Step(len(plan), k, "cooldown", idle_pwm_us, cooldown_s))
+            plan.append(Step(len(plan), k, "up", lo, dwell_s))
+            plan.append(Step(len(plan), k, "up", hi, ramp_s, ramp_us_per_s))
+            plan.append(Step(len(plan), k, "down", lo, ramp_s, ramp_us_per_s))
+        return plan
     levels = pwm_levels(lo, hi, step)
     rng = random.Random(seed)
     steps: list[Step] = []
@@ -111,7 +130,7 @@ def expected_duration_s(plan: list[Step], settle: SettleSpec, tare_s: float = 1.
     """(expected, worst case) duration in seconds of board time."""
     typical = worst = tare_s
     for s in plan:
-        if s.direction == "cooldown":
+        if s.direction == "cooldown" or s.ramp_us_per_s > 0:
             typical += s.dwell_s
             worst += s.dwell_s
         else:
@@ -196,6 +215,9 @@ def run_sweep(
     results: list[StepResult] = []
     for step in plan:
         state.update(step=step.index, sweep=step.sweep, direction=step.direction)
+        if step.ramp_us_per_s > 0:
+            _ramp(board, state, step, command, sample)
+            continue
         command(step.pwm_us)
         t_start = board.board_time_s
         if step.direction == "cooldown":
@@ -242,6 +264,25 @@ def run_sweep(
     command(idle)
     return {"steps": [asdict(r) for r in results], "tare_g": tare_g, "noise_N": noise_N,
             "pwm_idle_us": idle}
+
+
+def _ramp(board: Board, state: dict[str, Any], step: Step, command: Callable[[float], None],
+          sample: Callable[[str, bool], object]) -> None:
+    """Move the PWM from where it is to `step.pwm_us` at `step.ramp_us_per_s` of board time, commanding it
+    again whenever it has moved by 1 us (the outputs' resolution), a sample recorded (phase "ramp") at each
+    scale reading with the PWM commanded at the time."""
+    start, end = float(state["pwm"]), step.pwm_us
+    sign = 1.0 if end >= start else -1.0
+    t0 = board.board_time_s
+    while True:
+        target = start + sign * step.ramp_us_per_s * (board.board_time_s - t0)
+        done = (target - end) * sign >= 0
+        target = end if done else target
+        if abs(target - state["pwm"]) >= 1.0 or done:
+            command(round(target, 1))
+        sample("ramp", False)
+        if done:
+            return
 
 
 def _wait_output(board: Board, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
