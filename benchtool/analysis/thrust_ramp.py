@@ -81,6 +81,13 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
         "us_per_sample": rate / float(np.median(samples_per_s)) if samples_per_s and rates else None,
         "up": fits.get("up"), "down": fits.get("down"),
     }
+    worst = hysteresis.get("max_abs_N")
+    if worst is not None:
+        u = np.array(sorted({round(p.u_us, 3) for p in plateaus if lo - 1 <= p.u_us <= hi + 1}))
+        x = u if through_origin else u - u.mean()
+        if len(x) and float(x @ x) > 0:
+            # the most a thrust difference of up to max_abs_N at every level can move the slope
+            out["c_T_hysteresis_N_per_us"] = float(worst * np.abs(x).sum() / (x @ x))
     if "up" in fits and "down" in fits:
         cu, cd = fits["up"]["c_T_N_per_us"], fits["down"]["c_T_N_per_us"]
         out["c_T_down_minus_up_N_per_us"] = cd - cu

@@ -239,7 +239,9 @@ def ramp_text(ramp: dict[str, Any], hyst: dict[str, Any]) -> str:
     hy = (f"; hysteresis (down - up) {hyst['mean_down_minus_up_N']:+.3g} N mean, {hyst['max_abs_N']:.3g} N "
           f"max ({100 * hyst['mean_relative']:+.2g} %) over {hyst['pairs']} PWM bins"
           if hyst.get("pairs") else "")
-    return f"{rates}, {ramp['bin_us']:g} us bins; {fits}; {tau_text} ({tau['how']}){lag}{hy}"
+    band = (f", which can move c_T by up to {ramp['c_T_hysteresis_N_per_us']:.3g} N/us"
+            if ramp.get("c_T_hysteresis_N_per_us") is not None else "")
+    return f"{rates}, {ramp['bin_us']:g} us bins; {fits}; {tau_text} ({tau['how']}){lag}{hy}{band}"
 
 
 def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:

@@ -268,18 +268,24 @@ def run_sweep(
 
 def _ramp(board: Board, state: dict[str, Any], step: Step, command: Callable[[float], None],
           sample: Callable[[str, bool], object]) -> None:
-    """Move the PWM from where it is to `step.pwm_us` at `step.ramp_us_per_s` of board time, commanding it
-    again whenever it has moved by 1 us (the outputs' resolution), a sample recorded (phase "ramp") at each
-    scale reading with the PWM commanded at the time."""
-    start, end = float(state["pwm"]), step.pwm_us
-    sign = 1.0 if end >= start else -1.0
-    t0 = board.board_time_s
+    """Move the PWM from where it is to `step.pwm_us` at `step.ramp_us_per_s` of board time, commanding
+    each whole microsecond as the ramp reaches it (the outputs resolve 1 us, and ArduPilot truncates a
+    motor test's PWM to an integer: a fractional command would be recorded higher than it was driven), a
+    sample recorded (phase "ramp") at each scale reading with the PWM commanded at the time."""
+    pos, end = float(state["pwm"]), step.pwm_us
+    sign = 1.0 if end >= pos else -1.0
+    t_prev = board.board_time_s
     while True:
-        target = start + sign * step.ramp_us_per_s * (board.board_time_s - t0)
-        done = (target - end) * sign >= 0
-        target = end if done else target
-        if abs(target - state["pwm"]) >= 1.0 or done:
-            command(round(target, 1))
+        # the ramp advances with board time, but never by more than 0.2 s worth at once: when the host
+        # stalls (a busy machine; the plant's board time runs on), the ramp pauses instead of jumping, so
+        # no sample is taken in the transient that a jump would cause
+        now = board.board_time_s
+        pos += sign * step.ramp_us_per_s * min(max(now - t_prev, 0.0), 0.2)
+        t_prev = now
+        done = (pos - end) * sign >= 0
+        target = end if done else pos
+        if round(target) != state["pwm"]:
+            command(float(round(target)))
         sample("ramp", False)
         if done:
             return

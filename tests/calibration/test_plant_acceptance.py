@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from benchtool.plant.launcher import start_plant
@@ -135,6 +136,84 @@ def test_hx711_path(tmp_path):
     assert fit.returncode == 0, fit.stderr
     (level,) = json.loads(fit.stdout)["levels"]
     assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
+
+
+def rotor_airframe(tmp_path: Path) -> Path:
+    """The default airframe with the rotor thrust model (fitted to the shared xNova data) and a pack ten
+    times larger: battery drain over the minute-long sweeps (about 1 % of c_T between a 20 s step sweep and
+    a 50 s ramp on the 2200 mAh pack) is left out, so that what is compared is the reading method."""
+    from benchtool.plant.truth import DEFAULT_AIRFRAME
+
+    text = DEFAULT_AIRFRAME.read_text()
+    for old, new in (('model = "linear"', 'model = "rotor"'),
+                     ("capacity_mAh = 2200.0", "capacity_mAh = 22000.0")):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "rotor.toml"
+    path.write_text(text)
+    return path
+
+
+def fit_json(capsys, out: Path, *args: str) -> dict:
+    """`benchtool fit ... --json` in-process (no interpreter start-up per fit)."""
+    from benchtool.cli import fit as fit_cli
+
+    rc = fit_cli.main([str(out), *args, "--json"])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    return json.loads(cap.out)
+
+
+def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys):
+    """The rotor model: a step sweep and a ramp sweep (25 us/s) of the same motor; with the same window and
+    options (the ramp binned at the step sweep's 50 us) their c_T agree within the hysteresis the ramp
+    reports (down minus up, positive: the motor's lag; as c_T, the most a thrust difference that large can
+    move the slope), through the origin over [100, 600] and affine over the step sweep's auto window; the
+    lag bounds the motor's time constant near the truth."""
+    airframe = rotor_airframe(tmp_path)
+    truths = {}
+    # a whole second per step: through the origin a curved rotor's c_T depends on which levels it is fitted
+    # at, so every level must give a plateau (three settled samples; the scale reads ten times a second)
+    for name, extra in (("steps", ("--pwm", "1050:1750:50", "--dwell", "1s", "--settle-window", "0.4s")),
+                        ("ramp", ("--pwm", "1100:1750:50", "--sweep", "ramp", "--ramp-rate", "25",
+                                  "--dwell", "0.5s"))):
+        with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--airframe", str(airframe),
+                         *PLANT_ARGS, speed=FAST, seed=0) as plant:
+            proc = run_calibrate(plant, tmp_path / name, *extra)
+            assert proc.returncode == 0, proc.stderr
+            truths[name] = plant.describe()
+    truth = truths["steps"]
+    assert truth["thrust_model"] == "rotor" and truths["ramp"]["motor_gain"] == truth["motor_gain"]
+    # far from linear: through the origin no auto window passes, and the refusal names the closest one
+    from benchtool.cli import fit as fit_cli
+
+    assert fit_cli.main([str(tmp_path / "steps"), "--window", "auto"]) == 2
+    err = capsys.readouterr().err
+    assert "closest: [" in err and err.count("\n") == 1
+    lo, hi = fit_json(capsys, tmp_path / "steps", "--window", "auto", "--affine")["window_us"]
+    gain = truth["motor_gain"][0]
+    for args in (("--window", "100:600"), ("--window", f"{lo:g}:{hi:g}", "--affine")):
+        step = fit_json(capsys, tmp_path / "steps", *args)
+        assert step["levels"][0]["n"] == (11 if args[1] == "100:600" else (hi - lo) / 50 + 1)
+        ramp = fit_json(capsys, tmp_path / "ramp", *args, "--ramp-bin", "50")
+        r = ramp["ramp"]
+        assert ramp["hysteresis"]["mean_down_minus_up_N"] > 0, r  # the down ramp reads high: the lag
+        band = r["c_T_hysteresis_N_per_us"]  # the most the reported hysteresis can move c_T
+        assert abs(ramp["c_T_N_per_us"] - step["c_T_N_per_us"]) <= band, (step["c_T_N_per_us"], r)
+        assert band < 0.05 * step["c_T_N_per_us"]  # a band that says something (0.5-3 % in the runs seen)
+        if args[1] == "100:600":  # through the origin the lag splits the two ramps' c_T too
+            assert r["down"]["c_T_N_per_us"] > r["up"]["c_T_N_per_us"]
+        if args[1] == "100:600":  # the truth: the curve's through-origin slope at the 50 us levels
+            table = truth["c_T_vs_voltage"]
+            v = step["levels"][0]["loaded_voltage_V"]
+            want = gain * np.interp(v, [t["voltage_V"] for t in table[::-1]],
+                                    [t["c_T_N_per_us"] for t in table[::-1]])
+            assert step["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
+    # the bound counts all of the hysteresis as lag; the host's command latency adds to it and pauses on a
+    # busy machine take from it: near the truth, not exactly it
+    assert 0.2 * truth["motor_lag_s"] <= r["motor_tau"]["tau_upper_s"] <= 3.0 * truth["motor_lag_s"]
+    # never faster than asked; slower when the host stalled (the ramp pauses rather than jumps)
+    assert 0.6 * 25 <= r["rate_us_per_s"]["up"] <= 25 * 1.01
 
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM", "SIGKILL"])
