@@ -183,28 +183,36 @@ def assign_levels(plateaus: list[Plateau], r_ohm: float, *, by: str = "resting-v
 
 
 # --- 4. the line --------------------------------------------------------------------------------------------
-def fit_line(u: np.ndarray, f: np.ndarray, through_origin: bool = True) -> LineFit:
+def fit_line(u: np.ndarray, f: np.ndarray, through_origin: bool = True, w: np.ndarray | None = None
+             ) -> LineFit:
+    """Least squares of f on u, through the origin or affine; `w` weights the points (an averaged export's
+    sample counts), normalised to a mean of 1 (None: all equal, the plain fit)."""
     n = len(u)
+    w = np.ones(n) if w is None else np.asarray(w, float) / float(np.mean(w))
     if through_origin:
         if n < 1 or not np.any(u):
             raise FitError("no plateau inside the window")
-        c = float(u @ f / (u @ u))
+        wuu = float((w * u) @ u)
+        c = float((w * u) @ f / wuu)
         a = 0.0
         dof = n - 1
         r = f - c * u
-        se = math.sqrt((r @ r) / dof / (u @ u)) if dof > 0 else math.nan
+        se = math.sqrt(((w * r) @ r) / dof / wuu) if dof > 0 else math.nan
     else:
         if n < 2 or np.ptp(u) == 0:
             raise FitError("an affine fit needs plateaus at two PWM levels inside the window")
-        c, a = (float(x) for x in np.polyfit(u, f, 1))
+        c, a = (float(x) for x in np.polyfit(u, f, 1, w=np.sqrt(w)))
         dof = n - 2
         r = f - (a + c * u)
-        sxx = float(((u - u.mean()) ** 2).sum())
-        se = math.sqrt((r @ r) / dof / sxx) if dof > 0 else math.nan
-    ss_tot = float(((f - f.mean()) ** 2).sum())
-    r2 = 1.0 - float(r @ r) / ss_tot if ss_tot > 0 else math.nan
+        um = float(w @ u) / float(w.sum())
+        sxx = float((w * (u - um)) @ (u - um))
+        se = math.sqrt(((w * r) @ r) / dof / sxx) if dof > 0 else math.nan
+    fm = float(w @ f) / float(w.sum())
+    ss_tot = float((w * (f - fm)) @ (f - fm))
+    ss_res = float((w * r) @ r)
+    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
     ci = float(stats.t.ppf(0.975, dof)) * se if dof > 0 else math.nan
-    return LineFit(c, a, se, ci, r2, math.sqrt(float(r @ r) / n), n)
+    return LineFit(c, a, se, ci, r2, math.sqrt(ss_res / float(w.sum())), n)
 
 
 # --- 6. across levels ---------------------------------------------------------------------------------------
@@ -280,6 +288,9 @@ def collect_plateaus(datas: list[ThrustData], opt: FitOptions
         elif kind == "averaged-steps":
             ps = averaged_plateaus(d, offset_us=opt.offset_us)
         else:
+            if d.settled is None and not np.isfinite(d.t_s).any():
+                raise FitError(f"{d.source}: a step test without a time column: a plateau is {opt.min_s:g} s "
+                               "held, so name the time with --time-column (and --time-unit)")
             ps = find_plateaus(d, min_s=opt.min_s, settle_s=opt.settle_s, offset_us=opt.offset_us)
         kinds[-1]["plateaus"] = len(ps)
         plateaus += ps
@@ -335,7 +346,7 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
         if len(ins) < 2:
             continue
         u, f = np.array([p.u_us for p in ins]), np.array([p.thrust_N for p in ins])
-        fit = fit_line(u, f, opt.through_origin)
+        fit = fit_line(u, f, opt.through_origin, np.array([p.weight for p in ins]))
         lin = linearity(ins, opt.through_origin)
         v_term = np.array([p.voltage_V for p in ins])
         loaded = float((u ** 2 @ v_term) / (u @ u)) if np.isfinite(v_term).all() else math.nan

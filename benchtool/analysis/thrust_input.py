@@ -65,6 +65,9 @@ def read_benchtool(path: Path) -> ThrustData:
         raise ThrustInputError(f"{path}: {exc}") from None
     c = raw.columns
     n = len(raw)
+    # the rows the raw.csv reader could not use (cut short by a kill, or of the wrong length): counted
+    text = path.read_text(encoding="utf-8", errors="replace").splitlines()
+    lines = max(sum(1 for ln in text if ln.strip() and not ln.startswith("#")) - 1, n)
     if n == 0:
         raise ThrustInputError(f"{path}: no samples")
     phase = c.get("phase")
@@ -83,7 +86,8 @@ def read_benchtool(path: Path) -> ThrustData:
                       direction=(c["direction"][keep] if "direction" in c else None),
                       meta={"meta": raw.meta, "stop": raw.stop}, sha256=_sha(path),
                       phase=(phase[keep] if phase is not None else None),
-                      read={"data_rows": n, "used_rows": int(keep.sum()), "skipped_rows": 0,
+                      read={"data_rows": lines, "used_rows": int(keep.sum()), "skipped_rows": lines - n,
+                            "malformed_rows": lines - n,
                             "left_out_tare_and_cooldown": int(n - keep.sum())})
 
 

@@ -42,6 +42,7 @@ class Plateau:
     source: str
     resting_V: float = math.nan
     level: int = 0
+    weight: float = 1.0  # in the fits: an averaged export's sample count (relative), else 1
 
 
 def _mean(x: np.ndarray) -> float:
@@ -143,6 +144,7 @@ def averaged_plateaus(d: ThrustData, *, offset_us: float = 1000.0) -> list[Plate
         w = d.weight[i] if d.weight is not None and np.isfinite(d.weight[i]) and d.weight[i] >= 1 else 1
         p = _plateau(d, np.array([i]), "up" if prev is None or d.pwm_us[i] >= prev else "down", offset_us)
         p.n = int(w)
+        p.weight = float(w)
         out.append(p)
         prev = d.pwm_us[i]
     return out

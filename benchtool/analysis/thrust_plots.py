@@ -28,7 +28,10 @@ def plot_all(r: dict[str, Any], out: Path) -> list[str]:
         mine = [p for p in ps if p["level"] == k]
         u = np.array([p["u_us"] for p in mine])
         f = np.array([p["thrust_N"] for p in mine])
-        ax.plot(u, f, "o", ms=4, color=col, label=f"{lv['voltage_V']:.2f} V")
+        down = np.array([p["direction"] == "down" for p in mine], bool)
+        ax.plot(u[~down], f[~down], "o", ms=4, color=col, label=f"{lv['voltage_V']:.2f} V")
+        if down.any():  # a ramp's down leg (or a down step): open markers, so the hysteresis shows
+            ax.plot(u[down], f[down], "o", ms=4, mfc="none", color=col, label="down")
         uu = np.linspace(lo, hi, 50)
         ax.plot(uu, lv["intercept_N"] + lv["c_T_N_per_us"] * uu, "-", color=col,
                 label=f"c_T {lv['c_T_N_per_us']:.4g} N/us")

@@ -29,7 +29,7 @@ def linearity(ps: list[Plateau], through_origin: bool) -> dict[str, Any]:
     from benchtool.analysis.thrust_fit import fit_line
 
     u, f, se = _arrays(ps)
-    fit = fit_line(u, f, through_origin)
+    fit = fit_line(u, f, through_origin, np.array([p.weight for p in ps]))
     resid = f - (fit.intercept_N + fit.c_T * u)
     scale = np.maximum(np.abs(f), 1e-12)
     need_r = float(np.max((np.abs(resid) - 3 * se - 1e-3) / scale)) if len(f) else 0.0

@@ -217,6 +217,7 @@ def read_text(rd: dict[str, Any]) -> str:
     for key, what in (("dshot_special_commands", "skipped (DShot special commands 1-47)"),
                       ("out_of_time_order", "out of time order (kept in file order)"),
                       ("short_rows", "shorter than the header"), ("long_rows", "longer than the header"),
+                      ("malformed_rows", "malformed (cut short, or of the wrong length): not read"),
                       ("message_commas_repaired", "with a comma in the message column (joined)"),
                       ("blank_lines", "blank lines"), ("comment_lines", "comment lines"),
                       ("esc_above_2000_us", "above 2000 us (kept)")):
@@ -237,7 +238,7 @@ def ramp_text(ramp: dict[str, Any], hyst: dict[str, Any]) -> str:
     lag = (f", lag {ramp['lag_us']:.3g} us ({ramp['lag_is']}), c_T bias per direction "
            f"{100 * ramp['c_T_bias_rel_per_direction']:.2g} %" if ramp.get("lag_us") is not None else "")
     hy = (f"; hysteresis (down - up) {hyst['mean_down_minus_up_N']:+.3g} N mean, {hyst['max_abs_N']:.3g} N "
-          f"max ({100 * hyst['mean_relative']:+.2g} %) over {hyst['pairs']} PWM bins"
+          f"max over {hyst['pairs']} PWM bins"
           if hyst.get("pairs") else "")
     band = (f", which can move c_T by up to {ramp['c_T_hysteresis_N_per_us']:.3g} N/us"
             if ramp.get("c_T_hysteresis_N_per_us") is not None else "")
@@ -264,6 +265,13 @@ def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any]
     parm += [f"{k},{v:g}" for k, v in r["ardupilot"].items()]
     (out / "calibration.parm").write_text("\n".join(parm) + "\n")
     (out / "summary.md").write_text(_markdown(r, files, pngs))
+
+
+def _linearity_text(r: dict[str, Any]) -> str:
+    return "; ".join(f"level {lv['level']}: R² {_fmt(lv['r2'], '.4f')}, max residual "
+                     f"{_fmt(lv['max_residual_N'], '.3g')} N ({100 * lv['max_residual_rel']:.1f} % of the "
+                     f"thrust there), " + ("within" if lv["linear_within_tolerance"] else "not within")
+                     + " the tolerance" for lv in r["levels"])
 
 
 def _num(o: Any) -> Any:
@@ -303,6 +311,15 @@ def _markdown(r: dict[str, Any], files: list[dict], pngs: list[str]) -> str:
            f"Sign {r['sign']:+d} (negative: the scale read thrust as negative); zero offset "
            f"{r['zero_offset_N']:.4g} N; battery R = {r['R_ohm']:.4g} ohm ({r['R_note']}).",
            f"Hysteresis (down minus up): {json.dumps(r['hysteresis'])}.", "",
+           f"Linearity over the window: {_linearity_text(r)}.",
+           f"Thrust at the lowest command (u = {r['tare']['at_u_us']:.4g} us): "
+           f"{r['tare']['thrust_at_min_N']:.4g} N; {r['tare']['note']}.", ""]
+    md += [f"- `{k['source']}`: read as {k['kind']} ({k['why']}), {k['plateaus']} plateaus"
+           for k in r["test"]]
+    md += [f"- `{rd['path']}`: {read_text(rd)}" for rd in r["read"]]
+    if r.get("ramp"):
+        md += ["", f"Ramp: {ramp_text(r['ramp'], r['hysteresis'])}."]
+    md += ["",
            f"ArduPilot parameters (calibration.parm): {params}", "", f"Inputs: {inputs}", ""]
     md += [f"![{p}]({p})" for p in pngs]
     return "\n".join(md) + "\n"

@@ -100,12 +100,15 @@ def test_averaged_steps_21_rows_each_a_plateau(tmp_path, capsys):
 
 def test_averaged_steps_101_rows_weighted_by_their_sample_count(tmp_path, capsys):
     pwm = np.arange(1000, 2001, 10.0)
-    path = write_tyto(tmp_path / "avg101.csv", np.arange(101) * 1.0, pwm, curve(pwm - 1000),
-                      columns=[*TYTO_COLUMNS, "Samples"], extra=lambda i, v: {"Samples": "40"})
+    f = curve(pwm - 1000)
+    f[40] *= 1.5  # a step cut short (one sample averaged), far off: weighted 1/40 of the others
+    path = write_tyto(tmp_path / "avg101.csv", np.arange(101) * 1.0, pwm, f,
+                      columns=[*TYTO_COLUMNS, "Samples"],
+                      extra=lambda i, v: {"Samples": "1" if i == 40 else "40"})
     s = fit_json(capsys, path, "--window", "100:600")
     assert s["test"][0]["kind"] == "averaged-steps" and s["levels"][0]["n"] == 51
-    assert s["levels"][0]["n_samples"] == 51 * 40
-    assert s["c_T_N_per_us"] == pytest.approx(C_TRUE, rel=1e-6)
+    assert s["levels"][0]["n_samples"] == 50 * 40 + 1
+    assert s["c_T_N_per_us"] == pytest.approx(C_TRUE, rel=3e-4)  # unweighted it would be 0.7 % high
 
 
 # --- ramps ------------------------------------------------------------------------------------------------
@@ -292,3 +295,8 @@ def test_generic_csv_hx711_arduino(tmp_path, capsys):
     assert "has no unit" in err and "--thrust-unit" in err
     err = fit_error(capsys, path, "--pwm-column", "pwm")
     assert "only with --format csv" in err
+    no_time = tmp_path / "notime.csv"
+    no_time.write_text("\n".join(ln.split(";", 1)[1] for ln in lines) + "\n")
+    err = fit_error(capsys, no_time, "--format", "csv", "--pwm-column", "pwm", "--thrust-column", "grams",
+                    "--thrust-unit", "g")
+    assert "without a time column" in err and "--time-column" in err
