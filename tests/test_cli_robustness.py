@@ -70,6 +70,13 @@ USAGE_CASES = [
     (["fit", "x.csv", "--tolerance", "nan"], 2, "--tolerance"),
     (["fit", "x.csv", "--slope-tolerance", "-1"], 2, "--slope-tolerance"),
     (["fit", "x.csv", "--voltage-range", "0:1"], 2, "--voltage-range"),
+    (["fit", "x.csv", "--tare", "some"], 2, "--tare"),
+    (["fit", "x.csv", "--tare", "nan"], 2, "--tare"),
+    (["fit", "x.csv", "--ramp-bin", "0"], 2, "--ramp-bin"),
+    (["fit", "x.csv", "--motor-tau", "-0.1"], 2, "--motor-tau"),
+    (["fit", "x.csv", "--min-window", "-5"], 2, "--min-window"),
+    (["fit", "x.csv", "--format", "csv"], 2, "--pwm-column"),
+    (["fit", "x.csv", "--thrust-column", "F"], 2, "only with --format csv"),
     # simulate: tracebacks (duration < 1 sample at the default rate, negative seed, overflow) and a hang
     (["simulate", "--duration", "1e-9"], 2, "shorter than one sample"),
     (["simulate", "--seed", "-1", "--runs", "3"], 2, "--seed"),
@@ -90,6 +97,9 @@ USAGE_CASES = [
     # calibrate: NaN PWM step ("cannot convert float NaN"), a hang on a 0.0001 us step, typo'd limits never
     # checked, --motor 0 "completing" a sweep with no thrust, zero dwell/settle, NaN timeouts
     (["calibrate", "--dry-run", "--pwm", "1900:1100:25"], 2, "--pwm"),
+    (["calibrate", "--dry-run", "--sweep", "ramp", "--ramp-rate", "0"], 2, "--ramp-rate"),
+    (["calibrate", "--dry-run", "--sweep", "ramp", "--ramp-rate", "fast"], 2, "--ramp-rate"),
+    (["calibrate", "--dry-run", "--sweep", "ramp", "--pwm", "1100:1100:25"], 2, "LO < HI"),
     (["calibrate", "--dry-run", "--pwm", "1100:1900:0"], 2, "--pwm"),
     (["calibrate", "--dry-run", "--pwm", "1100:1900:nan"], 2, "--pwm"),
     (["calibrate", "--dry-run", "--pwm", "1100:1900:inf"], 2, "--pwm"),

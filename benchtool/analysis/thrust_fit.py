@@ -314,6 +314,16 @@ def _auto(by_level: list[list[Plateau]], opt: FitOptions) -> tuple[float, float]
     return window
 
 
+def _speed_at(datas: list[ThrustData], pwm_us: float) -> float | None:
+    """The mean motor speed (rpm) of the samples at this PWM, when the files have a speed column."""
+    speeds = []
+    for d in datas:
+        if d.speed_rad_s is not None:
+            at = (np.abs(d.pwm_us - pwm_us) < 1.0) & np.isfinite(d.speed_rad_s)
+            speeds += list(d.speed_rad_s[at])
+    return float(np.mean(speeds)) * 60 / (2 * math.pi) if speeds else None
+
+
 def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
     from benchtool.analysis.thrust_ramp import RampTooFast, ramp_report
 
@@ -326,6 +336,12 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
                        f"{'; '.join(k['why'] for k in kinds)})")
     sign = detect_sign(plateaus)
     plateaus, zero, tare = apply_sign_and_zero(plateaus, sign, opt.tare)
+    if tare["windmilling"]:
+        turning = _speed_at(datas, opt.offset_us + tare["at_u_us"])
+        if turning is not None:
+            tare["speed_at_min_rpm"] = turning
+            tare["note"] += f" (the motor turns at {turning:.0f} rpm there)" if turning > 1 else \
+                " (the motor is still there: more likely a scale zeroed under load)"
     if not plateaus:
         raise FitError("no settled plateau above the PWM offset")
     r_ohm, r_note = fit_resistance(datas)

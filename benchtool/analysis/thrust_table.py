@@ -240,10 +240,18 @@ def read_table(raw: bytes, path: str, fmt: str, opt: TableOptions) -> dict[str, 
 
     return {"t_s": t[keep], "pwm_us": pwm[keep], "thrust_N": arr["thrust"][keep] * units["thrust"],
             "voltage_V": opt_col("voltage"), "current_A": opt_col("current"),
-            "speed_rad_s": opt_col("speed", units.get("speed", 1.0)), "weight": opt_col("weight"),
+            "speed_rad_s": _speed(opt_col, units), "weight": opt_col("weight"),
             "counts": counts, "thrust_unit": pick["thrust"].unit or opt.thrust_unit or "",
             "esc": esc_label, "columns": {k: c.header for k, c in pick.items() if c is not None},
             "n_columns": len(cols)}
+
+
+def _speed(opt_col, units: dict[str, Any]) -> np.ndarray:
+    """rad/s: the optical speed if it reads anything, else the electrical one (NaN without either)."""
+    optical = opt_col("speed_optical", units.get("speed_optical", 1.0))
+    if np.nan_to_num(optical).any():
+        return optical
+    return opt_col("speed_electrical", units.get("speed_electrical", 1.0))
 
 
 def _pick_columns(cols: list[Column], path: str, fmt: str, opt: TableOptions) -> dict[str, Column | None]:
@@ -277,8 +285,10 @@ def _pick_columns(cols: list[Column], path: str, fmt: str, opt: TableOptions) ->
         if missing:
             raise ThrustInputError(f"{path}: missing column(s) {', '.join(missing)} (is this a Tyto CSV? "
                                    "other stands: --format csv --pwm-column NAME --thrust-column NAME)")
-    pick["speed"] = find_column(cols, "motor optical speed", "motor electrical speed", "motor speed", "rpm",
-                                "speed")
+    # optical only, electrical only, or both (one of them all zeros when its sensor is not fitted)
+    pick["speed_optical"] = find_column(cols, "motor optical speed", "optical speed")
+    pick["speed_electrical"] = find_column(cols, "motor electrical speed", "electrical speed", "motor speed",
+                                           "rpm", "speed")
     pick["weight"] = find_column(cols, "samples", "sample count", "number of samples", "n samples",
                                  "averaged samples")
     return pick
@@ -306,12 +316,13 @@ def _units(pick: dict[str, Column | None], path: str, fmt: str, opt: TableOption
         if tu not in TIME_UNITS_TO_S:
             raise ThrustInputError(f"{path}: time unit {tu!r} of column {t.header!r} is not s, ms or us")
         out["time"] = TIME_UNITS_TO_S[tu]
-    sp = pick.get("speed")
-    if sp is not None:
-        if sp.unit.lower() in SPEED_UNITS_TO_RAD_S:
-            out["speed"] = SPEED_UNITS_TO_RAD_S[sp.unit.lower()]
-        else:
-            pick["speed"] = None  # a speed in an unknown unit is only not used (nothing depends on it)
+    for key in ("speed_optical", "speed_electrical"):
+        sp = pick.get(key)
+        if sp is not None:
+            if sp.unit.lower() in SPEED_UNITS_TO_RAD_S:
+                out[key] = SPEED_UNITS_TO_RAD_S[sp.unit.lower()]
+            else:
+                pick[key] = None  # a speed in an unknown unit is only not used (it names windmilling only)
     return out
 
 

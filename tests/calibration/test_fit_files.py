@@ -252,8 +252,13 @@ def test_tare_offset_reported_and_subtracted(tmp_path, capsys, offset):
 
 def test_windmilling_offset_named(tmp_path, capsys):
     t, pwm, f = steps()
-    s = fit_json(capsys, write_tyto(tmp_path / "wind.csv", t, pwm, f - 11.0), "--window", "100:600")
+    # the propeller turns at minimum (air through it): the optical sensor reads it, the electrical one not
+    idle = {"Motor Optical Speed (RPM)": "850", "Motor Electrical Speed (RPM)": "0"}
+    path = write_tyto(tmp_path / "wind.csv", t, pwm, f - 11.0,
+                      extra=lambda i, v: idle if v["ESC signal (µs)"] == "1000" else None)
+    s = fit_json(capsys, path, "--window", "100:600")
     assert s["tare"]["windmilling"] and "windmilling" in s["tare"]["note"]
+    assert s["tare"]["speed_at_min_rpm"] == pytest.approx(850) and "turns at 850 rpm" in s["tare"]["note"]
     assert s["c_T_N_per_us"] == pytest.approx(C_TRUE, rel=0.003)
 
 
