@@ -329,8 +329,9 @@ def _units(pick: dict[str, Column | None], path: str, fmt: str, opt: TableOption
 def _esc_values(v: np.ndarray, col: Column, unit: str, forced: str | None, fmt: str, path: str,
                 counts: ReadCounts) -> tuple[np.ndarray, str]:
     """The ESC column in us. A header unit of us is read as is; no unit (or 'DShot') with values 0-2047
-    below 700 is DShot: refused unless --esc-unit dshot, which maps throttle 48-2047 onto 1000-2000 us as
-    ArduPilot does (0 = stopped = 1000 us; 1-47, special commands, skipped and counted)."""
+    below 700 is DShot: refused unless --esc-unit dshot, which maps throttle 48-2047 back onto 1000-1999.5 us
+    as ArduPilot maps its outputs onto DShot (0 = stopped = 1000 us; 1-47, special commands, skipped and
+    counted)."""
     esc_unit = (unit or "").lower()
     if forced is None and esc_unit in (u.lower() for u in MICROSECONDS):
         return v, "us"
@@ -347,9 +348,10 @@ def _esc_values(v: np.ndarray, col: Column, unit: str, forced: str | None, fmt: 
                                    f"commands (0-{DSHOT_MAX})")
         special = (v >= 1) & (v < DSHOT_MIN)
         counts.dshot_special_commands = int(special.sum())
-        pwm = np.where(v < 1, 1000.0, 1000.0 + (v - DSHOT_MIN) * 1000.0 / (DSHOT_MAX - DSHOT_MIN))
+        # ArduPilot's RCOutput sends min(2 (pwm - 1000), 1999) + 48 (0 for 1000 us): the inverse
+        pwm = np.where(v < 1, 1000.0, 1000.0 + (v - DSHOT_MIN) / 2.0)
         pwm[special] = np.nan
-        return pwm, "DShot commands as ArduPilot's equivalent us: 1000 + (value - 48) * 1000 / 1999"
+        return pwm, "DShot commands as ArduPilot's equivalent us: 1000 + (value - 48) / 2"
     if looks_dshot:
         raise ThrustInputError(
             f"{path}: column {col.header!r} (no unit) holds {lo:g} to {hi:g}: DShot commands (0 stopped, "

@@ -172,13 +172,13 @@ def test_36_columns_rad_s_windows_1252_no_bom_no_trailing_comma(tmp_path, capsys
 
 def test_dshot_commands_refused_with_how_to_proceed_then_read(tmp_path, capsys):
     t, pwm, f = steps()
-    dshot = np.where(pwm <= 1000, 0, 48 + (pwm - 1000) * 1999 / 1000)
-    path = write_tyto(tmp_path / "dshot.csv", t, np.round(dshot), f, esc_col="ESC signal")
+    dshot = np.where(pwm <= 1000, 0, np.minimum(2 * (pwm - 1000), 1999) + 48)  # as ArduPilot sends them
+    path = write_tyto(tmp_path / "dshot.csv", t, dshot, f, esc_col="ESC signal")
     err = fit_error(capsys, path)
     assert "'ESC signal' (no unit)" in err and "DShot commands" in err and "--esc-unit dshot" in err
     s = fit_json(capsys, path, "--window", "100:600", "--esc-unit", "dshot")
     assert "DShot" in s["read"][0]["esc"]
-    assert s["c_T_N_per_us"] == pytest.approx(C_TRUE, rel=0.005)
+    assert s["c_T_N_per_us"] == pytest.approx(C_TRUE, rel=0.002)
 
 
 def test_unknown_units_refused_naming_the_column(tmp_path, capsys):
