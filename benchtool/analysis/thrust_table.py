@@ -125,9 +125,12 @@ def _rows(text: str, path: str) -> tuple[list[str], list[list[str]], ReadCounts,
     for line in lines:
         s = line.strip()
         if first is None:
-            if not s or s.startswith("#"):
-                continue  # lines before the header: a title, a comment
-            first = line
+            if not s:
+                counts.blank_lines += 1
+            elif s.startswith("#"):
+                counts.comment_lines += 1  # a title or a comment above the header
+            else:
+                first = line
             continue
         if not s.strip(",;\t "):
             counts.blank_lines += 1
