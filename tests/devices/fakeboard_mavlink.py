@@ -18,11 +18,21 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 
 class _Sock:
+    """The fake's side of the socket. A write to a host that has hung up is dropped, as a board's UART
+    drops it: raising would abandon the rest of the batch just received (a host's last commands, sent
+    just before it closed, were lost that way and a test of its stops failed under load)."""
+
     def __init__(self, s: socket.socket) -> None:
         self.s = s
+        self.peer_gone = False
 
     def write(self, b: bytes) -> None:
-        self.s.sendall(b)
+        if self.peer_gone:
+            return
+        try:
+            self.s.sendall(b)
+        except (BrokenPipeError, ConnectionResetError):
+            self.peer_gone = True
 
 
 class FakeBoard:
