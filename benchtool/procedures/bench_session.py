@@ -23,22 +23,25 @@ from __future__ import annotations
 import signal
 import threading
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, Generic, TypeVar
 
-from benchtool.devices.board import MavlinkBoard
+from benchtool.devices.ports import SessionBoard
 from benchtool.devices.streams import apply_rates, read_rates, restore_rates
 from benchtool.procedures.safety import SafetyStop
 
 __all__ = ["BoardSession"]
 
+#: the board kind a session holds (`open` hands back the same object, with all its other capabilities)
+BoardT = TypeVar("BoardT", bound=SessionBoard)
 
-def _always(_board: MavlinkBoard) -> bool:
+
+def _always(_board: SessionBoard) -> bool:
     return True
 
 
-class BoardSession:
-    def __init__(self, board: MavlinkBoard, *, heartbeat_timeout_s: float = 5.0, handle_sigterm: bool = False,
-                 stop_on_close: Callable[[MavlinkBoard], bool] = _always) -> None:
+class BoardSession(Generic[BoardT]):
+    def __init__(self, board: BoardT, *, heartbeat_timeout_s: float = 5.0, handle_sigterm: bool = False,
+                 stop_on_close: Callable[[BoardT], bool] = _always) -> None:
         self.board = board
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.handle_sigterm = handle_sigterm
@@ -49,7 +52,7 @@ class BoardSession:
         self._old_sigterm: Any = None
         self._closed = False
 
-    def open(self) -> MavlinkBoard:
+    def open(self) -> BoardT:
         """Connect (BoardError if the board does not answer; nothing to clean up then)."""
         self.board.connect(heartbeat_timeout_s=self.heartbeat_timeout_s)
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():

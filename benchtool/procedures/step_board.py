@@ -13,7 +13,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
+from benchtool.devices.board import BoardError, ParamError
+from benchtool.devices.ports import MotorBoard, Parameters, PreflightBoard, ReferenceBoard, Streams, Telemetry
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
 from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.attitude import quat_to_euler
@@ -35,7 +36,7 @@ class PreflightError(Exception):
 
 # --- preflight --------------------------------------------------------------------------------------------
 
-def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str], None]) -> dict[str, Any]:
+def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[str], None]) -> dict[str, Any]:
     """Board-level checks (once per campaign): what was measured, or PreflightError naming what is off."""
     out: dict[str, Any] = {"heartbeat_age_s": board.heartbeat_age_s}
     limits = campaign.safety
@@ -71,13 +72,13 @@ def preflight_board(board: MavlinkBoard, campaign: Campaign, echo: Callable[[str
     return out
 
 
-def request_streams(board: MavlinkBoard) -> dict[str, str]:
+def request_streams(board: Streams) -> dict[str, str]:
     """Every stream of the board contract at its contract rate, and the event message on: a tool run before
     (a thrust sweep) may have changed them, and the report needs them all. Says how each was set."""
     return apply_rates(board, {m: hz for m, hz in CONTRACT_RATES.items() if m != "HEARTBEAT"})
 
 
-def event_check(board: MavlinkBoard, n0: int, t0_s: float, loop_hz: float) -> dict[str, Any]:
+def event_check(board: Telemetry, n0: int, t0_s: float, loop_hz: float) -> dict[str, Any]:
     """The event message's rate since (count n0, board time t0_s), against one per control-loop sample; a
     warning when it falls short (the trigger counts of the report need every sample)."""
     dt = board.board_time_s - t0_s
@@ -90,7 +91,7 @@ def event_check(board: MavlinkBoard, n0: int, t0_s: float, loop_hz: float) -> di
     return out
 
 
-def measure_rates(board: MavlinkBoard, messages: tuple[str, ...], *, window_s: float, stall_s: float
+def measure_rates(board: Telemetry, messages: tuple[str, ...], *, window_s: float, stall_s: float
                   ) -> dict[str, float]:
     """Messages of each type per second of board time over `window_s` of board time."""
     try:
@@ -103,7 +104,7 @@ def measure_rates(board: MavlinkBoard, messages: tuple[str, ...], *, window_s: f
     return {m: (board.message_count(m) - n0[m]) / max(t1 - t0, 1e-9) for m in messages}
 
 
-def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
+def _wait_battery(board: Telemetry, timeout_s: float) -> float:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         volts, _ = board.battery()
@@ -113,7 +114,7 @@ def _wait_battery(board: MavlinkBoard, timeout_s: float) -> float:
     raise PreflightError(f"no battery voltage (SYS_STATUS/BATTERY_STATUS) within {timeout_s:g} s")
 
 
-def set_and_verify(board: MavlinkBoard, parameters: dict[str, float], timeout_s: float = 3.0
+def set_and_verify(board: Parameters, parameters: dict[str, float], timeout_s: float = 3.0
                    ) -> dict[str, float]:
     """Set every parameter (PARAM_SET, pipelined), then read each back afresh (PARAM_REQUEST_READ) and compare
     at REAL32 precision. Returns the values read back; PreflightError names the first parameter the board
@@ -146,7 +147,7 @@ class ReferenceSender:
     """Sends one attitude reference: SET_ATTITUDE_TARGET, or RC_CHANNELS_OVERRIDE sticks 1 (roll), 2 (pitch)
     scaled by the board's ANGLE_MAX (yaw is a rate stick in ArduPilot, so RC references carry no yaw)."""
 
-    def __init__(self, board: MavlinkBoard, via: str, rc_angle_max_deg: float = RC_ANGLE_MAX_DEG) -> None:
+    def __init__(self, board: ReferenceBoard, via: str, rc_angle_max_deg: float = RC_ANGLE_MAX_DEG) -> None:
         self.board = board
         self.via = via
         self.rc_angle_max_deg = rc_angle_max_deg
@@ -168,7 +169,7 @@ class ReferenceSender:
         self.last_board_s = self.board.board_time_s if at_board_s is None else at_board_s
 
 
-def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:
+def rc_reference_check(board: Parameters, plan: Plan) -> float:
     """ANGLE_MAX of the board in degrees; PreflightError if a reference cannot be sent as RC sticks."""
     try:
         angle_max = board.get_param("ANGLE_MAX") / 100.0
@@ -189,7 +190,7 @@ def rc_reference_check(board: MavlinkBoard, plan: Plan) -> float:
 class LinkWatch:
     """Wall time since the last ATTITUDE arrived (the 50 Hz stream is the link's pulse)."""
 
-    def __init__(self, board: MavlinkBoard) -> None:
+    def __init__(self, board: Telemetry) -> None:
         self.board = board
         self.count = board.message_count("ATTITUDE")
         self.when = time.monotonic()
@@ -230,13 +231,13 @@ class EchoWatch:
                 self._expect = None
 
 
-def attach_echo_watch(board: MavlinkBoard) -> EchoWatch:
+def attach_echo_watch(board: Telemetry) -> EchoWatch:
     watch = EchoWatch()
     board.add_listener(watch)
     return watch
 
 
-def motors_at_minimum_since(board: MavlinkBoard, t_board_s: float) -> bool:
+def motors_at_minimum_since(board: MotorBoard, t_board_s: float) -> bool:
     """True when a SERVO_OUTPUT_RAW stamped after `t_board_s` shows every motor output at or below MOT_PWM_MIN
     (the board's own account of its outputs, not what was commanded)."""
     m = board.latest("SERVO_OUTPUT_RAW")

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.devices.board import BoardError, MavlinkBoard
+from benchtool.devices.ports import BenchBoard, Clock, MotorBoard, Telemetry
 from benchtool.procedures.bench_session import BoardSession
 from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
@@ -130,7 +131,7 @@ class _Progress:
 
 # --- one run ----------------------------------------------------------------------------------------------
 
-def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send: ReferenceSender,
+def _execute_run(board: MotorBoard, run: PlannedRun, campaign: Campaign, send: ReferenceSender,
                  guard: SafetyGuard, sidecar: dict[str, Any], write: Callable[[], None], progress: _Progress
                  ) -> None:
     echo = send.echo if send.echo is not None else EchoWatch()  # unattached: never sees an echo
@@ -170,7 +171,7 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
             board.disarm()
 
 
-def _hold(board: MavlinkBoard, step: Step, t_run0: float, send: ReferenceSender, echo: EchoWatch,
+def _hold(board: Telemetry, step: Step, t_run0: float, send: ReferenceSender, echo: EchoWatch,
           rate_hz: float, stall_s: float, guard: SafetyGuard, sidecar: dict[str, Any], progress: _Progress
           ) -> None:
     """Send one reference step at `rate_hz` of board time until it has been held for `hold_s`.
@@ -234,7 +235,7 @@ class _Stopper:
     other than a normal completion (after a completion only if benchtool armed and the board is still armed).
     Notes the wall time of the first call, so the sidecar can say how long the board took to confirm."""
 
-    def __init__(self, board: MavlinkBoard, send: ReferenceSender) -> None:
+    def __init__(self, board: MotorBoard, send: ReferenceSender) -> None:
         self.board = board
         self.send = send
         self.guard: SafetyGuard | None = None
@@ -255,7 +256,7 @@ class _Stopper:
         return problems
 
 
-def confirm_stopped(board: MavlinkBoard, stopper: _Stopper, since_board_s: float, timeout_s: float
+def confirm_stopped(board: MotorBoard, stopper: _Stopper, since_board_s: float, timeout_s: float
                     ) -> dict[str, Any]:
     """After a stop: re-send it every 0.25 s (a lost datagram, a link that comes back) until the board's own
     SERVO_OUTPUT_RAW shows every motor at minimum, or `timeout_s` of wall time. Says what it saw."""
@@ -435,7 +436,7 @@ def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via
 
 
 def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str,
-                    cause: str, summary: dict[str, Any], board: MavlinkBoard | None) -> None:
+                    cause: str, summary: dict[str, Any], board: Clock | None) -> None:
     data = _base_sidecar(run, plan, folder, board_url, via, notes)
     data["outcome"], data["cause"] = "failed", f"preflight: {cause}"
     now = {"board_time_s": board.board_time_s if board else None, "wall_utc": _wall_utc()}
@@ -445,7 +446,7 @@ def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, v
     summary["cause"] = f"run {run.id}: {data['cause']}"
 
 
-def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
+def _one_run(board: BenchBoard, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
              notes: str, board_checks: dict[str, Any], bar: _Progress,
              echo: Callable[[str], None]) -> dict[str, Any]:
     camp = plan.campaign

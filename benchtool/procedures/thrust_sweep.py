@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from benchtool.devices.board import Board
+from benchtool.devices.ports import Clock, MotorBoard, Telemetry
 from benchtool.devices.scales import Scale
 from benchtool.procedures.safety import SafetyGuard
 from benchtool.protocols.board_contract import EVENT_MESSAGE
@@ -163,7 +163,7 @@ class SweepConfig:
 
 
 def run_sweep(
-    board: Board,
+    board: MotorBoard,
     scale: Scale,
     plan: list[Step],
     writer: RawCsvWriter,
@@ -180,7 +180,7 @@ def run_sweep(
 
     def command(pwm: float) -> None:
         if config.use_servo:
-            guard.command(board.set_servo, config.motor, pwm)  # type: ignore[attr-defined]
+            guard.command(board.set_servo, config.motor, pwm)
         else:
             guard.command(board.motor_test, config.motor, pwm, config.motor_timeout_s)
         state["pwm"], state["last_cmd_t"] = pwm, board.board_time_s
@@ -266,7 +266,7 @@ def run_sweep(
             "pwm_idle_us": idle}
 
 
-def _ramp(board: Board, state: dict[str, Any], step: Step, command: Callable[[float], None],
+def _ramp(board: Clock, state: dict[str, Any], step: Step, command: Callable[[float], None],
           sample: Callable[[str, bool], object]) -> None:
     """Move the PWM from where it is to `step.pwm_us` at `step.ramp_us_per_s` of board time, commanding
     each whole microsecond as the ramp reaches it (the outputs resolve 1 us, and ArduPilot truncates a
@@ -291,7 +291,7 @@ def _ramp(board: Board, state: dict[str, Any], step: Step, command: Callable[[fl
             return
 
 
-def _wait_output(board: Board, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
+def _wait_output(board: Telemetry, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
                  timeout_s: float = 1.0) -> float:
     """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it."""
     if board.output_pwm(channel) is None:
