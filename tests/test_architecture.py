@@ -11,15 +11,19 @@ PKG = Path(__file__).resolve().parents[1] / "benchtool"
 
 #: layer -> layers it must never import
 FORBIDDEN = {
-    "model": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli"},
-    "protocols": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli"},
-    "sim": {"devices", "plant", "procedures", "records", "analysis", "report", "cli"},
-    "analysis": {"devices", "plant", "procedures", "cli"},
-    "report": {"devices", "plant", "procedures", "cli"},
-    "records": {"devices", "plant", "procedures", "report", "cli"},
-    "plant": {"devices", "procedures", "cli"},
-    "devices": {"plant", "procedures", "cli"},
-    "procedures": {"cli"},
+    "model": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli", "simboard"},
+    "protocols": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli",
+                  "simboard"},
+    "sim": {"devices", "plant", "procedures", "records", "analysis", "report", "cli", "simboard"},
+    "analysis": {"devices", "plant", "procedures", "cli", "simboard"},
+    "report": {"devices", "plant", "procedures", "cli", "simboard"},
+    "records": {"devices", "plant", "procedures", "report", "cli", "simboard"},
+    "plant": {"devices", "procedures", "cli", "simboard"},
+    "devices": {"plant", "procedures", "cli", "simboard"},
+    "procedures": {"cli", "simboard"},
+    # the in-process bench joins the two ends of the wire (plant behind the device ports): the only layer
+    # that may import both, and nothing but tests and cli may import it
+    "simboard": {"records", "analysis", "report", "cli"},
 }
 
 
