@@ -55,6 +55,19 @@ def test_dependencies_point_one_way(layer, path):
     assert not bad, f"{path.relative_to(PKG)} ({layer}) imports {sorted(bad)}"
 
 
+def test_units_is_a_leaf():
+    """benchtool/units.py is importable from every layer (model included) because it imports nothing."""
+    tree = ast.parse((PKG / "units.py").read_text(encoding="utf-8"))
+    imported = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert all(isinstance(n, ast.ImportFrom) and n.module == "__future__" for n in imported)
+
+
+def test_standard_gravity_is_written_once():
+    copies = [str(p.relative_to(PKG)) for p in PKG.rglob("*.py")
+              if p.name != "units.py" and "9.80665" in p.read_text(encoding="utf-8")]
+    assert not copies, f"standard gravity written outside benchtool/units.py: {copies}"
+
+
 def test_no_module_past_600_lines():
     long = [
         (str(p.relative_to(PKG)), n)

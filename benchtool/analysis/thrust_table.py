@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-G0 = 9.80665
+from benchtool.units import STANDARD_GRAVITY_M_S2
+
+G0 = STANDARD_GRAVITY_M_S2
 THRUST_UNITS_TO_N = {"N": 1.0, "kgf": G0, "kg": G0, "gf": G0 / 1000.0, "g": G0 / 1000.0,
                      "lbf": 4.4482216152605, "mN": 1e-3}
 MICROSECONDS = ("µs", "us", "μs", "usec")

@@ -22,6 +22,7 @@ from benchtool.cli.common import (
     print_json,
     run_verb,
 )
+from benchtool.units import FORCE_TO_N
 
 _UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
 
@@ -52,7 +53,7 @@ def parse_settle(text: str) -> float | None:
     m = re.fullmatch(rf"\s*{_NUMBER}\s*(N|g|kgf|gf)?\s*", text)
     if not m:
         raise UsageError(f"--settle: {text!r} is neither 'auto' nor a threshold like 0.02N or 2g")
-    factor = {"N": 1.0, None: 1.0, "g": 9.80665e-3, "gf": 9.80665e-3, "kgf": 9.80665}[m.group(2)]
+    factor = {None: 1.0, **FORCE_TO_N}[m.group(2)]
     value = float(m.group(1)) * factor
     if not 0 < value < float("inf"):  # 0: nothing ever settles; inf: everything does at once
         raise UsageError(f"--settle: {text!r} must be a positive, finite threshold")

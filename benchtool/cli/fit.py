@@ -20,8 +20,9 @@ from benchtool.cli.common import (
     print_json,
     run_verb,
 )
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
-G0 = 9.80665
+G0 = STANDARD_GRAVITY_M_S2
 
 
 def _range(text: str, what: str) -> tuple[float, float]:

@@ -18,6 +18,7 @@ import numpy as np
 
 from benchtool.cli.common import UsageError, check_number, make_parser, print_json, run_verb
 from benchtool.provenance import provenance
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
 VERB = "inertia"
 
@@ -42,7 +43,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--swings", type=int, default=1,
                    help="swings per timing (time 10 swings, give 20.1,20.3 with --swings 10)")
     g.add_argument("--tare-kg-m2", type=float, default=0.0, help="the empty platform's J, subtracted")
-    g.add_argument("--g-m-s2", type=float, default=None, help="local gravity (default 9.80665)")
+    g.add_argument("--g-m-s2", type=float, default=None,
+                   help=f"local gravity (default {STANDARD_GRAVITY_M_S2:g})")
     g = p.add_argument_group("identification from a one-axis step log")
     g.add_argument("--identify", metavar="LOG", help="a tlog or DataFlash log of roll steps on the stand")
     g.add_argument("--axis", choices=("roll", "pitch"), default="roll")
@@ -266,7 +268,7 @@ def _pendulum(args: argparse.Namespace) -> dict[str, Any]:
         swings, tare, g = spec.swings_per_timing, spec.tare_kg_m2, spec.g_m_s2
     from_file = args.pendulum not in KINDS
     check_number(f"{args.pendulum}: tare_kg_m2" if from_file else "--tare-kg-m2", tare, ge=0)
-    # Earth's surface gravity spans 9.76-9.84 m/s^2: 0 once fell back to 9.80665, 98.1 went through
+    # Earth's surface gravity spans 9.76-9.84 m/s^2: 0 once fell back to g0, 98.1 went through
     check_number(f"{args.pendulum}: g_m_s2" if from_file else "--g-m-s2", g, ge=9.7, le=9.9, unit=" m/s^2")
     try:
         res = pendulum_inertia(kind, mass, length, spacing, times, swings_per_timing=swings, tare_kg_m2=tare,

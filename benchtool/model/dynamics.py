@@ -15,10 +15,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from benchtool.model.quaternion import body_rate_derivative
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
 Array = NDArray[np.float64]
 
-G_STANDARD = 9.80665  # m/s^2
+G_STANDARD = STANDARD_GRAVITY_M_S2  # m/s^2
 
 
 def _matvec(M: Array, v: Array) -> Array:

@@ -23,8 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats
 
+from benchtool.units import STANDARD_GRAVITY_M_S2
+
 #: Standard gravity (m/s²); pass the local value where known.
-G0 = 9.80665
+G0 = STANDARD_GRAVITY_M_S2
 
 KINDS = ("bifilar", "trifilar")
 

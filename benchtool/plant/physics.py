@@ -13,8 +13,9 @@ import math
 import random
 
 from benchtool.plant.truth import Truth
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
-G = 9.80665  # m/s^2
+G = STANDARD_GRAVITY_M_S2  # m/s^2
 PWM_ZERO_US = 1000.0  # the ESCs' calibrated zero-throttle pulse (true; independent of MOT_PWM_MIN)
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.plant.errors import PlantConfigError
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
 #: calibrations/thesis-stand.toml beside the package (a checkout or an editable install).
 DEFAULT_AIRFRAME = Path(__file__).resolve().parents[2] / "calibrations" / "thesis-stand.toml"
@@ -130,7 +131,7 @@ class Truth:
         g3, g4 = self.motor_gain[2], self.motor_gain[3]
         ratio = c / float(params["ETC_CT"]) * (g3 + g4) / 2.0
         tau_asym = st["arm_d_m"] * c * u_h * (g3 - g4)
-        tau_com = st["mass_kg"] * 9.80665 * st["com_offset_m"] * math.sin(reference_rad)
+        tau_com = st["mass_kg"] * STANDARD_GRAVITY_M_S2 * st["com_offset_m"] * math.sin(reference_rad)
         tau_dist = tau_asym - tau_com
         c_phi, delta_phi = float(params["ETC_C_PHI"]), float(params["ETC_DELTA_PHI"])
         b_p = self.rate_bias_rad_s[0] if self.rate_bias_rad_s else 0.0

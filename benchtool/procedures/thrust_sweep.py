@@ -27,8 +27,9 @@ from benchtool.devices.scales import Scale
 from benchtool.procedures.safety import SafetyGuard
 from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.rawcsv import RawCsvWriter
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
-G0 = 9.80665
+G0 = STANDARD_GRAVITY_M_S2
 SWEEP_MODES = ("up", "down", "updown", "random", "ramp")
 
 #: The streams during a sweep (Hz): what it reads, faster, and the fast attitude/controller streams off, since

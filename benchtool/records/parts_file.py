@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.model.inertia import SHAPES, Part, Pattern, Tolerance
+from benchtool.units import STANDARD_GRAVITY_M_S2
 
 UNITS: dict[str, dict[str, float]] = {
     "mass": {"kg": 1.0, "g": 1e-3},
@@ -272,7 +273,7 @@ class PendulumSpec:
     times_s: tuple[float, ...]
     swings_per_timing: int = 1
     tare_kg_m2: float = 0.0
-    g_m_s2: float = 9.80665
+    g_m_s2: float = STANDARD_GRAVITY_M_S2
 
 
 def load_pendulum(path: str | Path) -> PendulumSpec:
@@ -299,7 +300,7 @@ def load_pendulum(path: str | Path) -> PendulumSpec:
     tare = t.raw("tare_kg_m2", 0.0)
     if not _is_number(tare):
         raise t.fail("tare_kg_m2", f"must be a number, got {tare!r}")
-    g = t.raw("g_m_s2", 9.80665)
+    g = t.raw("g_m_s2", STANDARD_GRAVITY_M_S2)
     if not (_is_number(g) and g > 0):
         raise t.fail("g_m_s2", f"must be a positive number, got {g!r}")
     t.raw("schema")
