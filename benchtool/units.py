@@ -6,8 +6,7 @@ number like standard gravity is written once.
 
 from __future__ import annotations
 
-__all__ = ["FORCE_TO_N", "GRAM_FORCE_N", "KILOGRAM_FORCE_N", "STANDARD_GRAVITY_M_S2", "grams_force_to_N",
-           "newtons_to_grams_force"]
+__all__ = ["FORCE_TO_N", "GRAM_FORCE_N", "KILOGRAM_FORCE_N", "STANDARD_GRAVITY_M_S2"]
 
 #: Standard gravity g0 (m/s^2), exact by definition (3rd CGPM, 1901): the factor between kgf and N, and
 #: the value tools fall back to when no local gravity is given.
@@ -18,12 +17,3 @@ GRAM_FORCE_N = STANDARD_GRAVITY_M_S2 / 1000.0
 #: Newtons per unit of force, by the unit's name ("g" on a thrust stand's scale means gram-force).
 FORCE_TO_N: dict[str, float] = {"N": 1.0, "kgf": KILOGRAM_FORCE_N, "gf": GRAM_FORCE_N, "g": GRAM_FORCE_N}
 
-
-def grams_force_to_N(grams: float) -> float:
-    """A scale's reading in grams (of force on its pan) as newtons."""
-    return grams * STANDARD_GRAVITY_M_S2 / 1000.0
-
-
-def newtons_to_grams_force(newtons: float) -> float:
-    """Newtons as the grams a scale would read for that force."""
-    return newtons / STANDARD_GRAVITY_M_S2 * 1000.0

@@ -90,3 +90,191 @@ def test_ruff_clean():
     proc = subprocess.run([ruff, "check", "benchtool", "tests", "benchmarks"], cwd=root,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-3000:]
+
+
+# --- import circles inside a layer ----------------------------------------------------------------------
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module_name(p): p for p in PKG.rglob("*.py")}
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+
+
+def _imports(path: Path, *, module_level: bool, name: str | None = None) -> set[str]:
+    """The benchtool modules `path` (module `name`) imports at run time (`if TYPE_CHECKING:` blocks never
+    run), at module level only or anywhere (inside functions too: how the existing circles are broken)."""
+    me = name or _module_name(path)
+    package = me if path.name == "__init__.py" else me.rsplit(".", 1)[0]
+    out: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and _is_type_checking(child.test):
+                for stmt in child.orelse:
+                    visit_one(stmt)
+            else:
+                visit_one(child)
+
+    def visit_one(node: ast.AST) -> None:
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.Lambda) and module_level:
+            return
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join(up + ([node.module] if node.module else []))
+            out.add(base)
+            out.update(f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in MODULES)
+        visit(node)
+
+    visit(ast.parse(path.read_text(encoding="utf-8")))
+    return {m for m in out if m in MODULES and m != me}
+
+
+def _layer(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and (PKG / parts[1]).is_dir() else None
+
+
+def _circles(*, module_level: bool) -> list[frozenset[str]]:
+    """The circles of imports within each layer."""
+    return _strongly_connected(
+        {m: {d for d in _imports(p, module_level=module_level) if _layer(d) == _layer(m) is not None}
+         for m, p in MODULES.items()})
+
+
+def _strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
+    """The strongly connected components of more than one node (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[frozenset[str]] = []
+
+    def connect(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                connect(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(frozenset(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            connect(v)
+    return found
+
+
+#: The circles there were when this rule came in (#17), each broken by an import inside a function. A circle
+#: may shrink or go (no list change needed); a new one, or a module joining one, fails.
+ALLOWED_CIRCLES = {
+    frozenset({"benchtool.records", "benchtool.records.dataflash", "benchtool.records.export",
+               "benchtool.records.logdata", "benchtool.records.tlog"}):
+        "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
+        "types, byte access and dispatch (#17)",
+    frozenset({"benchtool.plant.board", "benchtool.plant.commands"}):
+        "the command handlers act on the board, which dispatches to them; the shared constants to move out",
+    frozenset({"benchtool.sim.report", "benchtool.sim.scenarios"}):
+        "the scenarios' report and the scenarios that name their report sections",
+    frozenset({"benchtool.report", "benchtool.report.build"}):
+        "the package re-exports build_report, which reads the package's helpers",
+    frozenset({"benchtool.analysis.thrust_fit", "benchtool.analysis.thrust_ramp",
+               "benchtool.analysis.thrust_window"}):
+        "the fit calls the ramp and window analyses, which reuse the fit's line fit",
+}
+
+
+def test_no_import_circle_at_module_level():
+    """A circle of module-level imports makes the import order matter: none, no exceptions."""
+    assert _circles(module_level=True) == []
+
+
+def test_no_import_circle_inside_a_layer():
+    """Counting imports inside functions too: a circle broken by a deferred import is still a circle."""
+    new = [sorted(c) for c in _circles(module_level=False)
+           if not any(c <= allowed for allowed in ALLOWED_CIRCLES)]
+    assert not new, f"import circles inside a layer (break them, or name them in ALLOWED_CIRCLES): {new}"
+
+
+def test_the_circle_check_sees_a_circle(tmp_path):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("import benchtool.model.params\nif TYPE_CHECKING:\n    import benchtool.model.rules\n",
+                 encoding="utf-8")
+    b.write_text("def f():\n    from benchtool.model import mixer\n", encoding="utf-8")
+    assert _imports(a, module_level=True, name="benchtool.model.a") == {"benchtool.model.params"}
+    assert _imports(b, module_level=True, name="benchtool.model.b") == set()
+    deferred = _imports(b, module_level=False, name="benchtool.model.b")
+    assert deferred == {"benchtool.model", "benchtool.model.mixer"}  # the package's __init__ runs too
+    assert _strongly_connected({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [frozenset("abc")]
+
+
+# --- long functions -------------------------------------------------------------------------------------
+
+MAX_FUNCTION_LINES = 80
+
+#: The functions past 80 lines when this rule came in (#17), by path:qualified name. Shorter is always fine;
+#: a new long function fails.
+ALLOWED_LONG_FUNCTIONS = {
+    "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
+                                              "records of #17",
+    "analysis/identify.py:one_axis_from_log": "log to segments to identification in one piece; same",
+    "analysis/runs.py:run_from_log": "every field of a Run from a LogData; to shrink with an honest LogData",
+    "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
+    "analysis/thrust_fit.py:fit_thrust": "the fit and its dict result; to become a FitResult (#17)",
+    "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
+    "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "
+                             "step's did (#17)",
+    "cli/simulate.py:main": "the verb and its nested body; to split per output",
+    "cli/simulate.py:main.body": "same",
+    "procedures/thrust_sweep.py:run_sweep": "the sweep's loop and the closures that share its state; to "
+                                            "become plan steps with execute(ctx) (#17)",
+    "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",
+    "report/build.py:build_report": "every section of the report; to split per section",
+    "report/plots.py:run_figure": "one stacked figure, panel by panel",
+    "sim/core.py:simulate": "the simulator's loop, kept in one frame for its locals' speed",
+}
+
+
+def _long_functions() -> dict[str, int]:
+    out: dict[str, int] = {}
+    for path in sorted(PKG.rglob("*.py")):
+        rel = str(path.relative_to(PKG))
+
+        def walk(node: ast.AST, prefix: str, rel: str = rel) -> None:
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef):
+                    n = child.end_lineno - child.lineno + 1
+                    if n > MAX_FUNCTION_LINES:
+                        out[f"{rel}:{prefix}{child.name}"] = n
+                    walk(child, f"{prefix}{child.name}.")
+                elif isinstance(child, ast.ClassDef):
+                    walk(child, f"{prefix}{child.name}.")
+                else:
+                    walk(child, prefix)
+
+        walk(ast.parse(path.read_text(encoding="utf-8")), "")
+    return out
+
+
+def test_no_function_past_80_lines():
+    new = {k: n for k, n in _long_functions().items() if k not in ALLOWED_LONG_FUNCTIONS}
+    assert not new, f"functions past {MAX_FUNCTION_LINES} lines (split them): {new}"
