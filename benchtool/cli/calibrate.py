@@ -22,6 +22,7 @@ from benchtool.cli.common import (
     print_json,
     run_verb,
 )
+from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
 from benchtool.units import FORCE_TO_N
 
 _UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
@@ -89,7 +90,7 @@ def build_parser():
     p.add_argument("--board", help="MAVLink URL of the board (tcp:, udpin:, a serial path...)")
     p.add_argument("--baud", type=int, default=115200, help="board serial baud rate")
     p.add_argument("--scale", help="pyserial URL of the scale (/dev/ttyUSB0, a pty, socket://...)")
-    p.add_argument("--scale-protocol", choices=("hx711-lines", "mt-sics", "a-and-d", "sartorius"))
+    p.add_argument("--scale-protocol", choices=SCALE_PROTOCOLS)
     p.add_argument("--scale-baud", type=int, default=9600)
     p.add_argument("--scale-field", type=int, default=-1,
                    help="HX711 lines: which number on the line is the reading (default the last)")

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
 
 _MASS_UNITS = {"g": 1.0, "kg": 1000.0, "mg": 1e-3, "lb": 453.59237, "oz": 28.349523125}
 
@@ -29,7 +30,7 @@ def build_parser():
     p = make_parser("scale-cal", "Calibrate a scale with a known mass, stored with the scale's identity.")
     p.add_argument("--scale", required=True, help="pyserial URL of the scale")
     p.add_argument("--scale-protocol", required=True,
-                   choices=("hx711-lines", "mt-sics", "a-and-d", "sartorius"))
+                   choices=SCALE_PROTOCOLS)
     p.add_argument("--scale-baud", type=int, default=9600)
     p.add_argument("--scale-field", type=int, default=-1, help="HX711 lines: which number is the reading")
     p.add_argument("--scale-id", help="identity to store the calibration under (default: its serial number)")

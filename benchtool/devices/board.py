@@ -57,12 +57,11 @@ from typing import Any, Protocol, runtime_checkable
 from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
 from benchtool.protocols.attitude import euler_to_quat
+from benchtool.protocols.board_contract import FORCE_ARM_DISARM  # param2: force (COMMAND_LONG floats it)
 
 __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard", "NoHeartbeat", "ParamError"]
 
 UINT16_MAX = 65535
-#: ArduPilot's magic number in param2 of MAV_CMD_COMPONENT_ARM_DISARM: force (disarm even if flying).
-FORCE_ARM_DISARM = 21196.0
 
 # ArduPilot stream groups (GCS_MAVLink, SRn_ parameters) for the message-interval fallback.
 _STREAM_GROUP = {

@@ -25,7 +25,7 @@ from benchtool.protocols import board_contract as bc
 if TYPE_CHECKING:
     from benchtool.plant.board import Board
 
-ARM_FORCE_MAGIC = 21196
+ARM_FORCE_MAGIC = bc.FORCE_ARM_DISARM
 EVENT_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 
 

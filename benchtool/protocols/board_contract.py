@@ -109,6 +109,10 @@ STOCK_PARAMS: tuple[Param, ...] = (
        "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
 
+#: ArduPilot's magic number in param2 of MAV_CMD_COMPONENT_ARM_DISARM: force (arm past the checks, disarm
+#: even if flying). The host sends it, the plant honours it.
+FORCE_ARM_DISARM = 21196
+
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in ALL_PARAMS}
 
