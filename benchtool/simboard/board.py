@@ -30,9 +30,10 @@ __all__ = ["SIM_EPOCH_S", "SimBoard"]
 #: The wall-clock stamp of board time 0 in a SimBoard's tlogs (2026-01-01T00:00:00Z): a fixed epoch, so a
 #: simulated run writes the same bytes every time.
 SIM_EPOCH_S = 1_767_225_600
-#: Waits that the driver bounds in wall seconds run that much board time here, to 10 ms (a deadline is
-#: computed a few microseconds before the wait starts: rounding keeps the budget the same on a busy host).
-_BUDGET_RESOLUTION_S = 0.01
+#: Waits that the driver bounds by a wall-clock deadline run until the same deadline on the bench's clock:
+#: the time left when a deadline is first seen (microseconds after the driver set it), rounded up to 0.1 s
+#: (every timeout of the driver is a multiple of it), so the budget is the same on a busy host.
+_BUDGET_RESOLUTION_S = 0.1
 
 
 class _Wire:
@@ -65,6 +66,7 @@ class SimBoard(MavlinkBoard):
         self._parser = mavlink.MAVLink(None, srcSystem=self.source_system, srcComponent=self.source_component)
         self._parser.robust_parsing = True
         self._hb_bench_s: float | None = None
+        self._deadlines: dict[float, float] = {}  # a wall-clock deadline of the driver -> its bench time
         bench.on_board_bytes(self._receive)
 
     # -- the link -------------------------------------------------------------------------------------
@@ -106,8 +108,15 @@ class SimBoard(MavlinkBoard):
 
     # -- waiting runs the bench -----------------------------------------------------------------------
     def _wait_until(self, ready: Callable[[], bool], deadline: float) -> bool:
-        budget = round(max(deadline - time.monotonic(), 0.0) / _BUDGET_RESOLUTION_S) * _BUDGET_RESOLUTION_S
-        return self.bench.advance_to(self.bench.t + budget, until=ready)
+        # one deadline may bound several waits (a pipelined parameter round): it maps to one bench time
+        until = self._deadlines.get(deadline)
+        if until is None:
+            left = max(deadline - time.monotonic(), 0.0)
+            until = self.bench.t + math.ceil(left / _BUDGET_RESOLUTION_S - 1e-6) * _BUDGET_RESOLUTION_S
+            if len(self._deadlines) > 64:
+                self._deadlines = {d: t for d, t in self._deadlines.items() if t > self.bench.t}
+            self._deadlines[deadline] = until
+        return self.bench.advance_to(until, until=ready)
 
     def wait_board_time(self, t_s: float, stall_timeout_s: float = 2.0) -> float:
         def moved(since: float) -> Callable[[], bool]:
