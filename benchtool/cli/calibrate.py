@@ -23,9 +23,9 @@ from benchtool.cli.common import (
     run_verb,
 )
 from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
-from benchtool.units import FORCE_TO_N
+from benchtool.units import DURATION_TO_S, FORCE_TO_N
 
-_UNIT_S = {"ms": 1e-3, "s": 1.0, "min": 60.0}
+_UNIT_S = DURATION_TO_S
 
 
 _NUMBER = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"

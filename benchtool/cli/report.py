@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 from benchtool.cli.common import UsageError, ensure_out_dir, make_parser, print_json, run_verb
+from benchtool.units import DURATION_TO_S
 
 _DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s|min)?\s*$")
 
@@ -14,7 +15,7 @@ def parse_duration_s(text: str) -> float:
     m = _DURATION.match(text)
     if not m:
         raise UsageError(f"--window {text!r}: expected a duration such as 5s or 500ms")
-    value = float(m.group(1)) * {"ms": 1e-3, "s": 1.0, "min": 60.0, None: 1.0}[m.group(2)]
+    value = float(m.group(1)) * {None: 1.0, **DURATION_TO_S}[m.group(2)]
     if not value > 0:
         raise UsageError(f"--window {text!r}: must be positive")
     return value

@@ -15,8 +15,9 @@ from pathlib import Path
 
 from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
 from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
+from benchtool.units import MASS_TO_G
 
-_MASS_UNITS = {"g": 1.0, "kg": 1000.0, "mg": 1e-3, "lb": 453.59237, "oz": 28.349523125}
+_MASS_UNITS = MASS_TO_G
 
 
 def parse_mass_g(text: str) -> float:

@@ -39,7 +39,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
-from benchtool.units import STANDARD_GRAVITY_M_S2
+from benchtool.units import MASS_TO_G, STANDARD_GRAVITY_M_S2
 
 PROTOCOLS = ("hx711-lines", "mt-sics", "a-and-d", "sartorius")
 
@@ -48,8 +48,7 @@ ESC = b"\x1b"
 ACK = b"\x06"
 
 #: Unit factors to grams (the units the scales report thrust in).
-UNIT_TO_G = {"g": 1.0, "kg": 1000.0, "mg": 1e-3, "N": 1000.0 / STANDARD_GRAVITY_M_S2, "lb": 453.59237,
-             "oz": 28.349523125}
+UNIT_TO_G = {**MASS_TO_G, "N": 1000.0 / STANDARD_GRAVITY_M_S2}
 
 
 @dataclass(frozen=True)
