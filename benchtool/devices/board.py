@@ -12,7 +12,8 @@ How to use it (the thrust sweep and the step runner both build on this)::
     board.stop_motors()                           # never raises: min PWM on every motor used, disarm
     board.close()
 
-The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
+The API (MavlinkBoard, which implements every port of `benchtool.devices.ports`: the procedures type
+against the ports they use):
 - the link (`benchtool.devices.board_link.BoardLink`): connect(heartbeat_timeout_s) -> None, raises
   NoHeartbeat (a BoardError); close(); a context manager; board_time_s, wait_board_time(t_s, stall_timeout_s)
   -> reached; heartbeat_age_s (board time), heartbeat_age_wall_s (monotonic); armed; latest(type),
@@ -52,10 +53,11 @@ import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
+from benchtool.devices.ports import BenchBoard
 from benchtool.protocols.attitude import euler_to_quat
 from benchtool.protocols.board_contract import FORCE_ARM_DISARM  # param2: force (COMMAND_LONG floats it)
 
@@ -91,26 +93,8 @@ class Attitude:
     t_s: float  # board time of the ATTITUDE message
 
 
-@runtime_checkable
-class Board(Protocol):
-    """What the procedures need from a board; `MavlinkBoard` is the real one."""
-
-    @property
-    def board_time_s(self) -> float: ...
-    @property
-    def heartbeat_age_s(self) -> float: ...
-    @property
-    def heartbeat_age_wall_s(self) -> float: ...
-    def connect(self, heartbeat_timeout_s: float = 5.0) -> None: ...
-    def wait_board_time(self, t_s: float, stall_timeout_s: float = 2.0) -> float: ...
-    def get_param(self, name: str, timeout_s: float = 2.0) -> float: ...
-    def set_param(self, name: str, value: float, timeout_s: float = 2.0) -> float: ...
-    def motor_test(self, motor: int, pwm_us: float, timeout_s: float = 1.0) -> None: ...
-    def stop_motors(self) -> list[str]: ...
-    def battery(self) -> tuple[float, float]: ...
-    def pwm_min(self) -> float: ...
-    def output_pwm(self, channel: int) -> tuple[float, float] | None: ...
-    def close(self) -> None: ...
+#: Every port of `benchtool.devices.ports` (the procedures type against the narrow ones they use).
+Board = BenchBoard
 
 
 class MavlinkBoard(BoardLink, BoardParams):
