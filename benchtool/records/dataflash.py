@@ -157,6 +157,7 @@ def read_dataflash(
     pos, typ = pos[emit], typ[emit]
     log = LogData(kind="dataflash", source=name, stats=stats)
     log.meta["defined_types"] = {f.name: _columns(f) for f in formats.values() if f.usable}
+    log.meta["formats"] = {f.name: (f.format, f.columns) for f in formats.values() if f.usable}
     _decode_all(log, dp, pos, typ, formats, types, frames)
     return log
 

@@ -305,8 +305,11 @@ def read_log(source: Source, types: list[str] | None = None, *, frames: bool = T
         kind = sniff_kind(data, name)
     if kind == "dataflash":
         from benchtool.records.dataflash import read_dataflash
+        from benchtool.records.layouts import fill_time_ms
 
-        return read_dataflash(data, types=types, name=name, frames=frames)
+        log = read_dataflash(data, types=types, name=name, frames=frames)
+        fill_time_ms(log)  # 3.1 and 3.2 stamp with TimeMS
+        return log
     if kind == "csv":
         return _read_csv(source, load_bytes(source) if data is source else data, types, name)
     from benchtool.records.tlog import read_tlog
