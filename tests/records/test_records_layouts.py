@@ -132,5 +132,5 @@ def test_real_arduplane_38_log(real_bin):
     assert sig.angle["roll"].samples == log.counts()["ATT"]
     assert sig.rate == {}  # RATE is defined but never sent; PIDR carries Des only (3.8)
     assert sig.servo_source == "RCOU C1.. (14 channels)"
-    assert [b["source"] for b in sig.batteries] == ["BAT", "BAT2"]
+    assert [b["source"] for b in sig.batteries] == ["BAT"]  # BAT2 is defined but never sent
     assert np.all(np.isfinite(sig.batteries[0]["voltage_V"]))
