@@ -275,8 +275,9 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
     est.windows_used = len(used)
     est.windows_low_excitation = est.windows_total - est.windows_used
     if not used:
-        est.reason = (f"all {est.windows_total} windows have too little excitation "
-                      f"(target std below {floor:.3g} {unit})")
+        shown = f"{math.degrees(floor):.3g} {unit.replace('rad', 'deg')}" if unit.startswith("rad") \
+            else f"{floor:.3g} {unit}"
+        est.reason = f"all {est.windows_total} windows have too little excitation (target std below {shown})"
         return est
     chunks = []
     for k, (_, x, y) in enumerate(seg.pieces):

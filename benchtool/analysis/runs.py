@@ -1,6 +1,7 @@
 """A run: what a report needs from one log, on one time axis.
 
-From a records.LogData (tlog or DataFlash): time, roll/pitch/yaw and their rates, the reference being tracked,
+From a records.LogData (tlog, DataFlash or PX4 ULog; DataFlash and ULog layouts through
+benchtool.records.layouts): time, roll/pitch/yaw and their rates, the reference being tracked,
 the torques (board contract's event message) or PWM (servo outputs), the event messages and the parameters.
 
 Time: t_s = 0 at the log's first message, in board seconds. A tlog's host receive time is jittery, bursty
@@ -24,6 +25,7 @@ import pandas as pd
 
 from benchtool.analysis.triggers import event_rows, servo_columns
 from benchtool.protocols.board_contract import EVENT_INDEX
+from benchtool.records.layouts import FlightSignals, LoopPair, flight_signals
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -44,6 +46,10 @@ class Run:
     clock_rate: float = 1.0  # board seconds per second of the log's timestamps
     message_counts: dict[str, int] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: "angle" / "rate" -> axis -> target and measured value (for the response estimate), on t_s
+    loops: dict[str, dict[str, LoopPair]] = field(default_factory=dict)
+    batteries: list[dict[str, Any]] = field(default_factory=list)  # per instance: t_s, voltage_V, current_A
+    kind: str = ""
 
     def loop_hz(self) -> float | None:
         v = self.params.get("ETC_LOOP_HZ")
@@ -82,8 +88,11 @@ class _Clock:
 
     def __init__(self, log: Any, is_tlog: bool):
         frames = [df for df in log.messages.values() if df is not None and len(df) and "timestamp" in df]
-        self.origin = min((float(df["timestamp"].iloc[0]) for df in frames), default=0.0)
-        self.end = max((float(df["timestamp"].iloc[-1]) for df in frames), default=0.0)
+        # a message logged before any clock (a 3.1 DataFlash log's FMT, MSG) has no time: NaN
+        firsts = [float(df["timestamp"].iloc[0]) for df in frames]
+        lasts = [float(df["timestamp"].iloc[-1]) for df in frames]
+        self.origin = min((t for t in firsts if math.isfinite(t)), default=0.0)
+        self.end = max((t for t in lasts if math.isfinite(t)), default=0.0)
         self.rate = 1.0  # board seconds per host second, over the whole log
         self.shift = 0.0  # board time at t = 0
         self.fitted = False
@@ -214,10 +223,15 @@ def run_from_log(log: Any, path: str = "") -> Run:
             torque = pd.DataFrame(
                 {"t_s": ev["t_s"].to_numpy(float), **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}}
             )
+    kind = str(getattr(log, "kind", ""))
+    signals = flight_signals(log)
+    if kind == "ulog":
+        attitude, reference, rates, reference_source = _ulog_frames(signals, clock.origin)
     servo = _get(log, "SERVO_OUTPUT_RAW")
     name = "SERVO_OUTPUT_RAW"
-    if servo is None:
-        servo, name = _get(log, "RCOU"), "RCOU"
+    if signals.servo is not None:  # RCOU Chan1/Ch1/C1 or actuator_outputs, as C1..
+        servo, name = None, ""
+        pwm = pd.DataFrame({**signals.servo, "t_s": signals.servo["t_s"] - clock.origin})
     if servo is not None:
         cols = servo_columns(servo)
         if cols:
@@ -231,7 +245,19 @@ def run_from_log(log: Any, path: str = "") -> Run:
         time_base = f"board time for {used}, receive time mapped to board time otherwise"
         if abs(clock.rate - 1.0) > 0.05:
             time_base += f" (the board clock ran {clock.rate:.3g}x the host clock)"
+    loops = _loops(signals, clock.origin)
+    if is_tlog and attitude is not None and reference is not None:
+        loops["angle"] = {
+            a: LoopPair(reference["t_s"].to_numpy(float), reference[f"{a}_rad"].to_numpy(float),
+                        attitude["t_s"].to_numpy(float), attitude[f"{a}_rad"].to_numpy(float),
+                        "ATTITUDE_TARGET / ATTITUDE")
+            for a in AXES
+        }
+    notes += signals.notes
     return Run(
+        kind=kind,
+        loops=loops,
+        batteries=[{**b, "t_s": b["t_s"] - clock.origin} for b in signals.batteries],
         path=path,
         duration_s=float(clock.duration_s),
         time_base=time_base,
@@ -249,6 +275,37 @@ def run_from_log(log: Any, path: str = "") -> Run:
         message_counts=counts,
         notes=notes,
     )
+
+
+def _shifted(pair: LoopPair, origin: float) -> LoopPair:
+    return LoopPair(pair.t_target - origin, pair.target, pair.t_actual - origin, pair.actual, pair.source,
+                    pair.unit)
+
+
+def _loops(signals: FlightSignals, origin: float) -> dict[str, dict[str, LoopPair]]:
+    out = {}
+    for loop, pairs in (("angle", signals.angle), ("rate", signals.rate)):
+        if pairs:
+            out[loop] = {a: _shifted(p, origin) for a, p in pairs.items()}
+    return out
+
+
+def _ulog_frames(signals: FlightSignals, origin: float):
+    """attitude, reference, rates (and the reference's source) of a ULog, as the other logs have them."""
+    attitude = reference = rates = None
+    source = "none"
+    if signals.angle:
+        first = signals.angle["roll"]
+        attitude = pd.DataFrame({"t_s": first.t_actual - origin,
+                                 **{f"{a}_rad": signals.angle[a].actual for a in AXES}})
+        reference = pd.DataFrame({"t_s": first.t_target - origin,
+                                  **{f"{a}_rad": signals.angle[a].target for a in AXES}})
+        source = "vehicle_attitude_setpoint (q_d)"
+    if signals.rate:
+        first = signals.rate["roll"]
+        rates = pd.DataFrame({"t_s": first.t_actual - origin,
+                              **{f"{a}_rate_rad_s": signals.rate[a].actual for a in AXES}})
+    return attitude, reference, rates, source
 
 
 def step_axis(run: Run, min_step_rad: float) -> str:

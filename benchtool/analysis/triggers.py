@@ -7,7 +7,9 @@ Two sources, and the result says which was used:
   update count comes from the board's own `updates` counter, so a message lost on the link changes neither
   (messages missing from the log are counted and reported). The baseline is the number of loop samples in the
   window: N * ETC_LOOP_HZ when the parameter is known, otherwise the samples the counter spans.
-- "servo-output-changes" (stock firmware, no event messages): an update is inferred wherever any servo output
+- no event messages (stock firmware): by default nothing is counted and the note says plainly "no
+  event-triggered controller in this log"; only when asked (`infer_updates`, the report's --infer-updates):
+- "servo-output-changes": an update is inferred wherever any servo output
   changes between consecutive SERVO_OUTPUT_RAW (or DataFlash RCOU) messages; the baseline is the number of
   servo messages in the window (one cannot observe more updates than messages). This misses updates that leave
   every output unchanged and cannot see above the message rate; the note says so.
@@ -29,6 +31,7 @@ from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_NAME
 SOURCE_EVENTS = "event-messages"
 SOURCE_SERVO = "servo-output-changes"
 SOURCE_NONE = "none"
+NO_ETC = "no event-triggered controller in this log"
 
 
 @dataclass
@@ -250,8 +253,10 @@ def count_triggers(
     time_column: str = "t_s",
     start_s: float | None = None,
     window_from: str = "the start of the log",
+    infer_updates: bool = False,
 ) -> TriggerCounts:
-    """Event messages when the log has them, else servo-output changes, else nothing (with the reason).
+    """Event messages when the log has them, else (with `infer_updates`) servo-output changes, else nothing
+    (with the reason).
 
     The window opens at `start_s` (on `time_column`; None = the first message), described by `window_from`.
     Totals over the whole run, and the per-update arrays the plots draw, cover every message.
@@ -259,13 +264,19 @@ def count_triggers(
     if events is not None and len(events) > 0:
         frame, count = events, count_from_events
         args: tuple = (window_s, loop_hz, time_column)
+    elif servo is not None and len(servo) > 1 and not infer_updates:
+        return TriggerCounts(
+            source=SOURCE_NONE, window_s=window_s, window_from=window_from,
+            note=f"{NO_ETC} (no event messages); --infer-updates infers updates from servo output changes",
+        )
     elif servo is not None and len(servo) > 1:
         res = count_from_servo(servo, window_s, time_column, start_s=start_s)
         res.window_from = window_from
         return res
     else:
         return TriggerCounts(
-            source=SOURCE_NONE, window_s=window_s, note="the log has neither event messages nor servo outputs"
+            source=SOURCE_NONE, window_s=window_s,
+            note=f"{NO_ETC}: the log has neither event messages nor servo outputs",
         )
     full = count(frame, *args)
     if start_s is None:

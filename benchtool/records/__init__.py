@@ -5,6 +5,7 @@ Public API (imported lazily, so `import benchtool.records.sidecar` does not pull
 - `LogData`, `LogStats`, `read_log(source, types=None)`  (benchtool.records.logdata)
 - `read_tlog(source, types=None)`                        (benchtool.records.tlog)
 - `read_dataflash(source, types=None)`                   (benchtool.records.dataflash)
+- `read_ulog(source, types=None)`                        (benchtool.records.ulog, through pyulog)
 - `export(log, types, fmt, out_dir)`                     (benchtool.records.export)
 
 `export` is imported eagerly: it shares its name with its module, and a lazily imported submodule would
@@ -19,10 +20,10 @@ from typing import Any
 from benchtool.records.export import ExportError, export
 from benchtool.records.logdata import LogData, LogReadError, LogStats, read_log
 
-_EXPORTS = {"read_tlog": "tlog", "read_dataflash": "dataflash"}
+_EXPORTS = {"read_tlog": "tlog", "read_dataflash": "dataflash", "read_ulog": "ulog"}
 
 __all__ = ["ExportError", "LogData", "LogReadError", "LogStats", "export", "read_dataflash", "read_log",
-           "read_tlog"]
+           "read_tlog", "read_ulog"]
 
 
 def __getattr__(name: str) -> Any:

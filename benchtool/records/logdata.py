@@ -19,7 +19,7 @@ import numpy as np
 if TYPE_CHECKING:  # pandas is imported where frames are made, so `import benchtool.records` stays light
     import pandas as pd
 
-LogKind = Literal["tlog", "dataflash", "csv"]
+LogKind = Literal["tlog", "dataflash", "csv", "ulog"]
 #: one message type as numpy columns, in frame order (what the readers build before any pandas)
 Columns = dict[str, np.ndarray]
 Source = str | os.PathLike | BinaryIO | bytes | bytearray | memoryview
@@ -246,9 +246,11 @@ def gather_rows(data: np.ndarray, starts: np.ndarray, width: int) -> np.ndarray:
 
 
 def sniff_kind(data: np.ndarray, name: str = "") -> LogKind:
-    """Decide between tlog, DataFlash and CSV from the first bytes (the extension only breaks ties)."""
+    """Decide between tlog, DataFlash, ULog and CSV from the first bytes (the extension only breaks ties)."""
     ext = os.path.splitext(name)[1].lower()
     head = bytes(data[:4096])
+    if head[:7] == b"ULog\x01\x12\x35":  # PX4 ULog's magic (benchtool.records.ulog.MAGIC)
+        return "ulog"
     if head[:2] == b"\xa3\x95":
         return "dataflash"
     if ext in (".csv", ".txt") or _looks_like_text(head):
@@ -281,7 +283,7 @@ def _looks_like_text(head: bytes) -> bool:
 
 
 def read_log(source: Source, types: list[str] | None = None, *, frames: bool = True) -> LogData:
-    """Read a tlog, a DataFlash .bin or a benchtool CSV, deciding by content (then extension).
+    """Read a tlog, a DataFlash .bin, a PX4 ULog or a benchtool CSV, deciding by content (then extension).
 
     `frames=False`: each type as a dict of numpy columns instead of a DataFrame (skips pandas)."""
     name = source_name(source)
@@ -310,6 +312,10 @@ def read_log(source: Source, types: list[str] | None = None, *, frames: bool = T
         log = read_dataflash(data, types=types, name=name, frames=frames)
         fill_time_ms(log)  # 3.1 and 3.2 stamp with TimeMS
         return log
+    if kind == "ulog":
+        from benchtool.records.ulog import read_ulog
+
+        return read_ulog(data, types=types, name=name, frames=frames)
     if kind == "csv":
         return _read_csv(source, load_bytes(source) if data is source else data, types, name)
     from benchtool.records.tlog import read_tlog

@@ -20,6 +20,7 @@ from benchtool.analysis.step_metrics import StepMetrics, metrics_for_steps, segm
 from benchtool.analysis.triggers import TriggerCounts, count_triggers
 from benchtool.protocols.board_contract import RULE_NAMES, RuleCode
 from benchtool.report.logread import load_log
+from benchtool.report.response import any_estimate, estimate_run, response_json
 from benchtool.report.sidecars import load_sidecar, sidecar_summary
 
 #: Segmentation thresholds (degrees): a step moves the reference by at least MIN_STEP_DEG between holds
@@ -42,6 +43,7 @@ class RunAnalysis:
     triggers: TriggerCounts
     summary: dict[str, Any]
     warnings: list[str] = field(default_factory=list)
+    responses: dict[str, Any] = field(default_factory=dict)  # loop -> axis -> ResponseEstimate or reason
 
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
@@ -169,8 +171,10 @@ def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | No
     return m.t0_s - STEP_TIME_TOL_S, note
 
 
-def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step") -> RunAnalysis:
-    """Everything the report shows for one log (no files written)."""
+def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step", *,
+                response: bool = False, infer_updates: bool = False) -> RunAnalysis:
+    """Everything the report shows for one log (no files written). `response`: estimate the step response
+    of a step log too; `infer_updates`: count updates from servo outputs where the log has no ETC events."""
     path = Path(path)
     try:
         log = load_log(path)
@@ -212,8 +216,13 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
 
     start_s, window_note = window_start(steps, window_from)
     trig = count_triggers(
-        run.events, run.pwm, window_s, run.loop_hz(), start_s=start_s, window_from=window_note
+        run.events, run.pwm, window_s, run.loop_hz(), start_s=start_s, window_from=window_note,
+        infer_updates=infer_updates,
     )
+    bench = bool(steps) and (run.events is not None or bool(side))
+    responses = estimate_run(run, bench=bench, force=response)
+    if not steps and run.attitude is not None and any_estimate(responses):
+        step_status += "; the response is estimated from the flight instead (see the response estimate)"
     rule, rule_params = rule_label(run.params, side_sum)
     etc = {k: v for k, v in sorted(run.params.items()) if k.startswith("ETC_")}
     summary: dict[str, Any] = {
@@ -235,9 +244,16 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
         "reference_source": run.reference_source,
         "step_status": step_status,
         "identification": _identify(run, axis),
+        "response_estimate": response_json(responses),
+        "batteries": [
+            {"source": b["source"], "samples": int(len(b["t_s"])),
+             "voltage_V": [float(np.nanmin(b["voltage_V"])), float(np.nanmax(b["voltage_V"]))]
+             if len(b["t_s"]) else None}
+            for b in run.batteries
+        ],
         "notes": run.notes,
     }
-    return RunAnalysis(path.stem, run, axis, steps, trig, summary, warnings)
+    return RunAnalysis(path.stem, run, axis, steps, trig, summary, warnings, responses)
 
 
 def _stats_dict(stats: Any) -> dict[str, Any]:

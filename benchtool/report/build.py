@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from benchtool.analysis import response_estimate
 from benchtool.analysis.step_metrics import StepMetrics
 from benchtool.provenance import provenance
 from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's analysis API
@@ -32,6 +33,7 @@ from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's
     rule_label,
     window_start,
 )
+from benchtool.report.response import any_estimate
 from benchtool.report.sidecars import load_sidecar, sidecar_summary
 
 STEP_CSV_FIELDS = (
@@ -151,7 +153,7 @@ def _unique_names(analyses: list[RunAnalysis]) -> None:
         a.name = base
 
 
-LOG_SUFFIXES = (".tlog", ".bin")
+LOG_SUFFIXES = (".tlog", ".bin", ".ulg")
 
 
 def _run_order(path: Path) -> tuple[str, float, str]:
@@ -161,7 +163,7 @@ def _run_order(path: Path) -> tuple[str, float, str]:
 
 
 def expand_inputs(paths: list[str | Path]) -> list[tuple[Path, bool]]:
-    """(log, named explicitly) for each path; a folder stands for the *.tlog and *.bin below it, sorted
+    """(log, named explicitly) for each path; a folder stands for the *.tlog, *.bin and *.ulg below it, sorted
     (the step runner's logs/<date>/<campaign>/<run>.tlog)."""
     out: list[tuple[Path, bool]] = []
     for p in map(Path, paths):
@@ -170,7 +172,7 @@ def expand_inputs(paths: list[str | Path]) -> list[tuple[Path, bool]]:
                 (f for f in p.rglob("*") if f.is_file() and f.suffix.lower() in LOG_SUFFIXES), key=_run_order
             )
             if not found:
-                raise ReportInputError(f"{p}: a folder with no .tlog or .bin logs")
+                raise ReportInputError(f"{p}: a folder with no .tlog, .bin or .ulg logs")
             out += [(f, False) for f in found]
         elif p.is_file():
             out.append((p, True))
@@ -185,8 +187,14 @@ def build_report(
     window_s: float = 5.0,
     progress: bool = False,
     window_from: str = "main-step",
+    *,
+    response: bool = False,
+    infer_updates: bool = False,
 ) -> dict[str, Any]:
-    """Analyse `paths` and write the report into `out_dir` (created). Returns the metrics.json content."""
+    """Analyse `paths` and write the report into `out_dir` (created). Returns the metrics.json content.
+
+    `response`: estimate the step response of bench step logs too (every flight log gets it);
+    `infer_updates`: count updates from servo output changes in logs without ETC event messages."""
     from benchtool.report import plots, render
 
     if not paths:
@@ -208,7 +216,8 @@ def build_report(
     skipped: list[dict[str, str]] = []
     for p, explicit in iterator:
         try:
-            analyses.append(analyse_log(p, window_s, window_from))
+            analyses.append(analyse_log(p, window_s, window_from, response=response,
+                                        infer_updates=infer_updates))
         except ReportInputError as exc:
             if explicit:  # a log named on the command line must be readable
                 raise
@@ -231,6 +240,12 @@ def build_report(
             plot_name = f"plots/{a.name}.png"
             (out / plot_name).write_bytes(png)
             figures[plot_name] = png
+        response_plot = None
+        if any_estimate(a.responses):
+            response_plot = f"plots/{a.name}-response.png"
+            png = plots.response_figure(a.responses, f"{a.name}: estimated step responses")
+            (out / response_plot).write_bytes(png)
+            figures[response_plot] = png
         runs_out.append(
             {
                 "name": a.name,
@@ -239,6 +254,7 @@ def build_report(
                 "triggers": a.triggers.to_dict(),
                 "warnings": a.warnings,
                 "plot": plot_name,
+                "response_plot": response_plot,
             }
         )
     rows = [campaign_row(a) for a in analyses]
@@ -254,6 +270,8 @@ def build_report(
             "report",
             window_s=window_s,
             window_from=window_from,
+            response_forced=response,
+            infer_updates=infer_updates,
             inputs=[{"path": r["path"], "sha256": r["sha256"]} for r in runs_out],
             thresholds={
                 "min_step_deg": MIN_STEP_DEG,
@@ -263,6 +281,16 @@ def build_report(
                 "rise": [0.1, 0.9],
             },
             definitions="MATLAB stepinfo with yinit = response at the step instant, yfinal = new reference",
+            response_estimate={
+                "method": "Wiener (Tikhonov) regularised deconvolution of the measured value by its target, "
+                          "per window, with the target's history; mean of the windows' step responses",
+                "window_s": response_estimate.WINDOW_S, "hop_fraction": response_estimate.HOP_FRACTION,
+                "response_s": response_estimate.RESPONSE_S, "noise_to_signal": response_estimate.NSR,
+                "settling_band": response_estimate.SETTLING_BAND, "rise": [0.1, 0.9],
+                "delay": "time to 50 % of the final value",
+                "min_excitation": {"angle_deg": 1.0, "rate_deg_s": 10.0},
+                "nyquist_margin": response_estimate.NYQUIST_MARGIN,
+            },
         ),
         "window_s": window_s,
         "window_from": window_from,

@@ -4,6 +4,7 @@ A run figure stacks, on one time axis: the angle against the reference with each
 (2 % band, 10-90 % rise, peak and overshoot, settling instant), the angular rate, the torques or PWM, the
 update instants as a rug, and V-dot at the updates (positive values in red). The campaign chart shows the
 update percentage per run (as Table 5.2) beside the settling time and overshoot of each run's largest step.
+The response figure shows the step responses estimated from flight data, with their spread over the windows.
 """
 
 from __future__ import annotations
@@ -193,3 +194,50 @@ def campaign_chart(rows: Sequence[dict[str, Any]]) -> bytes:
         ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     return _png(fig)
+
+
+def response_figure(estimates: dict[str, dict[str, Any]], title: str) -> bytes:
+    """Estimated step responses: a row per loop (angle, rate), a column per axis; the mean with its band
+    (+- one standard deviation over the windows), the numbers or the reason there are none."""
+    plt = _pyplot()
+    loops = [loop for loop, axes in estimates.items() if any(hasattr(e, "mean") for e in axes.values())]
+    axes_names = ("roll", "pitch", "yaw")
+    fig, axes = plt.subplots(len(loops), 3, figsize=(11, 0.8 + 2.6 * len(loops)), squeeze=False)
+    for row, loop in enumerate(loops):
+        for col, axis in enumerate(axes_names):
+            ax = axes[row, col]
+            est = estimates[loop].get(axis)
+            ax.set_title(f"{loop} loop, {axis}", fontsize=9)
+            ax.grid(alpha=0.3)
+            if not hasattr(est, "mean") or len(est.mean) == 0:
+                reason = est if isinstance(est, str) else getattr(est, "reason", "")
+                ax.text(0.5, 0.5, _wrap(str(reason), 40), ha="center", va="center", fontsize=7,
+                        transform=ax.transAxes, color="0.3")
+                continue
+            ax.fill_between(est.t_s, est.mean - est.spread, est.mean + est.spread, color="C0", alpha=0.2,
+                            lw=0, label="± 1 std over windows")
+            ax.plot(est.t_s, est.mean, color="C0", lw=1.4, label="mean")
+            ax.axhline(1.0, color="k", lw=0.6, ls="--")
+            if est.ok:
+                text = (f"rise {est.rise_time_s:.3f} s, OS {est.overshoot_pct:.1f} %\n"
+                        f"settle {est.settling_time_s:.3f} s, delay {est.delay_s:.3f} s\n"
+                        f"{est.windows_used}/{est.windows_total} windows")
+                color = "k"
+            else:
+                text, color = _wrap(str(est.reason), 40), "C3"
+            ax.text(0.98, 0.04, text, ha="right", va="bottom", fontsize=7, transform=ax.transAxes,
+                    color=color)
+            if col == 0:
+                ax.set_ylabel("step response")
+            if row == len(loops) - 1:
+                ax.set_xlabel("t (s)")
+    axes[0, 0].legend(loc="upper left", fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width)) or text

@@ -6,6 +6,8 @@ import base64
 import html as _html
 from typing import Any
 
+from benchtool.report.response import RESPONSE_COLUMNS, absent_notes, response_rows
+
 STEP_COLUMNS = (
     ("step", "#", None),
     ("t0_s", "t0 (s)", 2),
@@ -175,6 +177,15 @@ def markdown(report: dict[str, Any]) -> str:
             )
             reasons = [f"- step {s['step']}: {k}: {v}" for s in r["steps"] for k, v in s["reasons"].items()]
             out += ["", *(["Why some values are n/a:", "", *reasons, ""] if reasons else [])]
+        resp = r.get("response_estimate") or {}
+        if resp:
+            out += ["### Response estimate (from the flight, no step needed)", ""]
+            rows = response_rows(resp, fmt)
+            if rows:
+                out += _md_table(RESPONSE_COLUMNS, rows)
+            out += ["", *(f"- {x}" for x in absent_notes(resp)), ""]
+            if r.get("response_plot"):
+                out += [f"![{r['name']} response]({r['response_plot']})", ""]
         ident = r.get("identification") or {}
         out += ["### Identification of J", "", _ident_text(ident), ""]
         if r.get("plot"):
@@ -324,6 +335,17 @@ def html(report: dict[str, Any], figures: dict[str, bytes]) -> str:
                     + "".join(f"<li>{_e(x)}</li>" for x in reasons)
                     + "</ul>"
                 )
+        resp = r.get("response_estimate") or {}
+        if resp:
+            parts.append("<h3>Response estimate (from the flight, no step needed)</h3>")
+            rows = response_rows(resp, fmt)
+            if rows:
+                parts.append(_html_table(RESPONSE_COLUMNS, rows))
+            notes = absent_notes(resp)
+            if notes:
+                parts.append("<ul class='note'>" + "".join(f"<li>{_e(x)}</li>" for x in notes) + "</ul>")
+            if r.get("response_plot"):
+                parts.append(_img(figures, r.get("response_plot"), f"{r['name']} response"))
         parts.append(f"<h3>Identification of J</h3><p>{_e(_ident_text(r.get('identification') or {}))}</p>")
         parts.append(_img(figures, r.get("plot"), r["name"]))
         parts.append(

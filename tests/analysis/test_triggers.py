@@ -113,7 +113,7 @@ def test_servo_changes_inferred():
     for k in change_at:
         pwm[k:, k % 4] += 5.0
     df = pd.DataFrame({"t_s": t, "timestamp": t, **{f"servo{i + 1}_raw": pwm[:, i] for i in range(4)}})
-    res = count_triggers(None, df, window_s=5.0)
+    res = count_triggers(None, df, window_s=5.0, infer_updates=True)
     assert res.source == SOURCE_SERVO
     assert res.updates == int(np.count_nonzero(change_at < 250))
     assert res.baseline_samples == 249  # 250 messages in the window, the first has no predecessor

@@ -133,14 +133,18 @@ def test_never_settled_step_is_nan_in_csv_and_null_in_json(tmp_path):
 
 def test_stock_firmware_log_infers_updates_from_servo_outputs(tmp_path):
     truth = write_step_tlog(tmp_path / "stock.tlog", events=False, seed=5)
-    report = build_report([truth.path], tmp_path / "out")
+    plain = build_report([truth.path], tmp_path / "plain")["runs"][0]["triggers"]
+    assert plain["source"] == "none" and plain["updates"] is None
+    assert plain["note"].startswith("no event-triggered controller in this log")
+    report = build_report([truth.path], tmp_path / "out", infer_updates=True)
     tr = report["runs"][0]["triggers"]
     assert tr["source"] == "servo-output-changes"
     # servo1 moves at every update, so each change is one update
     assert tr["updates"] == int(truth.updated[_window(truth, 5.0)].sum())
     assert tr["baseline_samples"] == 250
     assert "inferred" in tr["note"]
-    tr_log = build_report([truth.path], tmp_path / "out2", window_from="log")["runs"][0]["triggers"]
+    tr_log = build_report([truth.path], tmp_path / "out2", window_from="log", infer_updates=True)["runs"][0][
+        "triggers"]
     # from the log's start: its first message has no predecessor to differ from
     assert tr_log["updates"] == int(truth.updated[1:250].sum()) and tr_log["baseline_samples"] == 249
 
@@ -200,7 +204,13 @@ def test_real_dataflash_log_gets_a_summary_and_a_reason(realdata, tmp_path):
     assert run["n_params"] == len(conn.params)
     assert run["params"]["FORMAT_VERSION"] == pytest.approx(conn.params["FORMAT_VERSION"])
     assert 0.5 < run["duration_s"] < 5.0
-    assert run["triggers"]["source"] == "servo-output-changes"
+    assert run["triggers"]["source"] == "none"
+    assert run["triggers"]["note"].startswith("no event-triggered controller in this log")
+    # 1 s of ATT at 25 Hz: shorter than one window (+ its history), so no estimate, and why
+    for axis in ("roll", "pitch", "yaw"):
+        angle = run["response_estimate"]["angle"][axis]
+        assert angle["windows_total"] == 0 and "stretch without a gap" in angle["reason"]
+        assert "no rate target" in run["response_estimate"]["rate"][axis]["reason"]
     assert (tmp_path / "out" / "report.html").is_file()
 
 
