@@ -43,7 +43,7 @@ from benchtool.analysis.step_metrics import step_info
 
 WINDOW_S = 2.0
 HOP_FRACTION = 0.25
-RESPONSE_S = {"angle": 1.0, "rate": 0.5}
+RESPONSE_S = {"angle": 1.5, "rate": 0.5}
 SETTLING_BAND = 0.05
 NSR = 1.0e-3  # noise-to-signal power ratio of the Wiener regularisation
 ESTIMATE_HZ = {"angle": 100.0, "rate": 200.0}  # the grid's highest rate: ample against loop bandwidths

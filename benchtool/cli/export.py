@@ -9,8 +9,8 @@ from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = make_parser("export", "export message types of a tlog or DataFlash log, one file per type")
-    parser.add_argument("log", help="a .tlog, a DataFlash .bin or a benchtool CSV")
+    parser = make_parser("export", "export message types of a tlog, DataFlash log or PX4 ULog, one file per type")
+    parser.add_argument("log", help="a .tlog, a DataFlash .bin, a PX4 .ulg or a benchtool CSV")
     parser.add_argument(
         "--types", default=None,
         help="comma-separated message types (ATTITUDE,RCOU; patterns like 'ATT*'); default all present",

@@ -6,10 +6,13 @@ names (arrays as `name[i]`, nested fields as `a.b`); `timestamp` is the topic's 
 (ULog's microseconds / 1e6) and the integer microseconds stay in `timestamp_us`. Parameters are the log's
 initial values, updated by any change logged later. pyulog's dropouts (log blocks the writer lost) are
 counted in `meta["dropouts"]`, the firmware's info messages (ver_sw, sys_name, ...) kept in `meta["info"]`.
+pyulog prints what it finds wrong (a cut file: "File corruption detected"); that goes to
+`meta["reader_messages"]` (and `stats.truncated`), never to stdout.
 """
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 from typing import Any
@@ -39,12 +42,18 @@ def read_ulog(source: Source, types: list[str] | None = None, *, name: str | Non
         handle = io.BytesIO(bytes(source))
     elif isinstance(source, os.PathLike):
         handle = os.fspath(source)
+    said = io.StringIO()
     try:
-        ulog = ULog(handle)
+        with contextlib.redirect_stdout(said):  # pyulog prints its complaints; stdout is for --json
+            ulog = ULog(handle)
     except (ValueError, IndexError, KeyError, TypeError, OSError, EOFError) as exc:
         if isinstance(exc, FileNotFoundError):
             raise
         raise LogReadError(f"{name}: not a readable ULog ({exc})") from None
+    complaints = [line.strip() for line in said.getvalue().splitlines() if line.strip()]
+    if not ulog.data_list:
+        why = f": {complaints[0]}" if complaints else ""
+        raise LogReadError(f"{name}: a ULog without any logged data{why}")
     wanted = None if types is None else set(types)
     log = LogData(kind="ulog", source=name, stats=LogStats())
     defined: dict[str, list[str]] = {}
@@ -65,7 +74,9 @@ def read_ulog(source: Source, types: list[str] | None = None, *, name: str | Non
     for _t, key, value in ulog.changed_parameters:
         params[key] = float(value)
     log.params = params
+    log.stats.truncated = int(any("corrupt" in c.lower() for c in complaints))
     log.meta.update({
+        "reader_messages": complaints,
         "defined_types": defined,
         "info": {k: (v if isinstance(v, int | float | str) else str(v))
                  for k, v in ulog.msg_info_dict.items()},
