@@ -9,7 +9,7 @@ from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = make_parser("export", "export message types of a tlog, DataFlash log or PX4 ULog, one file per type")
+    parser = make_parser("export", "export message types of a tlog, DataFlash or PX4 ULog, one file per type")
     parser.add_argument("log", help="a .tlog, a DataFlash .bin, a PX4 .ulg or a benchtool CSV")
     parser.add_argument(
         "--types", default=None,
