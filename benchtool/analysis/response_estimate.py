@@ -9,7 +9,7 @@ responses and averaged. Unlike them, the numbers are printed, with their spread 
    jittered stamps cost nothing), averaged down to at most ESTIMATE_HZ. A gap (a dropped log block: more than
    GAP_FACTOR median intervals without a sample in either series) splits the data into stretches; no window
    spans a gap.
-2. Windows of WINDOW_S (2 s), a quarter window apart, within each stretch. A window whose target varies too
+2. Windows of WINDOW_S (2 s), half a window apart, within each stretch. A window whose target varies too
    little (standard deviation below MIN_EXCITATION) tells nothing about the loop and is left out: the result
    counts windows used and windows in total.
 3. Per window, the impulse response h (RESPONSE_S long) solves the Wiener-regularised deconvolution
@@ -24,8 +24,9 @@ responses and averaged. Unlike them, the numbers are printed, with their spread 
    of the final value), overshoot (% of the final value), settling time (into the +-5 % band for good: an
    estimate carries a ripple of a few %, on which a 2 % band would measure noise) and delay (time to 50 % of
    the final value, the textbook "delay time") of the mean response, by
-   benchtool.analysis.step_metrics.step_info; the same numbers of each window give the spread and the count
-   of windows behind each. The final value is the mean over the last fifth of the response.
+   benchtool.analysis.step_metrics.step_info; the same numbers of each window (`window_metrics`, the same
+   definitions for all windows at once, the peak taken at its sample) give the spread and the count of
+   windows behind each. The final value is the mean over the last fifth of the response.
 5. Nyquist: a loop whose bandwidth (0.35 / rise time) is not NYQUIST_MARGIN times below the Nyquist
    frequency of the log's rate cannot be measured from it; the numbers are withheld with the reason.
 
@@ -42,7 +43,7 @@ import numpy as np
 from benchtool.analysis.step_metrics import step_info
 
 WINDOW_S = 2.0
-HOP_FRACTION = 0.25
+HOP_FRACTION = 0.5
 RESPONSE_S = {"angle": 1.5, "rate": 0.5}
 SETTLING_BAND = 0.05
 NSR = 1.0e-3  # noise-to-signal power ratio of the Wiener regularisation
@@ -200,13 +201,17 @@ def window_steps(x: np.ndarray, y: np.ndarray, starts: np.ndarray, n: int, n_res
     row = np.fft.irfft(np.conj(np.fft.rfft(xr[:, :n], m)) * fx, m)[:, :n_resp]  # G[0, d]
     rhs = np.fft.irfft(np.conj(np.fft.rfft(yr, m)) * fx, m)[:, :n_resp]
     # G[p + 1, q + 1] = G[p, q] + xr[n + p] xr[n + q] - xr[p] xr[q]: cumulative sums along each diagonal
+    # laid out [window, lag d, step m] so that the running sum runs along contiguous memory
     pad = np.concatenate([xr, np.zeros((xr.shape[0], n_resp))], axis=1)
-    mm = np.arange(n_resp - 1)[:, None]
-    ends = pad[:, n + mm] * pad[:, n + mm + lags[None, :]] - pad[:, mm] * pad[:, mm + lags[None, :]]
-    cum = np.concatenate([np.zeros((xr.shape[0], 1, n_resp)), np.cumsum(ends, axis=1)], axis=1)
+    view = np.lib.stride_tricks.sliding_window_view
+    tail = view(pad[:, n:], n_resp - 1, axis=1)[:, :n_resp]  # [w, d, m] = pad[w, n + m + d], no copy
+    head = view(pad, n_resp - 1, axis=1)[:, :n_resp]  # [w, d, m] = pad[w, m + d]
+    ends = pad[:, None, n:n + n_resp - 1] * tail - pad[:, None, :n_resp - 1] * head
+    cum = np.zeros((xr.shape[0], n_resp, n_resp))
+    np.cumsum(ends, axis=2, out=cum[:, :, 1:])
     diag = np.abs(lags[None, :] - lags[:, None])
     low = np.minimum(lags[None, :], lags[:, None])
-    gram = row[:, diag] + cum[:, low, diag]
+    gram = row[:, diag] + cum[:, diag, low]
     lam = NSR * np.trace(gram, axis1=1, axis2=2) / n_resp
     gram[:, lags, lags] += lam[:, None]
     h = np.linalg.solve(gram, rhs[..., None])[..., 0]
@@ -234,6 +239,56 @@ def _metrics(t: np.ndarray, step: np.ndarray) -> tuple[dict[str, float], float]:
         delay = float(t[j - 1] + (0.5 - u[j - 1]) / (u[j] - u[j - 1]) * (t[j] - t[j - 1]))
     return {"rise_time_s": m.rise_time_s, "overshoot_pct": m.overshoot_pct,
             "settling_time_s": m.settling_time_s, "delay_s": delay}, final
+
+
+def _first_crossing(t: np.ndarray, u: np.ndarray, level: float) -> np.ndarray:
+    """Per row of u, the interpolated time of the first sample at or above `level` (NaN: none, or the first)."""
+    above = u >= level
+    j = np.argmax(above, axis=1)
+    rows = np.arange(u.shape[0])
+    ok = above[rows, j] & (j > 0)
+    jj = np.maximum(j, 1)
+    u0, u1 = u[rows, jj - 1], u[rows, jj]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.clip((level - u0) / (u1 - u0), 0.0, 1.0)
+    out = t[jj - 1] + frac * (t[jj] - t[jj - 1])
+    return np.where(ok, out, NAN)
+
+
+def window_metrics(t: np.ndarray, steps: np.ndarray) -> dict[str, np.ndarray]:
+    """Rise time, overshoot, settling time and delay of every row of `steps` (the definitions of
+    `_metrics`, vectorised; the peak at its sample). NaN where a row does not give the number."""
+    n_tail = max(1, steps.shape[1] // 5)
+    final = steps[:, -n_tail:].mean(axis=1)
+    good = np.isfinite(final) & (np.abs(final) > 1e-6)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = steps / np.where(good, final, np.nan)[:, None]
+    t90 = _first_crossing(t, u, 0.9)
+    # the rise starts at the last 10 % up-crossing before the 90 % one
+    below = (u < 0.1) & (t[None, :] < np.nan_to_num(t90, nan=-1.0)[:, None])
+    last_below = u.shape[1] - 1 - np.argmax(below[:, ::-1], axis=1)
+    has_below = below.any(axis=1)
+    rows = np.arange(u.shape[0])
+    k = np.minimum(last_below, u.shape[1] - 2)
+    u0, u1 = u[rows, k], u[rows, k + 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t10 = t[k] + np.clip((0.1 - u0) / (u1 - u0), 0.0, 1.0) * (t[k + 1] - t[k])
+    rise = np.where(has_below & np.isfinite(t90), t90 - t10, NAN)
+    overshoot = 100.0 * np.maximum(0.0, np.max(u, axis=1) - 1.0)
+    err = np.abs(u - 1.0)
+    outside = err > SETTLING_BAND
+    last_out = u.shape[1] - 1 - np.argmax(outside[:, ::-1], axis=1)
+    never = ~outside.any(axis=1)
+    kk = np.minimum(last_out, u.shape[1] - 2)
+    e0, e1 = err[rows, kk], err[rows, kk + 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_in = t[kk] + np.clip((e0 - SETTLING_BAND) / (e0 - e1), 0.0, 1.0) * (t[kk + 1] - t[kk])
+    settled = never | (last_out < u.shape[1] - 3)  # entered the band with samples to spare
+    settling = np.where(never, 0.0, np.where(settled, t_in, NAN))
+    nan = ~good
+    return {name: np.where(nan, NAN, v) for name, v in (
+        ("rise_time_s", rise), ("overshoot_pct", overshoot), ("settling_time_s", settling),
+        ("delay_s", _first_crossing(t, u, 0.5)))}
 
 
 def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.ndarray, actual: np.ndarray, *,
@@ -297,9 +352,9 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
     est.t_s, est.mean = t, steps.mean(axis=0)
     est.spread = steps.std(axis=0, ddof=1) if len(used) > 1 else np.zeros(t.size)
     values, est.final_value = _metrics(t, est.mean)
-    per = [(_metrics(t, s)[0]) for s in steps]
+    per = window_metrics(t, steps)
     for name in METRICS:
-        vals = np.array([p[name] for p in per], dtype=float)
+        vals = per[name]
         ok = np.isfinite(vals)
         est.per_window[name] = {"std": float(np.std(vals[ok], ddof=1)) if ok.sum() > 1 else NAN,
                                 "windows": int(ok.sum())}

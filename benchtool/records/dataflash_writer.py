@@ -226,13 +226,11 @@ def pilot_input(t: np.ndarray, rng: np.random.Generator, amplitude: float, hold_
                 ) -> np.ndarray:
     """Random steps held for a random time in `hold_s` (s): a pilot's stick, broadband enough to
     estimate a response from."""
-    out = np.zeros(t.size)
-    edge = float(t[0])
-    while edge < t[-1]:
-        nxt = edge + rng.uniform(*hold_s)
-        out[(t >= edge) & (t < nxt)] = rng.uniform(-amplitude, amplitude)
-        edge = nxt
-    return out
+    span = float(t[-1] - t[0])
+    count = int(span / hold_s[0]) + 2
+    edges = float(t[0]) + np.cumsum(rng.uniform(*hold_s, count))
+    levels = rng.uniform(-amplitude, amplitude, count + 1)
+    return levels[np.searchsorted(edges, t, side="right")]
 
 
 def write_flight(path: str | Path | None, version: str, *, duration_s: float = 30.0, att_hz: float = 50.0,

@@ -114,8 +114,6 @@ def _identify(run: Run, axis: str) -> dict[str, Any]:
         return {"status": "skipped", "reason": "neither torque nor PWM is logged"}
     if axis == "yaw":
         return {"status": "skipped", "reason": "identification is for the one-axis stand (roll or pitch)"}
-    from benchtool.analysis.identify import identify_one_axis, torque_from_pwm  # scipy: only when it runs
-
     t, idx = np.unique(run.attitude["t_s"].to_numpy(float), return_index=True)
     ang = run.attitude[f"{axis}_rad"].to_numpy(float)[idx]
     rate = None
@@ -138,9 +136,13 @@ def _identify(run: Run, axis: str) -> dict[str, Any]:
                 "status": "skipped",
                 "reason": "PWM logged, but no ETC_CT / ETC_ARM_D (or servo3/4 for roll) to make a torque",
             }
+        from benchtool.analysis.identify import torque_from_pwm
+
         tau_t = pwm["t_s"].to_numpy(float)
         tau = torque_from_pwm(pwm["servo3_raw"], pwm["servo4_raw"], c_t, arm)
         source = f"d c_T (servo3 - servo4) with ETC_CT={c_t:g} N/us, ETC_ARM_D={arm:g} m"
+    from benchtool.analysis.identify import identify_one_axis  # scipy: only when it runs
+
     order = np.argsort(tau_t, kind="stable")
     try:
         res = identify_one_axis(t, ang, tau[order], rate_rad_s=rate, tau_t_s=tau_t[order])

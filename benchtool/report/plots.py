@@ -21,6 +21,24 @@ from benchtool.analysis.step_metrics import StepMetrics
 from benchtool.analysis.triggers import TriggerCounts
 
 DPI = 90
+MAX_MARKED_STEPS = 12
+MAX_POINTS = 20_000  # per line: a 1000 s log at 400 Hz is 400,000 points, 40 per pixel
+
+
+def _thin(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At most about MAX_POINTS points, keeping each stride's minimum and maximum (the envelope stays)."""
+    n = len(t)
+    if n <= MAX_POINTS:
+        return t, y
+    k = int(np.ceil(2 * n / MAX_POINTS))
+    m = n // k
+    ty, yy = t[: m * k].reshape(m, k), y[: m * k].reshape(m, k)
+    lo, hi = np.argmin(yy, axis=1), np.argmax(yy, axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    rows = np.arange(m)
+    t_out = np.column_stack([ty[rows, first], ty[rows, second]]).ravel()
+    y_out = np.column_stack([yy[rows, first], yy[rows, second]]).ravel()
+    return t_out, y_out
 
 
 def _pyplot():
@@ -73,19 +91,23 @@ def run_figure(
     a = ax_of["angle"]
     if run.attitude is not None:
         y = np.degrees(run.attitude[f"{axis}_rad"].to_numpy(float))
-        a.plot(run.attitude["t_s"], y, color="C0", lw=1.2, label=f"{axis} (deg)")
+        a.plot(*_thin(run.attitude["t_s"].to_numpy(float), y), color="C0", lw=1.2, label=f"{axis} (deg)")
     if run.reference is not None:
         r = np.degrees(run.reference[f"{axis}_rad"].to_numpy(float))
-        a.step(run.reference["t_s"], r, where="post", color="k", lw=1.0, ls="--", label="reference")
-    for m in steps:
+        a.step(*_thin(run.reference["t_s"].to_numpy(float), r), where="post", color="k", lw=1.0, ls="--",
+               label="reference")
+    for m in steps[:MAX_MARKED_STEPS]:  # a flight's hundreds of stick steps would bury the plot (and time)
         _mark_step(a, m)
+    if len(steps) > MAX_MARKED_STEPS:
+        title += f" (the first {MAX_MARKED_STEPS} of {len(steps)} steps marked)"
     a.set_ylabel("deg")
-    a.legend(loc="best", fontsize=8)
+    a.legend(loc="upper right", fontsize=8)  # "best" searches every point: seconds on a long log
     a.grid(alpha=0.3)
     if "rate" in ax_of:
         ax = ax_of["rate"]
         ax.plot(
-            run.rates["t_s"], np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float)), color="C2", lw=1
+            *_thin(run.rates["t_s"].to_numpy(float), np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float))),
+            color="C2", lw=1
         )
         ax.set_ylabel(f"{axis} rate\n(deg/s)")
         ax.grid(alpha=0.3)
@@ -95,7 +117,8 @@ def run_figure(
         if run.torque is None:  # PWM: only the channels that move, at most 8
             cols = [c for c in cols if np.ptp(act[c].to_numpy(float)) > 0][:8] or cols[:4]
         for c in cols:  # both are held between samples
-            ax.plot(act["t_s"], act[c], lw=0.9, label=c, drawstyle="steps-post")
+            ax.plot(*_thin(act["t_s"].to_numpy(float), act[c].to_numpy(float)), lw=0.9, label=c,
+                    drawstyle="steps-post")
         ax.set_ylabel("torque (N.m)" if run.torque is not None else "PWM (us)")
         ax.legend(loc="upper right", fontsize=7, ncol=min(4, len(cols)))
         ax.grid(alpha=0.3)
@@ -233,7 +256,9 @@ def response_figure(estimates: dict[str, dict[str, Any]], title: str) -> bytes:
                 ax.set_xlabel("t (s)")
     axes[0, 0].legend(loc="upper left", fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    height = fig.get_figheight()  # fixed margins: tight_layout costs as much as drawing
+    fig.subplots_adjust(left=0.07, right=0.98, top=1 - 0.5 / height, bottom=0.5 / height, hspace=0.45,
+                        wspace=0.2)
     return _png(fig)
 
 

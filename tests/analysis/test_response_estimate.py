@@ -72,7 +72,7 @@ def test_second_order_loop_numbers_within_5_percent(second_order, hz):
     ts, x, ys = sample(t, r, y, hz, np.random.default_rng(3), noise=0.002)
     est = estimate_response(ts, x, ts, ys, loop="angle")
     assert_close(est, exact, rel=0.05)
-    assert est.windows_total > 100 and est.windows_used >= 0.9 * est.windows_total
+    assert est.windows_total > 50 and est.windows_used >= 0.9 * est.windows_total
     assert est.final_value == pytest.approx(1.0, abs=0.02)
     assert est.mean.shape == est.spread.shape == est.t_s.shape
     assert all(est.per_window[m]["windows"] > 0.9 * est.windows_used for m in est.per_window)

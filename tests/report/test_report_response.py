@@ -58,7 +58,7 @@ def test_plant_check_estimate_within_10_percent_of_the_true_step(flight_report, 
         assert "reason" not in est, est.get("reason")
         for name in METRICS:
             assert est[name] == pytest.approx(exact[name], rel=0.10), (axis, name, est[name], exact[name])
-        assert est["windows_total"] > 50 and est["windows_used"] > 0.8 * est["windows_total"]
+        assert est["windows_total"] > 25 and est["windows_used"] > 0.8 * est["windows_total"]
         assert set(est["spread"]) == set(METRICS)
         assert all(est["spread"][m]["windows"] <= est["windows_used"] for m in METRICS)
 
