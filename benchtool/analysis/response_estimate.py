@@ -11,7 +11,8 @@ responses and averaged. Unlike them, the numbers are printed, with their spread 
    spans a gap.
 2. Windows of WINDOW_S (2 s), half a window apart, within each stretch. A window whose target varies too
    little (standard deviation below MIN_EXCITATION) tells nothing about the loop and is left out: the result
-   counts windows used and windows in total.
+   counts windows used and windows in total. Of more than MAX_WINDOWS excited windows (a flight of 10
+   minutes and more), an evenly spread MAX_WINDOWS are deconvolved, and the rest counted as unsampled.
 3. Per window, the impulse response h (RESPONSE_S long) solves the Wiener-regularised deconvolution
    min |y - h * x|^2 + lambda |h|^2, lambda = NSR x the window's input power: the Wiener solution for white
    noise and a white prior on h (Tikhonov). It is solved in the time domain, with the target's history
@@ -49,6 +50,7 @@ SETTLING_BAND = 0.05
 NSR = 1.0e-3  # noise-to-signal power ratio of the Wiener regularisation
 ESTIMATE_HZ = {"angle": 100.0, "rate": 200.0}  # the grid's highest rate: ample against loop bandwidths
 BATCH = 256  # windows deconvolved at once
+MAX_WINDOWS = 600  # deconvolved per loop and axis: the mean's error is then ~4 % of the windows' spread
 GAP_FACTOR = 5.0
 NYQUIST_MARGIN = 4.0  # Nyquist frequency / loop bandwidth needed
 #: the least target variation (std over a window) that excites the loop: angles in rad, rates in rad/s
@@ -84,6 +86,7 @@ class ResponseEstimate:
     windows_total: int = 0
     windows_used: int = 0
     windows_low_excitation: int = 0
+    windows_unsampled: int = 0  # excited windows beyond MAX_WINDOWS, not deconvolved
     t_s: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     mean: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
     spread: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # std over windows
@@ -108,7 +111,8 @@ class ResponseEstimate:
         d: dict[str, object] = {
             "source": self.source, "fs_hz": self.fs_hz, "window_s": self.window_s,
             "windows_used": self.windows_used, "windows_total": self.windows_total,
-            "windows_low_excitation": self.windows_low_excitation, "gaps": self.gaps,
+            "windows_low_excitation": self.windows_low_excitation, "windows_unsampled": self.windows_unsampled,
+            "gaps": self.gaps,
             "duplicate_stamps": self.duplicates,
         }
         if self.reason is not None:
@@ -327,8 +331,12 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
     if floor is None:
         floor = RELATIVE_EXCITATION * float(excitation.max())
     used = [w for w, e in zip(windows, excitation) if e >= floor and e > 0]
+    est.windows_low_excitation = est.windows_total - len(used)
+    if len(used) > MAX_WINDOWS:  # a long flight: an evenly spread subset says as much, in a fraction of the time
+        est.windows_unsampled = len(used) - MAX_WINDOWS
+        est.notes.append(f"{MAX_WINDOWS} of the {len(used)} excited windows deconvolved, evenly spread")
+        used = [used[i] for i in np.linspace(0, len(used) - 1, MAX_WINDOWS).round().astype(int)]
     est.windows_used = len(used)
-    est.windows_low_excitation = est.windows_total - est.windows_used
     if not used:
         shown = f"{math.degrees(floor):.3g} {unit.replace('rad', 'deg')}" if unit.startswith("rad") \
             else f"{floor:.3g} {unit}"

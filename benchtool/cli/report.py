@@ -29,6 +29,8 @@ def _response_lines(resp: dict) -> list[str]:
             if d.get("windows_total") is None:
                 continue
             used = f"{d['windows_used']}/{d['windows_total']} windows"
+            if d.get("windows_unsampled"):
+                used += f", {d['windows_unsampled']} excited ones not sampled"
             if d.get("reason"):
                 lines.append(f"{loop} {axis}: no estimate ({used}): {d['reason']}")
             else:

@@ -22,7 +22,7 @@ from benchtool.analysis.triggers import TriggerCounts
 
 DPI = 90
 MAX_MARKED_STEPS = 12
-MAX_POINTS = 20_000  # per line: a 1000 s log at 400 Hz is 400,000 points, 40 per pixel
+MAX_POINTS = 5_000  # per line (5 per pixel): a 1000 s log at 400 Hz is 400,000 points
 
 
 def _thin(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
