@@ -111,7 +111,8 @@ class ResponseEstimate:
         d: dict[str, object] = {
             "source": self.source, "fs_hz": self.fs_hz, "window_s": self.window_s,
             "windows_used": self.windows_used, "windows_total": self.windows_total,
-            "windows_low_excitation": self.windows_low_excitation, "windows_unsampled": self.windows_unsampled,
+            "windows_low_excitation": self.windows_low_excitation,
+            "windows_unsampled": self.windows_unsampled,
             "gaps": self.gaps,
             "duplicate_stamps": self.duplicates,
         }
@@ -246,7 +247,8 @@ def _metrics(t: np.ndarray, step: np.ndarray) -> tuple[dict[str, float], float]:
 
 
 def _first_crossing(t: np.ndarray, u: np.ndarray, level: float) -> np.ndarray:
-    """Per row of u, the interpolated time of the first sample at or above `level` (NaN: none, or the first)."""
+    """Per row of u, the interpolated time of the first sample at or above `level` (NaN: none, or at the
+    first sample)."""
     above = u >= level
     j = np.argmax(above, axis=1)
     rows = np.arange(u.shape[0])
@@ -332,7 +334,8 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
         floor = RELATIVE_EXCITATION * float(excitation.max())
     used = [w for w, e in zip(windows, excitation) if e >= floor and e > 0]
     est.windows_low_excitation = est.windows_total - len(used)
-    if len(used) > MAX_WINDOWS:  # a long flight: an evenly spread subset says as much, in a fraction of the time
+    if len(used) > MAX_WINDOWS:  # a long flight: an evenly spread subset says as much, in a fraction of the
+        # time
         est.windows_unsampled = len(used) - MAX_WINDOWS
         est.notes.append(f"{MAX_WINDOWS} of the {len(used)} excited windows deconvolved, evenly spread")
         used = [used[i] for i in np.linspace(0, len(used) - 1, MAX_WINDOWS).round().astype(int)]

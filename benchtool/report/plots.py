@@ -106,7 +106,8 @@ def run_figure(
     if "rate" in ax_of:
         ax = ax_of["rate"]
         ax.plot(
-            *_thin(run.rates["t_s"].to_numpy(float), np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float))),
+            *_thin(run.rates["t_s"].to_numpy(float),
+                   np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float))),
             color="C2", lw=1
         )
         ax.set_ylabel(f"{axis} rate\n(deg/s)")
