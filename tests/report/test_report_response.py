@@ -113,3 +113,24 @@ def test_cli_prints_the_estimate_per_loop_and_axis(flight_report, tmp_path, caps
     assert main([str(log), "--out", str(tmp_path / "j"), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["runs"][0]["response_estimate"]["angle"]["pitch"]["windows_used"] > 0
+
+
+def test_ulog_report_and_a_cut_ulog_as_one_line(realdata, tmp_path, capsys):
+    from benchtool.cli import export as export_cli
+
+    ulg = realdata / "px4-sample_logging_tagged_and_default_params.ulg"
+    if not ulg.is_file():
+        pytest.skip("the PX4 sample log is not present")
+    assert main([str(ulg), "--out", str(tmp_path / "r"), "--json"]) == 0
+    run = json.loads(capsys.readouterr().out)["runs"][0]
+    assert run["kind"] == "ulog" and run["triggers"]["note"].startswith("no event-triggered controller")
+    for loop in ("angle", "rate"):
+        est = run["response_estimate"][loop]["roll"]
+        assert est["windows_total"] > 0 and "too little excitation" in est["reason"]
+    assert run["batteries"][0]["source"] == "battery_status"
+    cut = tmp_path / "cut.ulg"
+    cut.write_bytes(ulg.read_bytes()[:1000])
+    for verb in (main, export_cli.main):
+        assert verb([str(cut), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "a ULog without any logged data" in err[0]
