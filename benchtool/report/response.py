@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from benchtool.analysis.response_estimate import METRICS, ResponseEstimate, estimate_response
 from benchtool.analysis.runs import AXES, Run
 
@@ -38,11 +40,27 @@ def estimate_run(run: Run, bench: bool, force: bool = False) -> dict[str, dict[s
             elif bench and not force:
                 out[loop][axis] = BENCH_LOG
             else:
+                target, actual = pair.target, pair.actual
+                if loop == "angle" and axis == "yaw":
+                    target, actual = unwrap_heading(pair.t_target, target, pair.t_actual, actual)
                 out[loop][axis] = estimate_response(
-                    pair.t_target, pair.target, pair.t_actual, pair.actual, loop=loop, axis=axis,
+                    pair.t_target, target, pair.t_actual, actual, loop=loop, axis=axis,
                     source=pair.source, unit=pair.unit,
                 )
     return out
+
+
+def unwrap_heading(t_target: np.ndarray, target: np.ndarray, t_actual: np.ndarray, actual: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw target and yaw (rad) without the jumps at +-180 / 0-360 deg: the measured heading unwrapped, the
+    target placed within half a turn of it (a flight crossing north would otherwise step by a full turn)."""
+    if actual.size < 2 or target.size == 0:
+        return target, actual
+    order = np.argsort(t_actual, kind="stable")
+    smooth = np.empty_like(actual)
+    smooth[order] = np.unwrap(actual[order])
+    near = np.interp(t_target, t_actual[order], smooth[order])
+    return near + (target - near + np.pi) % (2 * np.pi) - np.pi, smooth
 
 
 def response_json(estimates: dict[str, dict[str, ResponseEstimate | str]]) -> dict[str, Any]:

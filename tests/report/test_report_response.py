@@ -134,3 +134,14 @@ def test_ulog_report_and_a_cut_ulog_as_one_line(realdata, tmp_path, capsys):
         assert verb([str(cut), "--out", str(tmp_path / "o")]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "a ULog without any logged data" in err[0]
+
+
+def test_heading_across_north_is_unwrapped():
+    from benchtool.report.response import unwrap_heading
+
+    t = np.arange(0.0, 10.0, 0.02)
+    yaw = np.radians(355.0 + 20.0 * np.sin(t))  # crosses 360 -> 0 back and forth
+    wrapped = yaw % (2 * np.pi)
+    target, actual = unwrap_heading(t, (yaw + 0.05) % (2 * np.pi), t, wrapped)
+    assert np.max(np.abs(np.diff(actual))) < 0.1
+    assert target - actual == pytest.approx(np.full(t.size, 0.05))
