@@ -101,6 +101,7 @@ class ResponseEstimate:
     gaps: int = 0
     duplicates: int = 0
     reason: str | None = None
+    metric_reasons: dict[str, str] = field(default_factory=dict)  # why a single number is NaN
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -122,6 +123,8 @@ class ResponseEstimate:
             d.update({name: getattr(self, name) for name in METRICS})
             d.update({"final_value": self.final_value, "bandwidth_hz": self.bandwidth_hz,
                       "spread": self.per_window, "settling_band": SETTLING_BAND})
+        if self.metric_reasons:
+            d["reasons"] = dict(self.metric_reasons)
         if self.notes:
             d["notes"] = list(self.notes)
         return d
@@ -380,6 +383,12 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
                       f"bandwidth of about {est.bandwidth_hz:.3g} Hz (0.35 / rise time); the numbers need "
                       f"at least {2 * NYQUIST_MARGIN * est.bandwidth_hz:.3g} Hz")
         return est
+    why = {"settling_time_s": f"the mean response does not stay within the {SETTLING_BAND:.0%} band before "
+                              f"the end of its {t[-1]:.3g} s",
+           "delay_s": "the mean response is at 50 % already at its first sample",
+           "overshoot_pct": "no final value"}
     for name in METRICS:
         setattr(est, name, values[name])
+        if not math.isfinite(values[name]):
+            est.metric_reasons[name] = why.get(name, "not measurable on the mean response")
     return est

@@ -168,3 +168,12 @@ def test_a_constant_target_has_no_excitation():
     est = estimate_response(ts, np.zeros(ts.size), ts, np.zeros(ts.size), loop="angle")
     assert "too little excitation" in est.reason
     assert est.windows_total > 0 and est.windows_used == 0
+
+
+def test_a_loop_ringing_past_the_response_length_says_why_it_has_no_settling_time():
+    t, r, y = flight(Loop(0.15, 12.0), seconds=40.0)
+    ts, x, ys = sample(t, r, y, 100.0)
+    est = estimate_response(ts, x, ts, ys, loop="angle")
+    assert est.reason is None and math.isnan(est.settling_time_s)
+    d = est.to_dict()
+    assert "5% band" in d["reasons"]["settling_time_s"] and math.isfinite(d["rise_time_s"])
