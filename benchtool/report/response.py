@@ -92,7 +92,7 @@ def response_rows(resp: dict[str, Any], fmt) -> list[list[str]]:
                 value = d.get(name)
                 text = fmt(value)
                 if value is not None and spread.get("std") is not None:
-                    text += f" ± {fmt(spread['std'], 2)}"
+                    text += f" ± {spread['std']:.2g}"
                 cells.append(text)
             used = f"{d.get('windows_used', 0)} / {d.get('windows_total', 0)}"
             rows.append([loop, axis, *cells, used, d.get("reason") or str(d.get("source", ""))])
