@@ -77,6 +77,15 @@ def _parser():
         action="store_true",
         help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)",
     )
+    p.add_argument("--stock-firmware", action="store_true",
+                   help="the board is a stock ArduCopter: SCR_ENABLE/SCR_HEAP_SIZE, and no ETC_ parameters "
+                        "or controller until benchtool's script is installed (benchtool firmware install)")
+    p.add_argument("--no-scripting", action="store_true",
+                   help="with --stock-firmware: a firmware built without Lua scripting (no SCR_ parameters)")
+    p.add_argument("--firmware-version", default="4.5.0", metavar="X.Y.Z",
+                   help="the ArduCopter version the board reports (default %(default)s)")
+    p.add_argument("--sd-capacity", type=int, metavar="BYTES",
+                   help="the SD card's size: MAVFTP writes past it fail (no space), as on a full card")
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
@@ -145,7 +154,23 @@ def config_from_args(args):
         signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None,
         physics_hz=args.physics_hz,
         wait_client=args.wait_client,
+        firmware=_firmware_options(args),
     )
+
+
+def _firmware_options(args):
+    from benchtool.plant.firmware import FirmwareOptions, parse_version
+
+    if args.no_scripting and not args.stock_firmware:
+        raise UsageError("--no-scripting needs --stock-firmware (the contract board has no scripting anyway)")
+    if args.sd_capacity is not None and not 0 <= args.sd_capacity <= 1 << 40:
+        raise UsageError(f"--sd-capacity must be 0 to 2^40 bytes, got {args.sd_capacity}")
+    try:
+        version = parse_version(args.firmware_version)
+    except ValueError as exc:
+        raise UsageError(f"--firmware-version: {exc}") from None
+    return FirmwareOptions(stock=args.stock_firmware, scripting=not args.no_scripting, version=version,
+                           sd_capacity_b=args.sd_capacity)
 
 
 def main(argv: list[str] | None = None) -> int:

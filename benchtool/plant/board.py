@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from benchtool.plant.faults import Fault
+from benchtool.plant.firmware import Firmware
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
@@ -118,6 +119,11 @@ class Board:
         self.scale_fault: Callable[[str | None], None] | None = None
         self.stream_hz: dict[str, float] = {}
         self.event_enabled = True
+        # the parameter table (the stock-firmware option changes it) and the firmware (MAVFTP, reboot)
+        self.param_specs: tuple[bc.Param, ...] = bc.ALL_PARAMS
+        self.param_by_name: dict[str, bc.Param] = dict(bc.PARAMS_BY_NAME)
+        self.firmware: Firmware | None = None
+        self.boot_s = 0.0  # board time of the last boot: messages carry the time since it
         self._apply_outputs("boot")
 
     # --- time and startup ----------------------------------------------------------------------
@@ -127,6 +133,12 @@ class Board:
             self.sched.at(fault.at_s, lambda t, f=fault: self._fault(f, True))
             if fault.duration_s is not None:
                 self.sched.at(fault.at_s + fault.duration_s, lambda t, f=fault: self._fault(f, False))
+        self.start_streams()
+        self._schedule_control()
+        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
+
+    def start_streams(self) -> None:
+        """Every stream at its default rate (at start, and after a reboot)."""
         rate = self.opt.attitude_rate_hz
         for name, (hz, _) in bc.STREAMS.items():
             if name == bc.EVENT_MESSAGE:
@@ -136,8 +148,6 @@ class Board:
             elif name in ("SYS_STATUS", "BATTERY_STATUS"):
                 hz = self.params["SR0_EXTRA3"]
             self.set_stream(name, hz)
-        self._schedule_control()
-        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
 
     def set_stream(self, name: str, hz: float) -> None:
         """Stream `name` at hz (0 stops it). Phase: the next tick is one period from now."""
@@ -169,7 +179,8 @@ class Board:
         self.mav.statustext_send(severity, text.encode()[:50])
         self.rec.write("event", self.t, what="statustext", severity=severity, text=text)
 
-    def _stream(self, name: str, t: float) -> None:
+    def _stream(self, name: str, t_board: float) -> None:
+        t = t_board - self.boot_s  # what the board reports: time since its boot
         ms = int(t * 1000.0 + 1e-6) & 0xFFFFFFFF
         mav = self.mav
         ph = self.physics
@@ -236,10 +247,10 @@ class Board:
         self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, 0, status)
 
     def send_param(self, name: str) -> None:
-        p = bc.PARAMS_BY_NAME[name]
+        p = self.param_by_name[name]
         ptype = M.MAV_PARAM_TYPE_INT32 if p.integer else M.MAV_PARAM_TYPE_REAL32
         self.mav.param_value_send(
-            name.encode(), self.params[name], ptype, len(bc.ALL_PARAMS), bc.ALL_PARAMS.index(p)
+            name.encode(), self.params[name], ptype, len(self.param_specs), self.param_specs.index(p)
         )
 
     # --- receiving -----------------------------------------------------------------------------
@@ -291,21 +302,21 @@ class Board:
             handler(msg)
 
     def _on_param_request_list(self, msg) -> None:
-        for p in bc.ALL_PARAMS:
+        for p in self.param_specs:
             self.send_param(p.name)
 
     def _on_param_request_read(self, msg) -> None:
         if msg.param_index >= 0:
-            if msg.param_index < len(bc.ALL_PARAMS):
-                self.send_param(bc.ALL_PARAMS[msg.param_index].name)
+            if msg.param_index < len(self.param_specs):
+                self.send_param(self.param_specs[msg.param_index].name)
             return
         name = _param_name(msg.param_id)
-        if name in self.params:
+        if name in self.param_by_name:
             self.send_param(name)
 
     def _on_param_set(self, msg) -> None:
         name = _param_name(msg.param_id)
-        p = bc.PARAMS_BY_NAME.get(name)
+        p = self.param_by_name.get(name)
         if p is None:
             self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {name}"[:50])
             return
@@ -344,6 +355,10 @@ class Board:
             self._schedule_control()
         if name in ("MOT_PWM_MIN", "MOT_PWM_MAX"):
             self._apply_outputs("param")
+
+    def _on_file_transfer_protocol(self, msg) -> None:
+        if self.firmware is not None:
+            self.firmware.on_ftp(msg)
 
     def _on_set_attitude_target(self, msg) -> None:
         if msg.type_mask & 0b10000000:  # ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
@@ -473,7 +488,7 @@ class Board:
         if self.event_enabled:
             data = sample.event_fields
             self.mav.debug_float_array_send(
-                int(t * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data
+                int((t - self.boot_s) * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data
             )
 
     # --- faults --------------------------------------------------------------------------------

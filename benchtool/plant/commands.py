@@ -193,7 +193,8 @@ def send_autopilot_version(board: Board) -> None:
         | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
         | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     )
-    version = (4 << 24) | (5 << 16) | (0 << 8) | 255  # reported as ArduCopter 4.5.0-official
+    # ArduCopter 4.5.0-official unless the plant's firmware options say otherwise
+    version = board.firmware.version_word() if board.firmware is not None else (4 << 24) | (5 << 16) | 255
     board.mav.autopilot_version_send(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
 
 
@@ -217,8 +218,8 @@ def request_message(board: Board, msg) -> int:
         _after_ack(board, lambda: board._stream(name, board.t))
         return M.MAV_RESULT_ACCEPTED
     index = int(msg.param2)
-    if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and 0 <= index < len(bc.ALL_PARAMS):
-        _after_ack(board, lambda: board.send_param(bc.ALL_PARAMS[index].name))
+    if msg_id == M.MAVLINK_MSG_ID_PARAM_VALUE and 0 <= index < len(board.param_specs):
+        _after_ack(board, lambda: board.send_param(board.param_specs[index].name))
         return M.MAV_RESULT_ACCEPTED
     return M.MAV_RESULT_DENIED
 
@@ -235,6 +236,11 @@ def set_servo(board: Board, msg) -> int:
     return M.MAV_RESULT_ACCEPTED
 
 
+def reboot(board: Board, msg) -> int:
+    """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (benchtool.plant.firmware)."""
+    return board.firmware.reboot_command(msg) if board.firmware is not None else M.MAV_RESULT_UNSUPPORTED
+
+
 _HANDLERS = {
     M.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
     M.MAV_CMD_DO_MOTOR_TEST: motor_test,
@@ -243,6 +249,7 @@ _HANDLERS = {
     M.MAV_CMD_REQUEST_MESSAGE: request_message,
     M.MAV_CMD_DO_SET_SERVO: set_servo,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: autopilot_capabilities,
+    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: reboot,
 }
 
 

@@ -18,13 +18,14 @@ import selectors
 import signal
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from benchtool.plant.board import Board, BoardOptions
 from benchtool.plant.errors import PlantConfigError
 from benchtool.plant.faults import Fault
+from benchtool.plant.firmware import Firmware, FirmwareOptions
 from benchtool.plant.link import Pty, Transport, open_transport
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
@@ -73,6 +74,7 @@ class PlantConfig:
     physics_hz: float = 1000.0
     sysid: int = 1
     wait_client: bool = False  # board time stands at 0 until the first MAVLink client appears
+    firmware: FirmwareOptions = field(default_factory=FirmwareOptions)  # contract board, or stock ArduCopter
 
 
 def build_truth(cfg: PlantConfig):
@@ -141,6 +143,7 @@ class Plant:
             self.board = Board(self.physics, self.sched, self._send, self.rec, board_opts)
             onboard = Onboard(self.board.params)
             self.board.onboard = onboard
+            self.board.firmware = Firmware(self.board, cfg.firmware)
         else:
             self.board = None
         self.t = 0.0
@@ -178,6 +181,7 @@ class Plant:
             "replay": self.cfg.replay,
             "signing": self.cfg.signing_key is not None,
             "faults": [f.spec() for f in self.cfg.faults],
+            "firmware": asdict(self.cfg.firmware),
             "truth": self.describe(),
         }
 
@@ -445,6 +449,8 @@ def _jsonable_cfg(cfg: PlantConfig) -> dict[str, Any]:
             out[k] = None if v is None else "<set>"
         elif k == "faults":
             out[k] = [f.spec() for f in v]
+        elif k == "firmware":
+            out[k] = asdict(v)
         elif isinstance(v, Path):
             out[k] = str(v)
         else:
