@@ -22,6 +22,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "report": ("report", "trigger counts and step-response metrics from logs"),
     "export": ("export", "export message types of a tlog or DataFlash log to CSV/Parquet/JSON"),
     "demo": ("demo", "the whole bench on the replay plant, ending in a report"),
+    "firmware": ("firmware", "benchtool's on-board Lua script for stock ArduCopter: write it or install it"),
 }
 
 

@@ -30,6 +30,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink import mavftp_op
+
 from benchtool.devices.board import MavlinkBoard
 from benchtool.devices.board_params import BoardError
 
@@ -72,6 +74,8 @@ class _Master:
         self.inbox: queue.Queue[Any] = queue.Queue()
         self.mav = self  # MAVFTP calls master.mav.file_transfer_protocol_send(...)
         self.last_crc: int | None = None
+        self.client: Any = None  # the MAVFTP using this
+        self.single_reply_op: int | None = None  # the opcode of a one-reply request in flight
 
     def file_transfer_protocol_send(self, network: int, target_system: int, target_component: int,
                                     payload: Any) -> None:
@@ -93,6 +97,14 @@ class _Master:
         payload = bytes(msg.payload)
         if len(payload) >= 16 and payload[3] == _OP_ACK and payload[5] == _OP_CALC_CRC32 and payload[4] == 4:
             self.last_crc = struct.unpack_from("<I", payload, 12)[0]
+        last = getattr(self.client, "last_op", None)
+        if (self.single_reply_op is not None and last is not None and len(payload) >= 6
+                and payload[5] == self.single_reply_op == last.opcode
+                and struct.unpack_from("<H", payload)[0] == (last.seq + 1) & 0xFFFF):
+            # The answer to a one-reply request (mkdir, remove, rename, crc): pymavlink's reply loop has no
+            # completion signal for these and waits out idle_detection_time (3.7 s) after it; marking its
+            # last send as long ago ends the wait once it has handled this reply.
+            self.client.last_send_time = 0.0
         return msg
 
 
@@ -157,11 +169,16 @@ class BoardFtp:
             root.setLevel(level)
             self.log.extend(handler.lines)
 
-    def _run(self, what: str, call: Any, ok_codes: tuple[int, ...] = (0,)) -> int:
+    def _run(self, what: str, call: Any, ok_codes: tuple[int, ...] = (0,), single_reply_op: int | None = None
+             ) -> int:
         if self._ftp is None:
             raise FtpFailed(f"{what}: MAVFTP not open")
-        with self._quiet() as log:
-            ret = call()
+        self._master.client, self._master.single_reply_op = self._ftp, single_reply_op
+        try:
+            with self._quiet() as log:
+                ret = call()
+        finally:
+            self._master.single_reply_op = None
         code = int(ret.error_code)
         if code not in ok_codes:
             raise FtpFailed(f"{what}: {_describe(ret)}", code, log.lines)
@@ -176,19 +193,22 @@ class BoardFtp:
 
     def mkdir(self, path: str) -> bool:
         """Create a remote folder; False if it exists already."""
-        return self._run(f"mkdir {path}", lambda: self._ftp.cmd_mkdir([path]), (0, _ERR_FILE_EXISTS)) == 0
+        return self._run(f"mkdir {path}", lambda: self._ftp.cmd_mkdir([path]), (0, _ERR_FILE_EXISTS),
+                         mavftp_op.OP_CreateDirectory) == 0
 
     def remove(self, path: str) -> bool:
         """Remove a remote file; False if there was none."""
-        return self._run(f"remove {path}", lambda: self._ftp.cmd_rm([path]), (0, _ERR_FILE_NOT_FOUND)) == 0
+        return self._run(f"remove {path}", lambda: self._ftp.cmd_rm([path]), (0, _ERR_FILE_NOT_FOUND),
+                         mavftp_op.OP_RemoveFile) == 0
 
     def rename(self, old: str, new: str) -> None:
-        self._run(f"rename {old} -> {new}", lambda: self._ftp.cmd_rename([old, new]))
+        self._run(f"rename {old} -> {new}", lambda: self._ftp.cmd_rename([old, new]),
+                  single_reply_op=mavftp_op.OP_Rename)
 
     def crc32(self, path: str) -> int:
         """ArduPilot's CRC32 of a remote file (compare with `ardupilot_crc32` of what was sent)."""
         self._master.last_crc = None
-        self._run(f"crc {path}", lambda: self._ftp.cmd_crc([path]))
+        self._run(f"crc {path}", lambda: self._ftp.cmd_crc([path]), single_reply_op=_OP_CALC_CRC32)
         if self._master.last_crc is None:
             raise FtpFailed(f"crc {path}: the board answered without a CRC")
         return self._master.last_crc

@@ -58,6 +58,10 @@ def _msg_board_time(msg: Any) -> float | None:
     return None
 
 
+def _link_closed() -> None:
+    raise ConnectionError("the board closed the link")
+
+
 class TlogRecorder:
     """A file-like object for pymavlink's `logfile`: writes go to the current tlog (or nowhere), swapped
     atomically. pymavlink writes each message's timestamp + frame in one call from the receive thread; the
@@ -150,6 +154,8 @@ class BoardLink:
             raise BoardError(f"cannot open board link {self.url!r}: {exc}") from exc
         self._mavlink = mavutil.mavlink
         self._conn = conn
+        if hasattr(conn, "handle_eof"):  # pymavlink's TCP link: a peer that closed (a board rebooting)
+            conn.handle_eof = _link_closed  # an error, rather than a print to stdout on every read after
         conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
         try:
             if self.signing_key is not None:
@@ -332,6 +338,13 @@ class BoardLink:
         """Host monotonic time since the last vehicle heartbeat (inf before the first)."""
         with self._cond:
             return math.inf if self._hb_wall is None else time.monotonic() - self._hb_wall
+
+    @property
+    def link_error(self) -> BaseException | None:
+        """The last error the receive thread met reading the link (a closed socket, a vanished serial
+        port); None if it never met one."""
+        with self._cond:
+            return self._rx_error
 
     @property
     def armed(self) -> bool:
