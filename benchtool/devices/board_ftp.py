@@ -76,6 +76,7 @@ class _Master:
         self.last_crc: int | None = None
         self.client: Any = None  # the MAVFTP using this
         self.single_reply_op: int | None = None  # the opcode of a one-reply request in flight
+        self.putting = False  # an upload's reply loop is running
 
     def file_transfer_protocol_send(self, network: int, target_system: int, target_component: int,
                                     payload: Any) -> None:
@@ -90,6 +91,10 @@ class _Master:
         # Waits up to `timeout` even when not blocking: MAVFTP's reply loop polls with timeout=0.1 and
         # blocking=False, which on a mavutil connection spins the CPU between replies.
         wait = timeout if timeout is not None else (1.0 if blocking else 0.0)
+        if self.putting and getattr(self.client, "write_list", ()) is None:
+            # the upload is over (a refused block ended it, and its session is closed): as above, end
+            # pymavlink's wait for silence rather than sit out idle_detection_time
+            self.client.last_send_time = 0.0
         try:
             msg = self.inbox.get(timeout=wait) if wait > 0 else self.inbox.get_nowait()
         except queue.Empty:
@@ -223,7 +228,11 @@ class BoardFtp:
             ret = ftp.cmd_put(["-", path], fh=io.BytesIO(data), callback=written.append)
             if ret.error_code != 0:
                 return ret
-            return ftp.process_ftp_reply("put", timeout=max(timeout_s, self._idle_time_s + 1.0))
+            self._master.putting = True
+            try:
+                return ftp.process_ftp_reply("put", timeout=max(timeout_s, self._idle_time_s + 1.0))
+            finally:
+                self._master.putting = False
 
         self._run(f"upload {path}", call)
         if not written or written[-1] != len(data):

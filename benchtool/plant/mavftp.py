@@ -243,8 +243,8 @@ class FtpServer:
         self._push(reply, now_s)
 
     def _name(self, data: bytes, size: int, reply: _Reply) -> str | None:
-        name = data[:size].split(b"\0", 1)[0]
-        if size == 0 or len(name) != size:  # ArduPilot: strnlen(data) must equal size
+        name = data.split(b"\0", 1)[0]
+        if size == 0 or size not in (len(name), len(name) + 1):  # ArduPilot: strnlen(data) == size (+1: NUL)
             self._error(reply, ERR_INVALID_DATA_SIZE)
             return None
         return name.decode("ascii", "replace")
