@@ -109,6 +109,12 @@ STOCK_PARAMS: tuple[Param, ...] = (
        "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
 
+#: The on-board Lua script's own switch (benchtool/firmware, docs/onboard-lua.md): it overrides nothing
+#: unless this is 1 and the vehicle is armed. The replay plant does not offer it (its controller runs
+#: whenever armed); `benchtool plant --onboard lua` runs the script with it held at 1.
+ENABLE_PARAM = _p("ETC_ENABLE", 0, "1", "on-board script: 1 lets it drive the motors while armed, 0 stops it",
+                  0, 1, integer=True)
+
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in ALL_PARAMS}
 
@@ -137,6 +143,22 @@ EVENT_FIELDS: tuple[tuple[str, str], ...] = (
     ("w_z", "rad/s"),
 )
 EVENT_INDEX: dict[str, int] = {name: i for i, (name, _) in enumerate(EVENT_FIELDS)}
+
+# --- The event record in the board's DataFlash log (.bin) ----------------------------------------------
+#: A board running the on-board script also writes every sample into its own log as message EVENT_LOG_NAME
+#: (plus ArduPilot's TimeUS): one column per EVENT_FIELDS entry, in the same order, named as below
+#: (ArduPilot's limits: 4-character name, labels under 58 characters, at most 14 fields). The report counts
+#: triggers from these rows exactly as from the DEBUG_FLOAT_ARRAY messages of a tlog.
+EVENT_LOG_NAME = "ETC"
+EVENT_LOG_LABELS: tuple[str, ...] = (
+    "Upd", "Smp", "NUpd", "V", "Vdot", "TX", "TY", "TZ", "Phi", "Th", "ERoll", "WX", "WY", "WZ",
+)
+#: DataFlash format letters: B uint8, I uint32, f float
+EVENT_LOG_FORMAT = "BII" + "f" * (len(EVENT_FIELDS) - 3)
+#: DataFlash unit letters (AP_Logger's table has no N.m: torques carry '-', their unit is EVENT_FIELDS')
+_LOG_UNIT = {"1": "-", "J": "J", "W": "W", "N.m": "-", "rad": "r", "rad/s": "E"}
+EVENT_LOG_UNITS = "".join(_LOG_UNIT[u] for _, u in EVENT_FIELDS)
+EVENT_LOG_MULTS = "---" + "0" * (len(EVENT_FIELDS) - 3)
 
 # --- What the board streams ---------------------------------------------------------------------------
 #: message -> (default rate in Hz, why it is there). ATTITUDE_TARGET echoes the reference the controller
