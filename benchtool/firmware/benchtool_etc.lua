@@ -528,10 +528,14 @@ local function sample()
   end
   state.invalid = nil
   -- a new rule or new constants start the rule from a fresh update (as the plant's Python controller)
-  local key = code_or_why .. ":" .. v.ALPHA .. ":" .. v.DELTA_E
-  for _, def in ipairs(CONTROLLER_KEY_PARAMS) do key = key .. ":" .. v[def] end
-  if key ~= state.rule_key then
-    state.rule_key, state.P, state.rule_code = key, P, code_or_why
+  local last, changed = state.rule_key, state.rule_key == nil
+  if not changed then
+    for _, name in ipairs(CONTROLLER_KEY_PARAMS) do
+      if v[name] ~= last[name] then changed = true break end
+    end
+  end
+  if changed then
+    state.rule_key, state.P, state.rule_code = v, P, code_or_why
     if state.engaged then state.rule = new_rule(code_or_why, P, v.ALPHA, v.DELTA_E) end
   end
 

@@ -135,7 +135,8 @@ def _generated(variant: str) -> str:
     lines += [f"  {f} = {_lua_str(_suffix(BOARD_NAMES[f]))}," for f in _CONTROLLER_FIELDS]
     lines.append("}")
     lines.append("local POSITIVE = { " + ", ".join(_lua_str(f) for f in _POSITIVE) + " }")
-    key_params = [_suffix(BOARD_NAMES[f]) for f in _CONTROLLER_FIELDS] + ["VARIANT"]
+    key_params = [_suffix(BOARD_NAMES[f]) for f in _CONTROLLER_FIELDS]
+    key_params += ["VARIANT", "RULE", "ALPHA", "DELTA_E"]
     lines.append("local CONTROLLER_KEY_PARAMS = { " + ", ".join(_lua_str(k) for k in key_params) + " }")
     for code in bc.RuleCode:
         lines.append(f"local RULE_{code.name} = {int(code)}")
