@@ -21,6 +21,7 @@ from benchtool.cli.common import (
     print_json,
     run_verb,
 )
+from benchtool.model.params import VARIANTS
 
 
 def _parser():
@@ -30,15 +31,14 @@ def _parser():
     sub.required = True
     s = sub.add_parser("script", help="write the Lua script and a .parm file of the ETC_ defaults")
     s.add_argument("--out", type=Path, required=True, help="folder to write into (created if missing)")
-    s.add_argument("--variant", choices=("corrected", "thesis"),
-                   help="the controller variant the script defaults to (ETC_VARIANT; default: the "
-                        "contract's)")
+    s.add_argument("--variant", choices=VARIANTS,
+                   help="the controller variant the script defaults to (ETC_VARIANT; default corrected)")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
     i = sub.add_parser("install", help="upload the script to the board's APM/scripts, enable scripting, "
                                        "reboot, and check that the ETC_ parameters appear")
     i.add_argument("--board", metavar="URL", help="board link, e.g. /dev/ttyACM0, tcp:127.0.0.1:5760, "
                                                   "udpin:0.0.0.0:14550 (not needed with --dry-run)")
-    i.add_argument("--variant", choices=("corrected", "thesis"), help="as for 'script'")
+    i.add_argument("--variant", choices=VARIANTS, help="as for 'script'")
     i.add_argument("--scripts-dir", metavar="PATH",
                    help="the board's scripts folder over MAVFTP (default: /APM/scripts on an SD card, "
                         "/scripts on SITL, found by listing the board)")
@@ -55,12 +55,13 @@ def _bundle(variant: str | None) -> dict[str, Any]:
     """The script and what goes with it, from `benchtool.firmware.script` (one source of truth)."""
     from benchtool.firmware import script as fw
 
-    text = fw.render_script(**({"variant": variant} if variant else {}))
+    variant = variant or "corrected"
+    text = fw.render_script(variant)
     data = text.encode("utf-8")
     from benchtool.devices.board_ftp import ardupilot_crc32
 
-    return {"name": fw.SCRIPT_NAME, "text": text, "parm": fw.etc_defaults_parm(),
-            "heap_b": int(fw.HEAP_BYTES), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
+    return {"name": fw.SCRIPT_NAME, "text": text, "parm": fw.etc_defaults_parm(variant),
+            "heap_b": int(fw.SCR_HEAP_SIZE), "bytes": len(data), "sha256": hashlib.sha256(data).hexdigest(),
             "crc32": f"{ardupilot_crc32(data):08x}"}
 
 

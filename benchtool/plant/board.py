@@ -482,6 +482,8 @@ class Board:
         # costs most of the plant's CPU at --speed 20 (calibration sweeps run disarmed, by motor test).
         if self.onboard is None or not self.armed or self.motor_test is not None:
             return
+        if self.params.get("ETC_ENABLE", 1.0) < 1:  # a stock board's script: ETC_ENABLE 0 overrides nothing
+            return
         sample = self.onboard.sample(self.physics.estimate(), self.reference, self.params)
         self.held_pwm = list(sample.pwm_us)
         self._apply_outputs("control")

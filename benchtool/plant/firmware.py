@@ -46,7 +46,8 @@ SCRIPTING_PARAMS: tuple[bc.Param, ...] = (
 SCRIPTS_DIR = "APM/scripts"  # ArduPilot's SCRIPTING_DIRECTORY on a board with an SD card
 REBOOT_DELAY_S = 0.2  # the ACK goes out first
 BOOT_S = 3.0  # silent while it reboots (board time)
-_ETC_TABLE = re.compile(r"""param\s*:\s*add_table\s*\(\s*[^,()]+,\s*["']ETC_["']""")
+#: param:add_table(KEY, PREFIX, N) with PREFIX "ETC_", written out or as a local variable holding it
+_ADD_TABLE = re.compile(r"""param\s*:\s*add_table\s*\(\s*[^,()]+,\s*(?:["']ETC_["']|(?P<var>\w+))""")
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,10 @@ class Firmware:
                 if SCRIPTS_DIR not in self.fs.dirs:  # ArduPilot creates its scripts folder when enabled
                     self.fs.dirs.add(SCRIPTS_DIR)
                 self.script_running = self._contract_script()
-            specs = bc.STOCK_PARAMS + scr + (bc.ETC_PARAMS if self.script_running else ())
+            # the script's table: ETC_ENABLE, then the contract's ETC_ parameters (benchtool.firmware.script)
+            specs = bc.STOCK_PARAMS + scr + ((bc.ENABLE_PARAM, *bc.ETC_PARAMS) if self.script_running else ())
+            if self.script_running:
+                board.params.setdefault(bc.ENABLE_PARAM.name, float(bc.ENABLE_PARAM.default))
         board.param_specs = specs
         board.param_by_name = {p.name: p for p in specs}
         if board.onboard is not None:
@@ -107,8 +111,10 @@ class Firmware:
         for name, _is_dir, _n in self.fs.listdir(SCRIPTS_DIR):
             if name.endswith(".lua"):
                 text = self.fs.read(f"{SCRIPTS_DIR}/{name}").decode("utf-8", "replace")
-                if _ETC_TABLE.search(text):
-                    return name
+                for m in _ADD_TABLE.finditer(text):
+                    var = m.group("var")
+                    if var is None or re.search(rf"""local\s+{var}\s*=\s*["']ETC_["']""", text):
+                        return name
         return None
 
     def version_word(self) -> int:

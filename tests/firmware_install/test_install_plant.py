@@ -6,11 +6,11 @@ Wall-clock waits here are generous bounds, not measurements: a busy machine only
 from __future__ import annotations
 
 import pytest
-from standin import STANDIN_LUA
 
 from benchtool.cli.firmware import main
 from benchtool.devices.board import MavlinkBoard, ParamError
 from benchtool.devices.board_ftp import BoardFtp, FtpFailed, ardupilot_crc32
+from benchtool.firmware.script import SCR_HEAP_SIZE, SCRIPT_NAME, render_script
 from benchtool.plant.launcher import start_plant
 
 
@@ -36,7 +36,7 @@ def _one_error_line(capsys) -> str:
     return errors[0]
 
 
-def test_install_on_a_stock_board_end_to_end(standin_script, capsys):
+def test_install_on_a_stock_board_end_to_end(capsys):
     with start_plant("--stock-firmware", speed=1) as plant:
         board = _board(plant)
         try:
@@ -51,30 +51,32 @@ def test_install_on_a_stock_board_end_to_end(standin_script, capsys):
         import json
 
         doc = json.loads(out.strip().splitlines()[-1])
-        assert doc["ok"] and doc["rebooted"] and doc["path"] == "/APM/scripts/benchtool_etc.lua"
+        assert doc["ok"] and doc["rebooted"] and doc["path"] == f"/APM/scripts/{SCRIPT_NAME}"
         assert doc["steps_done"] == ["connect", "identify", "scripting", "locate", "upload", "place",
                                      "enable", "reboot", "verify"]
         assert doc["params_before"] == {"SCR_ENABLE": 0.0, "SCR_HEAP_SIZE": 44032.0}
-        assert doc["params_set"] == {"SCR_ENABLE": 1.0, "SCR_HEAP_SIZE": 102400.0}
+        assert doc["params_set"] == {"SCR_ENABLE": 1.0, "SCR_HEAP_SIZE": float(SCR_HEAP_SIZE)}
         assert doc["firmware"]["text"] == "ArduCopter 4.5.0-official" and doc["etc_missing"] == []
         board = _board(plant)
         try:
             assert board.get_param("ETC_RULE") == 0  # the contract's parameters, after the reboot
+            assert board.get_param("ETC_ENABLE") == 0  # the script's switch: nothing overridden yet
             scr = board.get_params(["SCR_ENABLE", "SCR_HEAP_SIZE"])
-            assert scr == {"SCR_ENABLE": 1, "SCR_HEAP_SIZE": 102400}
-            assert _scripts(board) == [("benchtool_etc.lua", len(STANDIN_LUA))]  # the .tmp renamed away
+            assert scr == {"SCR_ENABLE": 1, "SCR_HEAP_SIZE": SCR_HEAP_SIZE}
+            lua = render_script().encode()
+            assert _scripts(board) == [(SCRIPT_NAME, len(lua))]  # the .tmp renamed away
             with BoardFtp(board) as ftp:
-                assert ftp.crc32("/APM/scripts/benchtool_etc.lua") == ardupilot_crc32(STANDIN_LUA.encode())
+                assert ftp.crc32(f"/APM/scripts/{SCRIPT_NAME}") == ardupilot_crc32(lua)
         finally:
             board.close()
         boots = [r for r in plant.records() if r.get("what") == "boot"]
-        assert len(boots) == 1 and boots[0]["script"] == "benchtool_etc.lua"
+        assert len(boots) == 1 and boots[0]["script"] == SCRIPT_NAME
         ftp_ops = [r["fields"]["payload"][3] for r in plant.records()
                    if r.get("msg") == "FILE_TRANSFER_PROTOCOL"]
         assert 14 in ftp_ops and 13 in ftp_ops and 6 in ftp_ops and 7 in ftp_ops  # crc, rename, create, write
 
 
-def test_refuses_a_board_without_scripting(standin_script, capsys):
+def test_refuses_a_board_without_scripting(capsys):
     with start_plant("--stock-firmware", "--no-scripting", speed=5) as plant:  # no reboot: any speed
         rc = main(["install", "--board", plant.mavlink_url])
         line = _one_error_line(capsys)
@@ -86,7 +88,7 @@ def test_refuses_a_board_without_scripting(standin_script, capsys):
             board.close()
 
 
-def test_refuses_an_old_firmware(standin_script, capsys):
+def test_refuses_an_old_firmware(capsys):
     with start_plant("--stock-firmware", "--firmware-version", "4.3.7", speed=5) as plant:
         rc = main(["install", "--board", plant.mavlink_url])
         line = _one_error_line(capsys)
@@ -99,9 +101,9 @@ def test_refuses_an_old_firmware(standin_script, capsys):
             board.close()
 
 
-def test_a_failed_upload_leaves_no_file_and_scripting_as_it_was(standin_script, capsys):
+def test_a_failed_upload_leaves_no_file_and_scripting_as_it_was(capsys):
     # a card with room for part of the script: the writes fail mid-way with ENOSPC, as on a full card
-    with start_plant("--stock-firmware", "--sd-capacity", str(len(STANDIN_LUA) // 2), speed=5) as plant:
+    with start_plant("--stock-firmware", "--sd-capacity", str(len(render_script()) // 2), speed=5) as plant:
         rc = main(["install", "--board", plant.mavlink_url])
         line = _one_error_line(capsys)
         assert rc == 2 and "upload failed" in line and "SCR_ENABLE unchanged" in line
