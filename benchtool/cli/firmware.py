@@ -23,10 +23,25 @@ from benchtool.cli.common import (
 )
 from benchtool.model.params import VARIANTS
 
+EPILOG = """\
+examples:
+  benchtool firmware script --out firmware/ [--variant thesis] [--json]
+  benchtool firmware install --board /dev/ttyACM0 --dry-run     # the steps; nothing is touched
+  benchtool firmware install --board /dev/ttyACM0 [--scripts-dir /APM/scripts] [--json]
+  options of install: --board, --variant, --scripts-dir, --dry-run, --heartbeat-timeout, --reboot-timeout,
+  --json ('benchtool firmware install --help'). Exit 2: the board cannot take the script (no scripting,
+  ArduCopter older than 4.4, armed, no SD card) or the upload failed (nothing is left enabled); exit 1: the
+  board did not come back after its reboot or shows no ETC_ parameters. See docs/firmware.md.
+"""
+
 
 def _parser():
     p = make_parser("firmware", "benchtool's on-board controller for stock ArduCopter (4.4+, Lua scripting): "
                                 "write the script, or install it on a board over MAVFTP.")
+    import argparse
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
     sub = p.add_subparsers(dest="action", metavar="{script,install}")
     sub.required = True
     s = sub.add_parser("script", help="write the Lua script and a .parm file of the ETC_ defaults")
