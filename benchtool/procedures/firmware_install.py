@@ -349,7 +349,8 @@ def _verify(board: MavlinkBoard, res: InstallResult, params_timeout_s: float,
     info = read_firmware(board)
     if info is not None:
         res.firmware = info.to_json()
-    names = [p.name for p in bc.ETC_PARAMS]
+    enable = getattr(bc, "ENABLE_PARAM", None)  # the script's own switch, first in its table
+    names = ([enable.name] if enable is not None else []) + [p.name for p in bc.ETC_PARAMS]
     deadline = time.monotonic() + params_timeout_s
     while True:
         try:
@@ -374,11 +375,11 @@ def _verify(board: MavlinkBoard, res: InstallResult, params_timeout_s: float,
     res.etc_missing = [n for n in names if n not in got]
     echo(f"ETC_ parameters: {len(got)} of {len(names)}")
     res.steps_done.append("verify")
-    enable = "ETC_ENABLE" in bc.PARAMS_BY_NAME
     res.next_steps = [
         "propellers OFF for every first run; the stand clamped",
-        "ETC_ENABLE is 0: nothing is overridden until you set it to 1 (and the board is armed)"
-        if enable else "the controller overrides the motors only while armed",
+        f"ETC_ENABLE is {got.get('ETC_ENABLE', 0):g}: nothing is overridden until it is 1 and the board is "
+        "armed"
+        if enable is not None else "the controller overrides the motors only while armed",
         f"dry run: benchtool step --board {res.url} --campaign table5_2 --dry-run",
         "the stop: disarm (or ETC_ENABLE 0): ArduPilot's own outputs return within two samples",
         "after a run: benchtool report counts triggers from the tlog and from the board's .bin (message ETC)",
