@@ -172,6 +172,11 @@ USAGE_CASES = [
     (["demo", "--speed", "-3", "--out", "{folder}/d", "--json"], 2, "--speed"),
     (["demo", "--out", "{empty}"], 2, "not a folder"),
     (["demo", "--out", "/proc/benchtool-x"], 2, "cannot create --out"),
+    # firmware
+    (["firmware", "install", "--board", "tcp:127.0.0.1:1", "--heartbeat-timeout", "nan"], 2,
+     "--heartbeat-timeout"),
+    (["firmware", "script", "--out", "/proc/benchtool-x"], 2, "cannot create --out"),
+    (["firmware", "script", "--out", "{empty}", "--json"], 2, "not a folder"),
 ]
 
 
@@ -277,12 +282,15 @@ def test_subprocess_binary_inputs_never_a_traceback(junk):
     _assert_one_line(_run("inertia", junk["binary.bin"]), 2, "not a text")
 
 
-@pytest.mark.parametrize("scheme,verb", [("udpin", "calibrate"), ("udpin", "step"), ("tcp", "calibrate")])
+@pytest.mark.parametrize("scheme,verb", [("udpin", "calibrate"), ("udpin", "step"), ("tcp", "calibrate"),
+                                         ("udpin", "firmware"), ("tcp", "firmware")])
 def test_board_nobody_listens_on_fails_within_heartbeat_timeout(tmp_path, scheme, verb):
     url = f"{scheme}:127.0.0.1:{_free_port()}"
     if verb == "calibrate":
         argv = ["calibrate", "--board", url, "--scale", "/dev/null", "--scale-protocol", "mt-sics", "--yes",
                 "--out", str(tmp_path / "c"), "--heartbeat-timeout", "1", "--json"]
+    elif verb == "firmware":
+        argv = ["firmware", "install", "--board", url, "--heartbeat-timeout", "1", "--json"]
     else:
         argv = ["step", "--campaign", "table5_2", "--board", url, "--out", str(tmp_path / "s"),
                 "--heartbeat-timeout", "1", "--json"]
