@@ -25,27 +25,24 @@ import io
 import logging
 import queue
 import struct
-import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink import mavftp_op
-
 from benchtool.devices.board import MavlinkBoard
 from benchtool.devices.board_params import BoardError
+from benchtool.protocols.mavftp import (
+    ERR_FILE_EXISTS,
+    ERR_FILE_NOT_FOUND,
+    OP_ACK,
+    OP_CRC32,
+    OP_CREATE_DIR,
+    OP_REMOVE_FILE,
+    OP_RENAME,
+    ardupilot_crc32,
+)
 
 __all__ = ["BoardFtp", "FtpFailed", "RemoteEntry", "ardupilot_crc32"]
-
-_OP_ACK, _OP_CALC_CRC32 = 128, 14
-#: pymavlink FtpError codes by name, for messages
-_ERR_FILE_EXISTS, _ERR_FILE_NOT_FOUND = 8, 10
-
-
-def ardupilot_crc32(data: bytes, crc: int = 0) -> int:
-    """The CRC MAVFTP's CalcFileCRC32 answers on ArduPilot: AP_Math's crc_crc32 from 0 (the IEEE table
-    without zlib's pre- and post-inversion)."""
-    return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
 class FtpFailed(BoardError):
@@ -100,7 +97,7 @@ class _Master:
         except queue.Empty:
             return None
         payload = bytes(msg.payload)
-        if len(payload) >= 16 and payload[3] == _OP_ACK and payload[5] == _OP_CALC_CRC32 and payload[4] == 4:
+        if len(payload) >= 16 and payload[3] == OP_ACK and payload[5] == OP_CRC32 and payload[4] == 4:
             self.last_crc = struct.unpack_from("<I", payload, 12)[0]
         last = getattr(self.client, "last_op", None)
         if (self.single_reply_op is not None and last is not None and len(payload) >= 6
@@ -198,22 +195,22 @@ class BoardFtp:
 
     def mkdir(self, path: str) -> bool:
         """Create a remote folder; False if it exists already."""
-        return self._run(f"mkdir {path}", lambda: self._ftp.cmd_mkdir([path]), (0, _ERR_FILE_EXISTS),
-                         mavftp_op.OP_CreateDirectory) == 0
+        ok = (0, ERR_FILE_EXISTS)
+        return self._run(f"mkdir {path}", lambda: self._ftp.cmd_mkdir([path]), ok, OP_CREATE_DIR) == 0
 
     def remove(self, path: str) -> bool:
         """Remove a remote file; False if there was none."""
-        return self._run(f"remove {path}", lambda: self._ftp.cmd_rm([path]), (0, _ERR_FILE_NOT_FOUND),
-                         mavftp_op.OP_RemoveFile) == 0
+        ok = (0, ERR_FILE_NOT_FOUND)
+        return self._run(f"remove {path}", lambda: self._ftp.cmd_rm([path]), ok, OP_REMOVE_FILE) == 0
 
     def rename(self, old: str, new: str) -> None:
         self._run(f"rename {old} -> {new}", lambda: self._ftp.cmd_rename([old, new]),
-                  single_reply_op=mavftp_op.OP_Rename)
+                  single_reply_op=OP_RENAME)
 
     def crc32(self, path: str) -> int:
         """ArduPilot's CRC32 of a remote file (compare with `ardupilot_crc32` of what was sent)."""
         self._master.last_crc = None
-        self._run(f"crc {path}", lambda: self._ftp.cmd_crc([path]), single_reply_op=_OP_CALC_CRC32)
+        self._run(f"crc {path}", lambda: self._ftp.cmd_crc([path]), single_reply_op=OP_CRC32)
         if self._master.last_crc is None:
             raise FtpFailed(f"crc {path}: the board answered without a CRC")
         return self._master.last_crc

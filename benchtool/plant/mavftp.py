@@ -28,30 +28,43 @@ from __future__ import annotations
 
 import errno
 import struct
-import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-# opcodes (mavlink.io/en/services/ftp.html; pymavlink.mavftp_op)
-OP_NONE, OP_TERMINATE, OP_RESET, OP_LIST, OP_OPEN_RO, OP_READ, OP_CREATE, OP_WRITE = range(8)
-OP_REMOVE_FILE, OP_CREATE_DIR, OP_REMOVE_DIR, OP_OPEN_WO, OP_TRUNCATE, OP_RENAME, OP_CRC32 = range(8, 15)
-OP_BURST_READ = 15
-OP_ACK, OP_NAK = 128, 129
-# error codes in a NAK's data[0]
-ERR_FAIL, ERR_FAIL_ERRNO, ERR_INVALID_DATA_SIZE, ERR_INVALID_SESSION = 1, 2, 3, 4
-ERR_EOF, ERR_UNKNOWN_COMMAND, ERR_FILE_EXISTS, ERR_FILE_NOT_FOUND = 6, 7, 8, 10
+from benchtool.protocols.mavftp import (
+    DATA_LEN,
+    ERR_EOF,
+    ERR_FAIL,
+    ERR_FAIL_ERRNO,
+    ERR_FILE_EXISTS,
+    ERR_FILE_NOT_FOUND,
+    ERR_INVALID_DATA_SIZE,
+    ERR_INVALID_SESSION,
+    HEADER_FORMAT,
+    HEADER_LEN,
+    OP_ACK,
+    OP_BURST_READ,
+    OP_CRC32,
+    OP_CREATE,
+    OP_CREATE_DIR,
+    OP_LIST,
+    OP_NAK,
+    OP_NONE,
+    OP_OPEN_RO,
+    OP_OPEN_WO,
+    OP_READ,
+    OP_REMOVE_DIR,
+    OP_REMOVE_FILE,
+    OP_RENAME,
+    OP_RESET,
+    OP_TERMINATE,
+    OP_WRITE,
+    ardupilot_crc32,
+)
 
-HEADER_LEN = 12
-DATA_LEN = 239  # FILE_TRANSFER_PROTOCOL's 251-byte payload less the header
 SESSION_TIMEOUT_S = 3.0  # ArduPilot's FTP_SESSION_TIMEOUT (ms 3000)
 BURST_MAX_BLOCKS = 2000  # ArduPilot's transfer_size of one burst
 VIRTUAL_DIRS = ("@SYS",)  # listed at the root like ArduPilot's virtual backends; nothing inside is served
-
-
-def ardupilot_crc32(data: bytes, crc: int = 0) -> int:
-    """ArduPilot's crc_crc32 (AP_Math/crc.cpp) as MAVFTP's CalcFileCRC32 computes it from 0: the IEEE table
-    without zlib's pre- and post-inversion, so crc_crc32(0, d) == ~zlib.crc32(d, ~0)."""
-    return zlib.crc32(data, crc ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
 class FsError(Exception):
@@ -172,7 +185,7 @@ class _Reply:
 
     def payload(self) -> bytes:
         data = self.data[:DATA_LEN]
-        return (struct.pack("<HBBBBBBI", self.seq & 0xFFFF, self.session, self.opcode, self.size,
+        return (struct.pack(HEADER_FORMAT, self.seq & 0xFFFF, self.session, self.opcode, self.size,
                             self.req_opcode, self.burst_complete, 0, self.offset)
                 + data + bytes(DATA_LEN - len(data)))
 
@@ -215,7 +228,7 @@ class FtpServer:
 
     def handle(self, payload: bytes, sysid: int, compid: int, now_s: float) -> None:
         payload = bytes(payload) + bytes(max(0, HEADER_LEN + DATA_LEN - len(payload)))
-        seq, session, opcode, size, _req, _burst, _pad, offset = struct.unpack_from("<HBBBBBBI", payload)
+        seq, session, opcode, size, _req, _burst, _pad, offset = struct.unpack_from(HEADER_FORMAT, payload)
         data = payload[HEADER_LEN:HEADER_LEN + DATA_LEN]
         self.counts[opcode] = self.counts.get(opcode, 0) + 1
         last = self._last

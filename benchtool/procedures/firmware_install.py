@@ -38,6 +38,7 @@ from benchtool.devices.board_firmware import FirmwareInfo, read_firmware
 from benchtool.devices.board_ftp import BoardFtp, FtpFailed, ardupilot_crc32
 from benchtool.devices.board_params import BoardError, ParamError
 from benchtool.protocols import board_contract as bc
+from benchtool.protocols.mavftp import ERR_FILE_EXISTS, ERR_FILE_NOT_FOUND
 
 __all__ = ["InstallFailed", "InstallRefused", "InstallResult", "InstallStep", "install_plan", "run_install"]
 
@@ -264,7 +265,7 @@ def _check_copy(ftp: BoardFtp, path: str, data: bytes, crc: int) -> None:
     try:
         got = ftp.crc32(path)
     except FtpFailed as exc:
-        if exc.code is not None and exc.code in (8, 10):  # it exists / not found: not a CRC refusal
+        if exc.code in (ERR_FILE_EXISTS, ERR_FILE_NOT_FOUND):  # not a refusal of CRC itself
             raise
         if ftp.read(path, len(data) + 1) != data:  # no CRC on this board: read it back instead
             raise FtpFailed(f"{path}: what the board holds differs from what was sent") from None
