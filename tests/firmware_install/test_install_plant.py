@@ -71,6 +71,15 @@ def test_install_on_a_stock_board_end_to_end(capsys):
             board.close()
         boots = [r for r in plant.records() if r.get("what") == "boot"]
         assert len(boots) == 1 and boots[0]["script"] == SCRIPT_NAME
+        # again: the older copy is replaced, scripting is already on, the board reboots once more
+        assert main(["install", "--board", plant.mavlink_url, "--json"]) == 0
+        again = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert again["params_set"] == {} and again["etc_missing"] == [] and again["rebooted"]
+        board = _board(plant)
+        try:
+            assert _scripts(board) == [(SCRIPT_NAME, len(lua))]
+        finally:
+            board.close()
         ftp_ops = [r["fields"]["payload"][3] for r in plant.records()
                    if r.get("msg") == "FILE_TRANSFER_PROTOCOL"]
         assert 14 in ftp_ops and 13 in ftp_ops and 6 in ftp_ops and 7 in ftp_ops  # crc, rename, create, write
@@ -117,3 +126,19 @@ def test_a_failed_upload_leaves_no_file_and_scripting_as_it_was(capsys):
                   and r["fields"]["payload"][3] == 7]
         assert len(writes) >= 2  # it did get part of the way
 
+
+
+def test_parameters_the_board_refuses_are_put_back_and_the_script_removed(capsys):
+    from benchtool.procedures.firmware_install import InstallRefused, run_install
+
+    with start_plant("--stock-firmware", speed=5) as plant:
+        with pytest.raises(InstallRefused, match="SCR_HEAP_SIZE") as exc:  # past the board's range
+            run_install(plant.mavlink_url, render_script(), script_name=SCRIPT_NAME, heap_b=4 << 20)
+        assert "removed" in str(exc.value)
+        board = _board(plant)
+        try:
+            scr = board.get_params(["SCR_ENABLE", "SCR_HEAP_SIZE"])
+            assert scr == {"SCR_ENABLE": 0, "SCR_HEAP_SIZE": 44032}
+            assert _scripts(board) == []  # uploaded, verified, then taken away again
+        finally:
+            board.close()
