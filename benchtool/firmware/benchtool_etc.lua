@@ -240,7 +240,8 @@ end
 local function new_rule(code, P, alpha, delta_e)
   return { code = code, P = P, alpha = alpha, delta_e = delta_e, has = false, updates = 0,
            q_k = { 0.0, 0.0, 0.0, 1.0 }, w_k = { 0.0, 0.0, 0.0 }, Dw_k = { 0.0, 0.0, 0.0 }, wDw_k = 0.0,
-           T_k = { 0.0, 0.0, 0.0 }, c_k = { 0.0, 0.0, 0.0, 0.0, 0.0 }, G_k = nil }
+           T_k = { 0.0, 0.0, 0.0 }, c_k = { 0.0, 0.0, 0.0, 0.0, 0.0 },
+           G_k = { { 0.0, 0.0, 0.0, 0.0, 0.0 }, { 0.0, 0.0, 0.0, 0.0, 0.0 }, { 0.0, 0.0, 0.0, 0.0, 0.0 } } }
 end
 
 local function rule_fires(R, q, w)
@@ -464,7 +465,11 @@ local function host_alive(now)
   local age = nil
   if gcs.last_seen then
     local seen = gcs:last_seen()
-    if seen and seen:toint() ~= 0 then age = (now - seen):toint() end
+    -- 0 is "never seen" until the host has been seen once (after the 49.7-day wrap 0 is a time)
+    if seen and (state.host_seen or seen:toint() ~= 0) then
+      state.host_seen = true
+      age = (now - seen):toint()
+    end
   end
   if state.host_hb_ms then
     local own = (now - state.host_hb_ms):toint()
