@@ -28,10 +28,11 @@ examples:
   benchtool firmware script --out firmware/ [--variant thesis] [--json]
   benchtool firmware install --board /dev/ttyACM0 --dry-run     # the steps; nothing is touched
   benchtool firmware install --board /dev/ttyACM0 [--scripts-dir /APM/scripts] [--json]
-  options of install: --board, --variant, --scripts-dir, --dry-run, --heartbeat-timeout, --reboot-timeout,
-  --json ('benchtool firmware install --help'). Exit 2: the board cannot take the script (no scripting,
-  ArduCopter older than 4.4, armed, no SD card) or the upload failed (nothing is left enabled); exit 1: the
-  board did not come back after its reboot or shows no ETC_ parameters. See docs/firmware.md.
+  options of install: --board, --variant, --scripts-dir, --dry-run, --baud, --signing-key,
+  --heartbeat-timeout, --reboot-timeout, --json ('benchtool firmware install --help').
+  Exit 2: the board cannot take the script (no scripting, ArduCopter older than 4.4, armed, no SD card) or
+  the upload failed (nothing is left enabled); exit 1: the board did not come back after its reboot or shows
+  no ETC_ parameters. See docs/firmware.md.
 """
 
 
@@ -58,6 +59,10 @@ def _parser():
                    help="the board's scripts folder over MAVFTP (default: /APM/scripts on an SD card, "
                         "/scripts on SITL, found by listing the board)")
     i.add_argument("--dry-run", action="store_true", help="list the steps; touch nothing")
+    i.add_argument("--baud", type=int, default=115200, help="board serial baud rate (default 115200; a "
+                                                             "telemetry radio: 57600)")
+    i.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)")
     i.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for a heartbeat (default 5)")
     i.add_argument("--reboot-timeout", type=float, default=90.0, metavar="S",
@@ -141,6 +146,16 @@ def _install(args) -> int:
 
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
     check_number("--reboot-timeout", args.reboot_timeout, gt=0, unit=" s")
+    if args.baud <= 0:
+        raise UsageError(f"--baud must be a positive baud rate, got {args.baud}")
+    key = None
+    if args.signing_key is not None:
+        from benchtool.protocols.signing import signing_key_bytes
+
+        try:
+            key = signing_key_bytes(args.signing_key)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     b = _bundle(args.variant)
     if args.dry_run:
         plan = install_plan(b["name"], b["bytes"], b["heap_b"], args.scripts_dir)
@@ -162,10 +177,16 @@ def _install(args) -> int:
         if not args.json:
             print(line, file=sys.stderr)
 
+    from benchtool.devices.board import MavlinkBoard
+
+    def open_board() -> MavlinkBoard:  # a new link each time: the first, and after the reboot
+        return MavlinkBoard(args.board, baud=args.baud, signing_key=key)
+
     try:
         res = run_install(args.board, b["text"], script_name=b["name"], heap_b=b["heap_b"],
-                          scripts_dir=args.scripts_dir, heartbeat_timeout_s=args.heartbeat_timeout,
-                          back_timeout_s=args.reboot_timeout, echo=echo)
+                          open_board=open_board, scripts_dir=args.scripts_dir,
+                          heartbeat_timeout_s=args.heartbeat_timeout, back_timeout_s=args.reboot_timeout,
+                          echo=echo)
     except InstallRefused as exc:
         raise UsageError(str(exc)) from None
     except InstallFailed as exc:

@@ -183,8 +183,13 @@ def _preflight(board: MavlinkBoard, res: InstallResult, echo: Callable[[str], No
     res.steps_done.append("connect")
     info = read_firmware(board)
     if info is None:
+        frame = bytes(getattr(board.latest("HEARTBEAT"), "_msgbuf", b""))
+        signed = len(frame) > 2 and frame[0] == 0xFD and frame[2] & 0x01  # MAVLink 2's "signed" flag
+        if signed and board.signing_key is None:
+            raise InstallRefused("the board signs its MAVLink messages and ignores unsigned ones: give its "
+                                 "--signing-key")
         raise InstallRefused("the board did not report its firmware version (no AUTOPILOT_VERSION): not "
-                             "ArduPilot, or too old")
+                             "ArduPilot, too old, or it ignores this link's commands")
     res.firmware = info.to_json()
     echo(f"firmware: {info}")
     _check_firmware(info)
