@@ -235,7 +235,8 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         if ftp.mkdir(folder):
             echo(f"created {folder}")
     except FtpFailed as exc:
-        raise InstallRefused(f"cannot reach the board's scripts folder over MAVFTP: {exc}") from None
+        raise InstallRefused(f"cannot reach the board's files over MAVFTP ({exc}): no SD card, or MAVFTP "
+                             "turned off (BRD_OPTIONS)") from None
     res.scripts_dir = folder
     res.steps_done.append("locate")
     tmp, final = f"{folder}/{_tmp_name(res.script)}", f"{folder}/{res.script}"
