@@ -199,6 +199,8 @@ def _install(args) -> int:
     missing = f" ({len(gaps)} missing: {', '.join(gaps[:5])})" if gaps else ""
     print(f"installed {res.path} on {fw.get('text', 'the board')}; {res.etc_params} ETC_ parameters "
           f"present{missing}")
+    for text in [t for t in res.statustext if t.startswith(("Lua", "ETC", "Scripting"))][:5]:
+        print(f"  the board: {text}")
     print("next:")
     for line in res.next_steps:
         print(f"  - {line}")

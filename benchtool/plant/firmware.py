@@ -14,7 +14,8 @@ script by the parameter table it declares (`param:add_table(KEY, "ETC_", N)`); a
 "loaded" and does nothing.
 
 Reboot (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 = 1): refused while armed (as ArduPilot does, with a
-STATUSTEXT); otherwise ACK, and after REBOOT_DELAY_S the board stops its outputs and goes silent for BOOT_S
+STATUSTEXT); otherwise ACK, and after REBOOT_DELAY_S the board stops its outputs, its TCP clients are dropped
+(`on_down`, set by the plant), and it goes silent for BOOT_S
 of board time (nothing sent, nothing read, FTP sessions closed), then boots: its clock (time_boot_ms) starts
 again from 0, the parameters are kept (they live in the board's storage), the scripts are (re)loaded, the
 streams return to their default rates, and it sends its banner.
@@ -23,6 +24,7 @@ streams return to their default rates, and it sends its banner.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -44,7 +46,7 @@ SCRIPTING_PARAMS: tuple[bc.Param, ...] = (
              integer=True),
 )
 SCRIPTS_DIR = "APM/scripts"  # ArduPilot's SCRIPTING_DIRECTORY on a board with an SD card
-REBOOT_DELAY_S = 0.2  # the ACK goes out first
+REBOOT_DELAY_S = 0.2  # the ACK goes out first (then TCP clients are dropped, as SITL and USB boards do)
 BOOT_S = 3.0  # silent while it reboots (board time)
 #: param:add_table(KEY, PREFIX, N) with PREFIX "ETC_", written out or as a local variable holding it
 _ADD_TABLE = re.compile(r"""param\s*:\s*add_table\s*\(\s*[^,()]+,\s*(?:["']ETC_["']|(?P<var>\w+))""")
@@ -80,6 +82,7 @@ class Firmware:
         self.rebooting = False
         self.boots = 1
         self._controller = board.onboard  # kept aside while a stock board has no script running
+        self.on_down: Callable[[], None] | None = None  # the plant's: what its links do when the board goes
         for p in SCRIPTING_PARAMS if self.scripting else ():
             board.params.setdefault(p.name, float(p.default))
         self._load_scripts()
@@ -155,6 +158,8 @@ class Firmware:
         board.rc_override.clear()
         board.rec.write("event", board.t, what="reboot-down")
         board.link_down = True
+        if self.on_down is not None:
+            self.on_down()
         self.ftp.reset()
         board.sched.at(board.t + BOOT_S, lambda t: self._boot(), "reboot")
 
@@ -172,5 +177,8 @@ class Firmware:
         board.statustext(M.MAV_SEVERITY_INFO, f"ArduCopter V{major}.{minor}.{patch} (benchtool plant)")
         if self.script_running:
             board.statustext(M.MAV_SEVERITY_INFO, f"Lua: {self.script_running} offers the ETC_ contract")
+        elif self.scripting and board.params.get("SCR_ENABLE", 0) >= 1:
+            n = sum(1 for name, _d, _n in self.fs.listdir(SCRIPTS_DIR) if name.endswith(".lua"))
+            board.statustext(M.MAV_SEVERITY_INFO, f"Lua: {n} script(s), none declares the ETC_ table")
         board.rec.write("event", board.t, what="boot", boots=self.boots, script=self.script_running,
                         params=len(board.param_specs))

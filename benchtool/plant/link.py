@@ -246,6 +246,11 @@ class TcpServer(Transport):
         want = selectors.EVENT_READ | (selectors.EVENT_WRITE if buf else 0)
         self.sel.modify(conn, want, lambda m, c=chan: self._io(c, m))
 
+    def drop_clients(self) -> None:
+        """Close every client connection (the board rebooting: SITL and USB boards drop theirs too)."""
+        for chan in list(self.clients):
+            self._drop(chan)
+
     def _drop(self, chan: int) -> None:
         conn = self.clients.pop(chan, None)
         self.pending.pop(chan, None)

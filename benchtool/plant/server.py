@@ -144,6 +144,7 @@ class Plant:
             onboard = Onboard(self.board.params)
             self.board.onboard = onboard
             self.board.firmware = Firmware(self.board, cfg.firmware)
+            self.board.firmware.on_down = getattr(self.link, "drop_clients", None)  # TCP: the link closes
         else:
             self.board = None
         self.t = 0.0

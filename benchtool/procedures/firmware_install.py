@@ -170,8 +170,13 @@ def run_install(
     try:
         watch = _Watch()
         board.add_listener(watch)
-        _verify(board, res, params_timeout_s, echo)
-        res.statustext = watch.texts
+        try:
+            _verify(board, res, params_timeout_s, echo)
+        except InstallFailed as exc:  # what the board said about its scripts is the best clue
+            said = [t for t in watch.texts if t.startswith(("Lua", "ETC", "Scripting"))][-2:]
+            raise InstallFailed(f"{exc}; the board said: {' / '.join(said)}" if said else str(exc)) from None
+        finally:
+            res.statustext = watch.texts
     finally:
         board.close()
     return res

@@ -37,7 +37,7 @@ def _one_error_line(capsys) -> str:
 
 
 def test_install_on_a_stock_board_end_to_end(capsys):
-    with start_plant("--stock-firmware", speed=1) as plant:
+    with start_plant("--stock-firmware", speed=5) as plant:  # TCP: the reboot drops the link
         board = _board(plant)
         try:
             with pytest.raises(ParamError):  # stock: no contract until the script runs
@@ -140,5 +140,22 @@ def test_parameters_the_board_refuses_are_put_back_and_the_script_removed(capsys
             scr = board.get_params(["SCR_ENABLE", "SCR_HEAP_SIZE"])
             assert scr == {"SCR_ENABLE": 0, "SCR_HEAP_SIZE": 44032}
             assert _scripts(board) == []  # uploaded, verified, then taken away again
+        finally:
+            board.close()
+
+
+def test_a_script_that_offers_no_etc_parameters_fails_after_the_reboot():
+    from benchtool.procedures.firmware_install import InstallFailed, run_install
+
+    with start_plant("--stock-firmware", speed=5) as plant:
+        other = 'gcs:send_text(6, "not benchtool")\n'
+        with pytest.raises(InstallFailed, match="no ETC_ parameters 2 s after the reboot") as exc:
+            run_install(plant.mavlink_url, other, script_name="other.lua", heap_b=SCR_HEAP_SIZE,
+                        params_timeout_s=2.0)
+        assert "Lua:" in str(exc.value)  # the board's own account of its scripts, in the one line
+        board = _board(plant)
+        try:
+            assert board.get_param("SCR_ENABLE") == 1  # complete and enabled: nothing half-done
+            assert _scripts(board) == [("other.lua", len(other))]
         finally:
             board.close()
