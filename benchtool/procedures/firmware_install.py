@@ -163,10 +163,10 @@ def run_install(
         with BoardFtp(board) as ftp:
             _upload(ftp, data, res, scripts_dir, echo)
             _enable(board, ftp, res, heap_b, echo)
-        t_ack = _reboot(board, res, watch, echo)
+        _reboot(board, res, watch, echo)
     finally:
         board.close()
-    board = _reconnect(make, res, t_ack, heartbeat_timeout_s, back_timeout_s, echo)
+    board = _reconnect(make, res, heartbeat_timeout_s, back_timeout_s, echo)
     try:
         watch = _Watch()
         board.add_listener(watch)
@@ -249,9 +249,9 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         ftp.put(data, tmp)
         _check_copy(ftp, tmp, data, res.crc32)
     except FtpFailed as exc:
-        _remove_quietly(ftp, tmp)
-        raise InstallRefused(f"upload failed: {exc}; the partial file was removed, SCR_ENABLE unchanged") \
-            from None
+        gone = "the partial file was removed" if _remove_quietly(ftp, tmp) else \
+            f"{tmp} could not be removed (not a .lua: ArduPilot does not load it)"
+        raise InstallRefused(f"upload failed: {exc}; {gone}, SCR_ENABLE unchanged") from None
     echo(f"uploaded {len(data)} bytes to {tmp} (CRC32 {res.crc32:08x} checked)")
     res.steps_done.append("upload")
     try:
@@ -264,9 +264,9 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         _check_copy(ftp, final, data, res.crc32)
     except FtpFailed as exc:
         _remove_quietly(ftp, tmp)
-        _remove_quietly(ftp, final)
-        raise InstallRefused(f"upload failed placing {final}: {exc}; removed it, SCR_ENABLE unchanged") \
-            from None
+        gone = "removed it" if _remove_quietly(ftp, final) or not _exists(ftp, final) else \
+            f"COULD NOT REMOVE {final}: delete it from the SD card before enabling scripting"
+        raise InstallRefused(f"upload failed placing {final}: {exc}; {gone}, SCR_ENABLE unchanged") from None
     res.path = final
     echo(f"installed {final}")
     res.steps_done.append("place")
@@ -285,9 +285,22 @@ def _check_copy(ftp: BoardFtp, path: str, data: bytes, crc: int) -> None:
         raise FtpFailed(f"{path}: CRC32 {got:08x} on the board, {crc:08x} sent")
 
 
-def _remove_quietly(ftp: BoardFtp, path: str) -> None:
-    with contextlib.suppress(FtpFailed):
-        ftp.remove(path)
+def _remove_quietly(ftp: BoardFtp, path: str) -> bool:
+    """Remove a remote file if it is there; False only if it may still be there (the board refused, or
+    did not answer)."""
+    try:
+        ftp.remove(path)  # False: there was none, which is as good
+        return True
+    except FtpFailed:
+        return False
+
+
+def _exists(ftp: BoardFtp, path: str) -> bool:
+    folder, _, name = path.rpartition("/")
+    try:
+        return any(e.name == name for e in ftp.listdir(folder or "/"))
+    except FtpFailed:
+        return True  # cannot tell: assume the worst
 
 
 def _enable(board: MavlinkBoard, ftp: BoardFtp, res: InstallResult, heap_b: int,
@@ -304,17 +317,21 @@ def _enable(board: MavlinkBoard, ftp: BoardFtp, res: InstallResult, heap_b: int,
         res.params_set = board.set_params(want, timeout_s=3.0) if want else {}
     except ParamError as exc:
         restore = {k: res.params_before[k] for k in want if k in res.params_before}
-        with contextlib.suppress(BoardError):
+        try:
             board.set_params(restore, timeout_s=3.0)
-        _remove_quietly(ftp, res.path)
-        raise InstallRefused(f"the board would not take {exc.name or 'a parameter'} ({exc}); put "
-                             f"{', '.join(restore) or 'nothing'} back and removed {res.path}") from None
+            put_back = f"put {', '.join(restore)} back" if restore else "changed nothing"
+        except BoardError:
+            put_back = f"COULD NOT put {', '.join(restore)} back ({res.params_before}): set them by hand"
+        removed = f"removed {res.path}" if _remove_quietly(ftp, res.path) else \
+            f"COULD NOT REMOVE {res.path}: delete it before enabling scripting"
+        raise InstallRefused(f"the board would not take {exc.name or 'a parameter'} ({exc}); {put_back}, "
+                             f"{removed}") from None
     echo("parameters: " + (", ".join(f"{k}={v:g}" for k, v in res.params_set.items()) or "already set"))
     res.steps_done.append("enable")
 
 
-def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callable[[str], None]) -> float:
-    """Command the reboot and wait until the board has gone; returns the board time at the ACK."""
+def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callable[[str], None]) -> None:
+    """Command the reboot and wait until the board has gone."""
     mav = board.mavlink
     t_ack = board.board_time_s
     err_before = board.link_error
@@ -330,13 +347,13 @@ def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callab
         if board.link_error is not err_before or board.heartbeat_age_wall_s > _GONE_AFTER_SILENCE_S \
                 or restarted:
             res.steps_done.append("reboot")
-            return t_ack
+            return
         time.sleep(0.05)
     raise InstallFailed("the board acknowledged the reboot but kept running for 20 s: power-cycle it; the "
                         "script is installed and SCR_ENABLE is 1")
 
 
-def _reconnect(make: Callable[[], MavlinkBoard], res: InstallResult, t_ack: float, heartbeat_timeout_s: float,
+def _reconnect(make: Callable[[], MavlinkBoard], res: InstallResult, heartbeat_timeout_s: float,
                back_timeout_s: float, echo: Callable[[str], None]) -> MavlinkBoard:
     t0 = time.monotonic()
     last = ""
