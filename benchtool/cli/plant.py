@@ -20,6 +20,7 @@ examples:
   benchtool plant --mavlink-pty --scale-pty --scale-protocol mt-sics
   benchtool plant --speed 20 --fault heartbeat-stop@5 --record run.jsonl
   benchtool plant --describe --json                # the plant's true parameters
+  benchtool plant --stock-firmware                 # a stock ArduCopter: benchtool firmware install, then step
 """
 
 
