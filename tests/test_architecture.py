@@ -20,6 +20,8 @@ FORBIDDEN = {
     "plant": {"devices", "procedures", "cli"},
     "devices": {"plant", "procedures", "cli"},
     "procedures": {"cli"},
+    # what runs on a board: rendered from the contract and the model, never from the host or the plant
+    "firmware": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli"},
 }
 
 

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from benchtool.analysis.triggers import event_rows, servo_columns
-from benchtool.protocols.board_contract import EVENT_INDEX
+from benchtool.analysis.triggers import event_rows, event_rows_from_dataflash, servo_columns
+from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_LOG_NAME
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -204,10 +204,14 @@ def run_from_log(log: Any, path: str = "") -> Run:
         reference = pd.DataFrame({"t_s": t, **des})
         reference_source = "DataFlash ATT DesRoll/DesPitch/DesYaw"
 
-    ev = event_rows(_get(log, "DEBUG_FLOAT_ARRAY"))
+    ev, ev_name = event_rows(_get(log, "DEBUG_FLOAT_ARRAY")), "DEBUG_FLOAT_ARRAY"
+    if ev is None:  # a board's own .bin: the on-board script's ETC messages
+        ev, ev_name = event_rows_from_dataflash(_get(log, EVENT_LOG_NAME)), EVENT_LOG_NAME
+        if ev is not None:
+            notes.append("trigger counts from the board's DataFlash ETC messages (the on-board script)")
     if ev is not None:
         ev = ev.copy()
-        ev["t_s"] = clock.times("DEBUG_FLOAT_ARRAY", ev)
+        ev["t_s"] = clock.times(ev_name, ev)
         events = ev
         tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
         if all(c in ev.columns for c in tau_cols.values()):

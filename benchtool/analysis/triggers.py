@@ -7,6 +7,10 @@ Two sources, and the result says which was used:
   update count comes from the board's own `updates` counter, so a message lost on the link changes neither
   (messages missing from the log are counted and reported). The baseline is the number of loop samples in the
   window: N * ETC_LOOP_HZ when the parameter is known, otherwise the samples the counter spans.
+- "dataflash-etc": the same event record from the board's own DataFlash log (.bin): the on-board script
+  (benchtool/firmware, docs/onboard-lua.md) writes one message ETC per sample with the EVENT_FIELDS in
+  board_contract's EVENT_LOG_LABELS columns. Its rows are turned into the event-message layout (`data[i]`,
+  time_usec from TimeUS) and counted by the same code, so a .bin and a tlog of one run give the same counts.
 - "servo-output-changes" (stock firmware, no event messages): an update is inferred wherever any servo output
   changes between consecutive SERVO_OUTPUT_RAW (or DataFlash RCOU) messages; the baseline is the number of
   servo messages in the window (one cannot observe more updates than messages). This misses updates that leave
@@ -24,9 +28,10 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pandas as pd
 
-from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_NAME
+from benchtool.protocols.board_contract import EVENT_FIELDS, EVENT_INDEX, EVENT_LOG_LABELS, EVENT_NAME
 
 SOURCE_EVENTS = "event-messages"
+SOURCE_DATAFLASH = "dataflash-etc"
 SOURCE_SERVO = "servo-output-changes"
 SOURCE_NONE = "none"
 
@@ -85,6 +90,23 @@ def event_rows(debug_float_array: pd.DataFrame | None) -> pd.DataFrame | None:
     return df.reset_index(drop=True)
 
 
+def event_rows_from_dataflash(etc: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The board's DataFlash ETC rows in the event-message layout (then as `event_rows`), marked as such."""
+    if etc is None or len(etc) == 0 or not set(EVENT_LOG_LABELS) <= set(etc.columns):
+        return None
+    cols: dict[str, object] = {}
+    if "timestamp" in etc.columns:
+        cols["timestamp"] = etc["timestamp"].to_numpy(float)
+    if "TimeUS" in etc.columns:
+        cols["time_usec"] = etc["TimeUS"].to_numpy(float)
+    for (name, _), label in zip(EVENT_FIELDS, EVENT_LOG_LABELS):
+        cols[_col(name)] = etc[label].to_numpy(float)
+    rows = event_rows(pd.DataFrame(cols))
+    if rows is not None:
+        rows.attrs["trigger_source"] = SOURCE_DATAFLASH
+    return rows
+
+
 def _name_str(v: object) -> str:
     if isinstance(v, bytes):
         v = v.decode("ascii", "replace")
@@ -109,7 +131,7 @@ def count_from_events(
     vdot = events[_col("Vdot")].to_numpy(float) if _col("Vdot") in events.columns else None
     times = events[time_column].to_numpy(float) if time_column in events.columns else sample.astype(float)
 
-    res = TriggerCounts(source=SOURCE_EVENTS, window_s=window_s)
+    res = TriggerCounts(source=events.attrs.get("trigger_source", SOURCE_EVENTS), window_s=window_s)
     if loop_hz is not None and math.isfinite(loop_hz) and loop_hz > 0:
         res.loop_hz, res.loop_hz_source = float(loop_hz), "ETC_LOOP_HZ parameter"
     else:

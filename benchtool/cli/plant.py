@@ -77,6 +77,13 @@ def _parser():
         action="store_true",
         help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)",
     )
+    p.add_argument(
+        "--onboard",
+        choices=("python", "lua"),
+        default="python",
+        help="the board's controller: the Python model (default) or the shipped on-board Lua script, run in "
+        "a Lua 5.3 VM with emulated ArduPilot bindings (needs the 'lua' extra; docs/onboard-lua.md)",
+    )
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
@@ -145,6 +152,7 @@ def config_from_args(args):
         signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None,
         physics_hz=args.physics_hz,
         wait_client=args.wait_client,
+        onboard=args.onboard,
     )
 
 

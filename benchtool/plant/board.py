@@ -286,6 +286,9 @@ class Board:
         self.rec.write("rx", self.t, **rec)
         if ignored:
             return
+        on_rx = getattr(self.onboard, "on_rx", None)  # the Lua script's mavlink:receive_chan and last_seen
+        if on_rx is not None:
+            on_rx(msg)
         handler = getattr(self, "_on_" + mtype.lower(), None)
         if handler is not None:
             handler(msg)
@@ -470,7 +473,7 @@ class Board:
         sample = self.onboard.sample(self.physics.estimate(), self.reference, self.params)
         self.held_pwm = list(sample.pwm_us)
         self._apply_outputs("control")
-        if self.event_enabled:
+        if self.event_enabled and sample.event_fields is not None:  # None: the script is not engaged
             data = sample.event_fields
             self.mav.debug_float_array_send(
                 int(t * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data

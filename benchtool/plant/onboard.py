@@ -26,7 +26,7 @@ _N_DATA = 58  # DEBUG_FLOAT_ARRAY.data length
 class Sample:
     updated: bool
     pwm_us: list[float]
-    event_fields: list[float]  # DEBUG_FLOAT_ARRAY data laid out as board_contract.EVENT_FIELDS
+    event_fields: list[float] | None  # DEBUG_FLOAT_ARRAY data as EVENT_FIELDS (None: nothing sent)
 
 
 class Onboard:

@@ -73,6 +73,27 @@ class PlantConfig:
     physics_hz: float = 1000.0
     sysid: int = 1
     wait_client: bool = False  # board time stands at 0 until the first MAVLink client appears
+    onboard: str = "python"  # ONBOARD_CHOICES: the model in Python, or the shipped Lua script
+
+
+#: --onboard: which implementation of the board's controller runs at every control sample
+ONBOARD_CHOICES = ("python", "lua")
+
+
+def make_onboard(kind: str, board: Board):
+    """The Python model's onboard controller, or the shipped Lua script in a Lua VM (docs/onboard-lua.md)."""
+    if kind == "lua":
+        try:
+            from benchtool.plant.lua_onboard import LuaOnboard
+        except ImportError as exc:  # lupa is the optional 'lua' extra
+            raise PlantConfigError(f"--onboard lua needs lupa (pip install 'benchtool[lua]'): {exc}") \
+                from None
+        return LuaOnboard(board)
+    if kind != "python":
+        raise PlantConfigError(f"--onboard: must be one of {', '.join(ONBOARD_CHOICES)}, got {kind!r}")
+    from benchtool.plant.onboard import Onboard
+
+    return Onboard(board.params)
 
 
 def build_truth(cfg: PlantConfig):
@@ -135,12 +156,13 @@ class Plant:
             self.close()
             raise
         if self.replay_frames is None:
-            from benchtool.plant.onboard import Onboard
-
             board_opts = BoardOptions(cfg.attitude_rate_hz, cfg.signing_key, list(cfg.faults), cfg.sysid)
             self.board = Board(self.physics, self.sched, self._send, self.rec, board_opts)
-            onboard = Onboard(self.board.params)
-            self.board.onboard = onboard
+            try:
+                self.board.onboard = make_onboard(cfg.onboard, self.board)
+            except BaseException:
+                self.close()
+                raise
         else:
             self.board = None
         self.t = 0.0
