@@ -350,10 +350,17 @@ local function add_params()
   end
 end
 
+-- the values are read into one table every sample (no garbage); a copy is kept when they change
+local values = {}
 local function read_params()
-  local v = {}
-  for _, def in ipairs(PARAM_DEFS) do v[def[1]] = params[def[1]]:get() end
-  return v
+  for _, def in ipairs(PARAM_DEFS) do values[def[1]] = params[def[1]]:get() end
+  return values
+end
+
+local function differ(a, b, names)
+  if b == nil then return true end
+  for _, name in ipairs(names) do if a[name] ~= b[name] then return true end end
+  return false
 end
 
 -- the controller constants, or nil and the reason (the Python model's validation)
@@ -387,7 +394,7 @@ end
 -- ---- state --------------------------------------------------------------------------------------
 local state = {
   engaged = false, latched = nil, -- latched: why the last stop must wait for a disarm or ETC_ENABLE = 0
-  mode = nil, rule = nil, rule_key = nil, P = nil, tau = { 0.0, 0.0, 0.0 }, pwm = nil,
+  mode = nil, rule = nil, values = nil, why = nil, P = nil, tau = { 0.0, 0.0, 0.0 }, pwm = nil,
   samples = 0, updates = 0,
   ref_q = { 0.0, 0.0, 0.0, 1.0 }, ref_roll = 0.0, ref_source = "level", rc_last = nil, yaw0 = 0.0,
   host_chan = 0, host_hb_ms = nil, usec_hi = 0, usec_last = nil, invalid = nil,
@@ -487,14 +494,15 @@ local function usec_halves()
 end
 
 -- ---- the event record ---------------------------------------------------------------------------
+local EV, DATA = {}, {} -- reused every sample: the event fields, the DEBUG_FLOAT_ARRAY data (zeros after)
+for i = 1, DFA_DATA_LEN do DATA[i] = 0.0 end
 local function record(ev)
-  logger:write(LOG_NAME, LOG_LABELS, LOG_FORMAT, LOG_UNITS, LOG_MULTS, table.unpack(ev))
+  logger:write(LOG_NAME, LOG_LABELS, LOG_FORMAT, LOG_UNITS, LOG_MULTS, table.unpack(ev, 1, #LOG_FORMAT))
   if MAVLINK_TX then
     local lo, hi = usec_halves()
-    local data = {}
-    for i = 1, DFA_DATA_LEN do data[i] = ev[i] or 0.0 end
+    for i = 1, #LOG_FORMAT do DATA[i] = ev[i] end
     mavlink:send_chan(state.host_chan, DFA_ID,
-      string.pack(DFA_FORMAT, lo, hi, state.rule_code, EVENT_NAME_PADDED, table.unpack(data)))
+      string.pack(DFA_FORMAT, lo, hi, state.rule_code, EVENT_NAME_PADDED, table.unpack(DATA, 1, DFA_DATA_LEN)))
   else
     gcs:send_named_float(NAMED_FLOAT, ev[3])
   end
@@ -524,24 +532,26 @@ local function sample()
   local now = millis()
   rx_messages(now)
 
-  local P, code_or_why = controller_params(v)
-  if P == nil then
-    if state.invalid ~= code_or_why then gcs:send_text(SEV_WARNING, "ETC: " .. code_or_why) end
-    state.invalid = code_or_why
+  if differ(v, state.values, ALL_PARAM_NAMES) then -- validated again only when a value moved
+    local P, code_or_why = controller_params(v)
+    state.invalid = nil
+    if P == nil then
+      if state.why ~= code_or_why then gcs:send_text(SEV_WARNING, "ETC: " .. code_or_why) end
+      state.invalid = code_or_why
+    elseif state.why ~= nil or differ(v, state.values, CONTROLLER_KEY_PARAMS) then
+      -- a new rule or new constants start the rule from a fresh update (as the plant's Python controller)
+      state.P, state.rule_code = P, code_or_why
+      if state.engaged then state.rule = new_rule(code_or_why, P, v.ALPHA, v.DELTA_E) end
+    end
+    state.why = state.invalid
+    state.pwm = nil -- a mixer constant may have moved: mix the held torque again
+    local copy = {}
+    for k, x in pairs(v) do copy[k] = x end
+    state.values = copy
+  end
+  if state.invalid then
     release("invalid parameter", false)
     return period_ms(v)
-  end
-  state.invalid = nil
-  -- a new rule or new constants start the rule from a fresh update (as the plant's Python controller)
-  local last, changed = state.rule_key, state.rule_key == nil
-  if not changed then
-    for _, name in ipairs(CONTROLLER_KEY_PARAMS) do
-      if v[name] ~= last[name] then changed = true break end
-    end
-  end
-  if changed then
-    state.rule_key, state.P, state.rule_code = v, P, code_or_why
-    if state.engaged then state.rule = new_rule(code_or_why, P, v.ALPHA, v.DELTA_E) end
   end
 
   local armed = arming:is_armed()
@@ -600,8 +610,10 @@ local function sample()
   end
   local timeout = 2 * period_ms(v)
   for i, chan in ipairs(MOTOR_CHANNELS) do SRV_Channels:set_output_pwm_chan_timeout(chan, state.pwm[i], timeout) end
-  record({ updated and 1 or 0, state.samples, state.updates, V, Vdot, tau[1], tau[2], tau[3], phi, theta,
-           state.ref_roll - roll_of(qb), w[1], w[2], w[3] })
+  EV[1], EV[2], EV[3], EV[4], EV[5] = updated and 1 or 0, state.samples, state.updates, V, Vdot
+  EV[6], EV[7], EV[8], EV[9], EV[10] = tau[1], tau[2], tau[3], phi, theta
+  EV[11], EV[12], EV[13], EV[14] = state.ref_roll - roll_of(qb), w[1], w[2], w[3]
+  record(EV)
   return period_ms(v)
 end
 

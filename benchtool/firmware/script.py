@@ -26,9 +26,11 @@ SCRIPT_DIR = "APM/scripts"
 #: param:add_table key (0-200, unique among the board's scripts) and the prefix of the names it adds.
 PARAM_TABLE_KEY = 87
 PARAM_PREFIX = "ETC_"
-#: Recommended SCR_HEAP_SIZE (bytes): measured peak of the script in the Lua VM (docs/onboard-lua.md) with
-#: a wide margin; ArduPilot's default is 43 KB on small boards, 100 KB on most F7/H7, 200 KB on SITL.
-SCR_HEAP_SIZE = 65536
+#: The SCR_HEAP_SIZE (bytes) the script needs at least. Measured in a LUA_32BITS VM (docs/onboard-lua.md):
+#: 50 KB compiled, 64 KB live while engaged, 2.5 KB of garbage per sample; 100 KB leaves the collector room.
+#: ArduPilot's default is 43 KB on small boards (too small), 100 KB on F7-class, 200 KB on H7 and SITL:
+#: raise the parameter to this, never lower it.
+SCR_HEAP_SIZE = 102400
 #: ArduPilot's default SCR_VM_I_COUNT (AP_Scripting.cpp): the instructions one run of the update function may
 #: take before ArduPilot stops the script ("exceeded time limit").
 SCR_VM_I_COUNT_DEFAULT = 10000
@@ -138,6 +140,7 @@ def _generated(variant: str) -> str:
     key_params = [_suffix(BOARD_NAMES[f]) for f in _CONTROLLER_FIELDS]
     key_params += ["VARIANT", "RULE", "ALPHA", "DELTA_E"]
     lines.append("local CONTROLLER_KEY_PARAMS = { " + ", ".join(_lua_str(k) for k in key_params) + " }")
+    lines.append("local ALL_PARAM_NAMES = { " + ", ".join(_lua_str(_suffix(p.name)) for p in params) + " }")
     for code in bc.RuleCode:
         lines.append(f"local RULE_{code.name} = {int(code)}")
     lines.append(f"local HB_TIMEOUT_MS = {HOST_TIMEOUT_MS}")

@@ -92,9 +92,8 @@ local function check(name, ...)
     error(string.format("%s: %d argument(s), docs.lua has %d..%s", name, n, spec[1],
       spec[2] < 0 and "n" or tostring(spec[2])), 3)
   end
-  local args = { ... }
-  for _, i in ipairs(spec[3]) do
-    local v = args[i]
+  for _, i in ipairs(spec[3]) do -- no table of the arguments: the check must not add to the heap it measures
+    local v = i <= n and (select(i, ...)) or nil
     if v ~= nil and math.tointeger(v) == nil then
       error(string.format("%s: bad argument #%d (number has no integer representation)", name, i), 3)
     end

@@ -67,3 +67,32 @@ def test_lua_plant_streams_the_scripts_events_and_outputs():
     assert bench.board.outputs[:4] != [1000] * 4  # the script's overrides drive the motors
     bench.command(400, 0)
     assert bench.board.outputs[:4] == [1000] * 4
+
+
+def test_instructions_per_sample_fit_ardupilots_budget():
+    """Counted by a VM count hook as ArduPilot counts them (SCR_VM_I_COUNT per run of the update function)."""
+    from benchtool.firmware.script import SCR_VM_I_COUNT_DEFAULT
+    from benchtool.plant.lua_cost import stand_step_cost
+
+    r = stand_step_cost("3.17", alpha=0.1, duration_s=1.0)
+    assert r["updates"] > 0 and r["instructions_held_max"] is not None
+    assert 500 < r["instructions_held_max"] < r["instructions_update_max"] < SCR_VM_I_COUNT_DEFAULT / 2
+
+
+def test_float32_emulation_rounds_like_float32():
+    """The float32 boxes differ from doubles by float32 rounding: more than 1e-9, less than 1e-5 relative."""
+    import numpy as np
+
+    from benchtool.model.controller import control
+    from benchtool.model.params import TABLE_3_1
+    from benchtool.plant.lua_float32 import Float32Model
+
+    m = Float32Model()
+    P = m.params(TABLE_3_1)
+    q, w = np.array([0.3, -0.2, 0.1, 0.9]), np.array([0.4, -0.3, 0.2])
+    got = np.array(m.values(m.etc.control(m.vec(q), m.vec(w), P).tau, 3))
+    ref = np.asarray(control(q, w, TABLE_3_1).tau)
+    rel = float(np.max(np.abs(got - ref)) / np.max(np.abs(ref)))
+    assert 1e-9 < rel < 1e-5
+    one = float(m.unbox(m.box(0.1)))
+    assert one == float(np.float32(0.1)) != 0.1
