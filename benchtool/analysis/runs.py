@@ -22,7 +22,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from benchtool.analysis.triggers import event_rows, event_rows_from_dataflash, servo_columns
+from benchtool.analysis.triggers import (
+    event_rows,
+    event_rows_from_dataflash,
+    event_rows_from_named_float,
+    servo_columns,
+)
 from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_LOG_NAME
 
 AXES = ("roll", "pitch", "yaw")
@@ -209,6 +214,11 @@ def run_from_log(log: Any, path: str = "") -> Run:
         ev, ev_name = event_rows_from_dataflash(_get(log, EVENT_LOG_NAME)), EVENT_LOG_NAME
         if ev is not None:
             notes.append("trigger counts from the board's DataFlash ETC messages (the on-board script)")
+    if ev is None:  # firmware without mavlink:send_chan: the script's NAMED_VALUE_FLOAT update counter
+        hz = dict(getattr(log, "params", {}) or {}).get("ETC_LOOP_HZ")
+        ev, ev_name = event_rows_from_named_float(_get(log, "NAMED_VALUE_FLOAT"), hz), "NAMED_VALUE_FLOAT"
+        if ev is not None:
+            notes.append("trigger counts from the script's NAMED_VALUE_FLOAT ETC_UPD (no V-dot, no torques)")
     if ev is not None:
         ev = ev.copy()
         ev["t_s"] = clock.times(ev_name, ev)

@@ -11,6 +11,10 @@ Two sources, and the result says which was used:
   (benchtool/firmware, docs/onboard-lua.md) writes one message ETC per sample with the EVENT_FIELDS in
   board_contract's EVENT_LOG_LABELS columns. Its rows are turned into the event-message layout (`data[i]`,
   time_usec from TimeUS) and counted by the same code, so a .bin and a tlog of one run give the same counts.
+- "named-value-float": firmware whose scripts cannot send DEBUG_FLOAT_ARRAY gets one NAMED_VALUE_FLOAT per
+  sample from the script, name NAMED_FLOAT_NAME ("ETC_UPD"), value = the board's update counter. The sample
+  index comes from time_boot_ms at the loop rate (ETC_LOOP_HZ; else one message per sample), the updates
+  from the counter, so a lost message changes neither. No V-dot, no torques.
 - "servo-output-changes" (stock firmware, no event messages): an update is inferred wherever any servo output
   changes between consecutive SERVO_OUTPUT_RAW (or DataFlash RCOU) messages; the baseline is the number of
   servo messages in the window (one cannot observe more updates than messages). This misses updates that leave
@@ -32,6 +36,10 @@ from benchtool.protocols.board_contract import EVENT_FIELDS, EVENT_INDEX, EVENT_
 
 SOURCE_EVENTS = "event-messages"
 SOURCE_DATAFLASH = "dataflash-etc"
+SOURCE_NAMED_FLOAT = "named-value-float"
+#: the on-board script's NAMED_VALUE_FLOAT (benchtool.firmware.script.NAMED_FLOAT_NAME; analysis does not
+#: import firmware, a test checks they agree)
+NAMED_FLOAT_NAME = "ETC_UPD"
 SOURCE_SERVO = "servo-output-changes"
 SOURCE_NONE = "none"
 
@@ -104,6 +112,35 @@ def event_rows_from_dataflash(etc: pd.DataFrame | None) -> pd.DataFrame | None:
     rows = event_rows(pd.DataFrame(cols))
     if rows is not None:
         rows.attrs["trigger_source"] = SOURCE_DATAFLASH
+    return rows
+
+
+def event_rows_from_named_float(
+    nvf: pd.DataFrame | None, loop_hz: float | None = None
+) -> pd.DataFrame | None:
+    """NAMED_VALUE_FLOAT "ETC_UPD" rows (the update counter, one per sample) in the event-message layout."""
+    if nvf is None or len(nvf) == 0 or not {"name", "value", "time_boot_ms"} <= set(nvf.columns):
+        return None
+    df = nvf[nvf["name"].map(_name_str) == NAMED_FLOAT_NAME]
+    if len(df) == 0:
+        return None
+    df = df.sort_values("time_boot_ms", kind="stable").drop_duplicates(subset=["time_boot_ms"])
+    t_ms = df["time_boot_ms"].to_numpy(float)
+    counter = np.rint(df["value"].to_numpy(float))
+    if loop_hz is not None and math.isfinite(loop_hz) and loop_hz > 0:
+        sample = np.rint((t_ms - t_ms[0]) * loop_hz / 1000.0) + 1.0
+    else:
+        sample = np.arange(1.0, len(df) + 1.0)
+    updated = np.zeros(len(df))
+    updated[1:] = np.diff(counter) > 0
+    updated[0] = 1.0 if counter[0] == 1 else 0.0  # the board's first update ever; else unknown, not counted
+    cols: dict[str, object] = {"time_usec": t_ms * 1000.0, _col("sample"): sample, _col("updated"): updated,
+                               _col("updates"): counter}
+    if "timestamp" in df.columns:
+        cols["timestamp"] = df["timestamp"].to_numpy(float)
+    rows = event_rows(pd.DataFrame(cols))
+    if rows is not None:
+        rows.attrs["trigger_source"] = SOURCE_NAMED_FLOAT
     return rows
 
 

@@ -96,3 +96,41 @@ def test_float32_emulation_rounds_like_float32():
     assert 1e-9 < rel < 1e-5
     one = float(m.unbox(m.box(0.1)))
     assert one == float(np.float32(0.1)) != 0.1
+
+
+def test_named_value_float_fallback_counts_as_the_dataflash_rows():
+    """Firmware without mavlink:send_chan: one NAMED_VALUE_FLOAT per sample carries the update counter;
+    the report counts from it what it counts from the DataFlash ETC rows of the same run, and says so."""
+    import math
+
+    from benchtool.analysis import triggers
+    from benchtool.firmware.script import NAMED_FLOAT_NAME, render_script
+    from benchtool.plant.dataflash_writer import dataflash_bytes
+    from benchtool.plant.lua_bindings import LuaBoard
+    from tests.firmware.conftest import board_params
+
+    assert triggers.NAMED_FLOAT_NAME == NAMED_FLOAT_NAME
+    b = LuaBoard(render_script(), params=board_params(ETC_RULE=4, ETC_ENABLE=1), has_mavlink=False)
+    t_us = 1_000_000
+    b.set_time_us(t_us)
+    assert b.run().alive
+    b.emu.armed = True
+    for k in range(150):
+        t_us += 20_000
+        b.set_time_us(t_us)
+        b.emu.gcs_last_seen_ms = b.emu.now_ms
+        a = 0.5 * math.sin(0.08 * k)
+        b.set_attitude((math.cos(a / 2), math.sin(a / 2), 0.0, 0.0), (0.04 * math.cos(0.08 * k), 0.0, 0.0))
+        assert b.run().alive
+    named = b.take("named")
+    assert len(named) == 150 and b.take("tx") == []
+    nvf = pd.DataFrame({"name": [n["name"] for n in named], "value": [n["value"] for n in named],
+                        "time_boot_ms": [n["time_ms"] for n in named],
+                        "timestamp": [n["time_ms"] / 1000.0 for n in named]})
+    ev = triggers.event_rows_from_named_float(nvf, 50.0)
+    etc = event_rows_from_dataflash(read_dataflash(dataflash_bytes(b.take("log"))).get("ETC"))
+    a = count_triggers(ev, None, 2.0, 50.0)
+    c = count_triggers(etc, None, 2.0, 50.0)
+    assert a.source == triggers.SOURCE_NAMED_FLOAT
+    assert 0 < a.updates < a.baseline_samples == c.baseline_samples == 100
+    assert (a.updates, a.total_updates) == (c.updates, c.total_updates)
