@@ -525,6 +525,11 @@ local function engage(v, yaw)
   state.yaw0 = yaw
   state.rc_last, state.rc_last_seen = nil, nil
   gcs:send_text(SEV_INFO, "ETC: engaged, rule " .. state.rule_code)
+  local p = period_ms(v)
+  if p * v.LOOP_HZ ~= 1000 then -- the script reschedules in whole milliseconds
+    gcs:send_text(SEV_WARNING, string.format("ETC: ETC_LOOP_HZ %g runs at %.4g Hz (1000/%d)", v.LOOP_HZ,
+      1000.0 / p, p))
+  end
 end
 
 local function sample()

@@ -149,6 +149,22 @@ def render_board_contract() -> str:
     ]
     for i, (name, units) in enumerate(bc.EVENT_FIELDS):
         out.append(f"| {i} | `{name}` | {units} |")
+    out += [
+        "",
+        "### In the board's DataFlash log",
+        "",
+        "A board running benchtool's on-board Lua script (docs/onboard-lua.md) also writes every sample into its",
+        f"own log as message `{bc.EVENT_LOG_NAME}` (after ArduPilot's `TimeUS`), the same fields in the same",
+        f"order; `benchtool report` counts triggers from a .bin's `{bc.EVENT_LOG_NAME}` rows exactly as from the",
+        "event messages of a tlog (source `dataflash-etc`). The script adds `ETC_ENABLE` (0 by default; 1 lets",
+        "it drive the motors while armed), which the replay plant does not offer.",
+        "",
+        "| column | field | DataFlash format | unit id |",
+        "|---|---|---|---|",
+    ]
+    for (name, _), label, fmt, unit in zip(bc.EVENT_FIELDS, bc.EVENT_LOG_LABELS, bc.EVENT_LOG_FORMAT,
+                                           bc.EVENT_LOG_UNITS):
+        out.append(f"| `{label}` | `{name}` | {fmt} | {unit} |")
     out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING]
     return "\n".join(out).rstrip() + "\n"
 

@@ -106,3 +106,13 @@ def test_millisecond_clock_wrap(bench):
         assert sorted(b.board.active_overrides()) == [0, 1, 2, 3]
     log = b.board.take("log")
     assert [row[2] for row in log] == [1, 2, 3, 4, 5, 6]
+
+
+def test_loop_rate_is_whole_milliseconds_and_says_so(bench):
+    b = bench(ETC_LOOP_HZ=300)
+    assert b.period_ms == 3
+    b.arm()
+    b.step(quat=TILT)
+    texts = [t["text"] for t in b.board.take("texts")]
+    assert any("ETC_LOOP_HZ 300 runs at 333.3 Hz" in t for t in texts), texts
+    assert int(b.emu.overrides[0].timeout_ms) == 6
