@@ -48,14 +48,14 @@ class LuaOnboard:
         self.lua = LuaBoard(source if source is not None else render_script(variant), params=self.params)
         self._sync_params(board.params)
         self.lua.set_time_us(self._board_us())
+        self.log_rows: list[dict] = []
+        self.texts: list[dict] = []
         first = self.lua.run()
         if not first.alive:
             raise ValueError(f"on-board script did not start: {first.error}")
         self.period_ms = first.period_ms
         self.samples = 0
         self.updates = 0
-        self.log_rows: list[dict] = []
-        self.texts: list[dict] = []
 
     # --- the Onboard interface ---------------------------------------------------------------------
     def set_params(self, params: Mapping[str, float]) -> str | None:
@@ -71,7 +71,7 @@ class LuaOnboard:
         self.lua.set_time_us(self._board_us())
         self.lua.emu.armed = False
         self.lua.run()
-        self.texts += self.lua.take("texts")
+        self._forward_texts()
         self.lua.take("tx")
 
     def idle_pwm(self, params: Mapping[str, float]) -> list[float]:
@@ -104,7 +104,7 @@ class LuaOnboard:
         lua.emu.armed = bool(self.board.armed)
         result = lua.run()
         self.log_rows += lua.take("log")
-        self.texts += lua.take("texts")
+        self._forward_texts()
         event = None
         updated = False
         for tx in lua.take("tx"):
@@ -121,6 +121,14 @@ class LuaOnboard:
         return Sample(updated, pwm, event)
 
     # --- helpers -----------------------------------------------------------------------------------
+    def _forward_texts(self) -> None:
+        """The script's gcs:send_text goes out as the board's STATUSTEXT, as on ArduPilot."""
+        for t in self.lua.take("texts"):
+            self.texts.append(t)
+            statustext = getattr(self.board, "statustext", None)
+            if statustext is not None:
+                statustext(int(t["severity"]), str(t["text"]))
+
     def _board_us(self) -> int:
         return int(math.floor(self.board.t * 1e6 + 0.5))
 
