@@ -126,8 +126,8 @@ def table_5_2_counts(onboard: str, seed: int = 0, window_s: float = 5.0) -> dict
         bench.set_param("ETC_ALPHA", alpha)
         bench.set_param("ETC_DELTA_E", delta_e)
         bench.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-        bench.hold(0.0, 1.0)
-        bench.hold(-45.0, 4.0)
+        bench.hold(0.0, 2.0)  # the steps of procedures/campaigns/table5_2.toml
+        bench.hold(-45.0, 5.0)
         t_step = bench.t
         first = len(bench.events)
         bench.hold(45.0, window_s)
@@ -135,5 +135,5 @@ def table_5_2_counts(onboard: str, seed: int = 0, window_s: float = 5.0) -> dict
         counts[name] = sum(1 for e in window if e.data[bc.EVENT_INDEX["updated"]] > 0.5)
         assert abs(len(window) - window_s * 50) <= 1, (name, len(window))
         bench.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        bench.hold(0.0, 0.5)
+        bench.hold(0.0, 1.0)
     return counts

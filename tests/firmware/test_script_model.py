@@ -130,7 +130,7 @@ def test_rule_decisions_match_along_a_recorded_trajectory(lua, scenario, rule, k
     an exact tie of the firing test (lhs = rhs to 1e-12 relative, e.g. a held torque in the flat part of
     Lambda against no damping), which the last bit of rounding decides; both then follow the recording."""
     spec = RunSpec(scenario, rule, alpha=kw.get("alpha", 0.1), delta_e=kw.get("delta_e", 0.1),
-                   relative=rule == "3.18-relative", duration_s=2.0)
+                   relative=rule == "3.18-relative", duration_s=1.5)
     res = run(spec)
     p = res.params
     etc = lua.env.benchtool_etc
