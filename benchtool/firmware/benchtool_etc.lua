@@ -520,10 +520,10 @@ local function engage(v, yaw)
   read_stock_params()
   state.engaged, state.mode = true, vehicle:get_mode()
   state.rule = new_rule(state.rule_code, state.P, v.ALPHA, v.DELTA_E)
-  state.tau = { 0.0, 0.0, 0.0 }
+  state.tau, state.pwm = { 0.0, 0.0, 0.0 }, nil
   if state.ref_source ~= "attitude-target" then state.ref_q = from_euler(0.0, 0.0, yaw) end
   state.yaw0 = yaw
-  state.rc_last, state.rc_last_seen = nil, nil
+  state.rc_last = nil
   gcs:send_text(SEV_INFO, "ETC: engaged, rule " .. state.rule_code)
   local p = period_ms(v)
   if p * v.LOOP_HZ ~= 1000 then -- the script reschedules in whole milliseconds

@@ -77,6 +77,14 @@ def test_instructions_per_sample_fit_ardupilots_budget():
     r = stand_step_cost("3.17", alpha=0.1, duration_s=1.0)
     assert r["updates"] > 0 and r["instructions_held_max"] is not None
     assert 500 < r["instructions_held_max"] < r["instructions_update_max"] < SCR_VM_I_COUNT_DEFAULT / 2
+    # loading runs under the same budget on the board (the chunk is the script's first run)
+    from benchtool.firmware.script import render_script
+    from benchtool.plant.lua_bindings import LuaBoard
+    from tests.firmware.conftest import board_params
+
+    board = LuaBoard(render_script(), params=board_params())
+    assert 200 < board.count_instructions(board.run) < SCR_VM_I_COUNT_DEFAULT / 2
+    assert board.last.alive
 
 
 def test_float32_emulation_rounds_like_float32():
