@@ -32,14 +32,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pandas as pd
 
-from benchtool.protocols.board_contract import EVENT_FIELDS, EVENT_INDEX, EVENT_LOG_LABELS, EVENT_NAME
+from benchtool.protocols.board_contract import (
+    EVENT_FIELDS,
+    EVENT_INDEX,
+    EVENT_LOG_LABELS,
+    EVENT_NAME,
+    EVENT_NAMED_FLOAT,
+)
 
 SOURCE_EVENTS = "event-messages"
 SOURCE_DATAFLASH = "dataflash-etc"
 SOURCE_NAMED_FLOAT = "named-value-float"
-#: the on-board script's NAMED_VALUE_FLOAT (benchtool.firmware.script.NAMED_FLOAT_NAME; analysis does not
-#: import firmware, a test checks they agree)
-NAMED_FLOAT_NAME = "ETC_UPD"
+NAMED_FLOAT_NAME = EVENT_NAMED_FLOAT  # the on-board script's fallback event record
 SOURCE_SERVO = "servo-output-changes"
 SOURCE_NONE = "none"
 

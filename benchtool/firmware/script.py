@@ -37,7 +37,7 @@ SCR_VM_I_COUNT_DEFAULT = 10000
 #: No message from the host (SYSID_MYGCS) for this long: the script stops its overrides (issue 18).
 HOST_TIMEOUT_MS = 1500
 #: NAMED_VALUE_FLOAT the script sends when the firmware cannot send DEBUG_FLOAT_ARRAY (value: updates).
-NAMED_FLOAT_NAME = "ETC_UPD"
+NAMED_FLOAT_NAME = bc.EVENT_NAMED_FLOAT
 
 _CONTROLLER_FIELDS = tuple(BOARD_NAMES)  # the controller constants, as the model names them
 #: ControllerParams fields that must be > 0 (benchtool.model.params validates the same)

@@ -160,6 +160,10 @@ _LOG_UNIT = {"1": "-", "J": "J", "W": "W", "N.m": "-", "rad": "r", "rad/s": "E"}
 EVENT_LOG_UNITS = "".join(_LOG_UNIT[u] for _, u in EVENT_FIELDS)
 EVENT_LOG_MULTS = "---" + "0" * (len(EVENT_FIELDS) - 3)
 
+#: Firmware whose scripts cannot send DEBUG_FLOAT_ARRAY (no mavlink:send_chan): the on-board script sends one
+#: NAMED_VALUE_FLOAT per sample with this name and the `updates` counter as its value instead.
+EVENT_NAMED_FLOAT = "ETC_UPD"
+
 # --- What the board streams ---------------------------------------------------------------------------
 #: message -> (default rate in Hz, why it is there). ATTITUDE_TARGET echoes the reference the controller
 #: is tracking, so a tlog recorded on the host carries the reference without relying on what was sent.
