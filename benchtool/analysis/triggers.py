@@ -7,6 +7,14 @@ Two sources, and the result says which was used:
   update count comes from the board's own `updates` counter, so a message lost on the link changes neither
   (messages missing from the log are counted and reported). The baseline is the number of loop samples in the
   window: N * ETC_LOOP_HZ when the parameter is known, otherwise the samples the counter spans.
+- "dataflash-etc": the same event record from the board's own DataFlash log (.bin): the on-board script
+  (benchtool/firmware, docs/onboard-lua.md) writes one message ETC per sample with the EVENT_FIELDS in
+  board_contract's EVENT_LOG_LABELS columns. Its rows are turned into the event-message layout (`data[i]`,
+  time_usec from TimeUS) and counted by the same code, so a .bin and a tlog of one run give the same counts.
+- "named-value-float": firmware whose scripts cannot send DEBUG_FLOAT_ARRAY gets one NAMED_VALUE_FLOAT per
+  sample from the script, name NAMED_FLOAT_NAME ("ETC_UPD"), value = the board's update counter. The sample
+  index comes from time_boot_ms at the loop rate (ETC_LOOP_HZ; else one message per sample), the updates
+  from the counter, so a lost message changes neither. No V-dot, no torques.
 - no event messages (stock firmware): by default nothing is counted and the note says plainly "no
   event-triggered controller in this log"; only when asked (`infer_updates`, the report's --infer-updates):
 - "servo-output-changes": an update is inferred wherever any servo output
@@ -26,9 +34,18 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import pandas as pd
 
-from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_NAME
+from benchtool.protocols.board_contract import (
+    EVENT_FIELDS,
+    EVENT_INDEX,
+    EVENT_LOG_LABELS,
+    EVENT_NAME,
+    EVENT_NAMED_FLOAT,
+)
 
 SOURCE_EVENTS = "event-messages"
+SOURCE_DATAFLASH = "dataflash-etc"
+SOURCE_NAMED_FLOAT = "named-value-float"
+NAMED_FLOAT_NAME = EVENT_NAMED_FLOAT  # the on-board script's fallback event record
 SOURCE_SERVO = "servo-output-changes"
 SOURCE_NONE = "none"
 NO_ETC = "no event-triggered controller in this log"
@@ -88,6 +105,52 @@ def event_rows(debug_float_array: pd.DataFrame | None) -> pd.DataFrame | None:
     return df.reset_index(drop=True)
 
 
+def event_rows_from_dataflash(etc: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The board's DataFlash ETC rows in the event-message layout (then as `event_rows`), marked as such."""
+    if etc is None or len(etc) == 0 or not set(EVENT_LOG_LABELS) <= set(etc.columns):
+        return None
+    cols: dict[str, object] = {}
+    if "timestamp" in etc.columns:
+        cols["timestamp"] = etc["timestamp"].to_numpy(float)
+    if "TimeUS" in etc.columns:
+        cols["time_usec"] = etc["TimeUS"].to_numpy(float)
+    for (name, _), label in zip(EVENT_FIELDS, EVENT_LOG_LABELS):
+        cols[_col(name)] = etc[label].to_numpy(float)
+    rows = event_rows(pd.DataFrame(cols))
+    if rows is not None:
+        rows.attrs["trigger_source"] = SOURCE_DATAFLASH
+    return rows
+
+
+def event_rows_from_named_float(
+    nvf: pd.DataFrame | None, loop_hz: float | None = None
+) -> pd.DataFrame | None:
+    """NAMED_VALUE_FLOAT "ETC_UPD" rows (the update counter, one per sample) in the event-message layout."""
+    if nvf is None or len(nvf) == 0 or not {"name", "value", "time_boot_ms"} <= set(nvf.columns):
+        return None
+    df = nvf[nvf["name"].map(_name_str) == NAMED_FLOAT_NAME]
+    if len(df) == 0:
+        return None
+    df = df.sort_values("time_boot_ms", kind="stable").drop_duplicates(subset=["time_boot_ms"])
+    t_ms = df["time_boot_ms"].to_numpy(float)
+    counter = np.rint(df["value"].to_numpy(float))
+    if loop_hz is not None and math.isfinite(loop_hz) and loop_hz > 0:
+        sample = np.rint((t_ms - t_ms[0]) * loop_hz / 1000.0) + 1.0
+    else:
+        sample = np.arange(1.0, len(df) + 1.0)
+    updated = np.zeros(len(df))
+    updated[1:] = np.diff(counter) > 0
+    updated[0] = 1.0 if counter[0] == 1 else 0.0  # the board's first update ever; else unknown, not counted
+    cols: dict[str, object] = {"time_usec": t_ms * 1000.0, _col("sample"): sample, _col("updated"): updated,
+                               _col("updates"): counter}
+    if "timestamp" in df.columns:
+        cols["timestamp"] = df["timestamp"].to_numpy(float)
+    rows = event_rows(pd.DataFrame(cols))
+    if rows is not None:
+        rows.attrs["trigger_source"] = SOURCE_NAMED_FLOAT
+    return rows
+
+
 def _name_str(v: object) -> str:
     if isinstance(v, bytes):
         v = v.decode("ascii", "replace")
@@ -112,7 +175,7 @@ def count_from_events(
     vdot = events[_col("Vdot")].to_numpy(float) if _col("Vdot") in events.columns else None
     times = events[time_column].to_numpy(float) if time_column in events.columns else sample.astype(float)
 
-    res = TriggerCounts(source=SOURCE_EVENTS, window_s=window_s)
+    res = TriggerCounts(source=events.attrs.get("trigger_source", SOURCE_EVENTS), window_s=window_s)
     if loop_hz is not None and math.isfinite(loop_hz) and loop_hz > 0:
         res.loop_hz, res.loop_hz_source = float(loop_hz), "ETC_LOOP_HZ parameter"
     else:

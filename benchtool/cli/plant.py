@@ -20,6 +20,7 @@ examples:
   benchtool plant --mavlink-pty --scale-pty --scale-protocol mt-sics
   benchtool plant --speed 20 --fault heartbeat-stop@5 --record run.jsonl
   benchtool plant --describe --json                # the plant's true parameters
+  benchtool plant --stock-firmware                 # a stock ArduCopter: benchtool firmware install, then step
 """
 
 
@@ -76,6 +77,22 @@ def _parser():
         "--wait-client",
         action="store_true",
         help="hold board time at 0 until a MAVLink client connects (tcpin) or writes (udpin)",
+    )
+    p.add_argument("--stock-firmware", action="store_true",
+                   help="the board is a stock ArduCopter: SCR_ENABLE/SCR_HEAP_SIZE, and no ETC_ parameters "
+                        "or controller until benchtool's script is installed (benchtool firmware install)")
+    p.add_argument("--no-scripting", action="store_true",
+                   help="with --stock-firmware: a firmware built without Lua scripting (no SCR_ parameters)")
+    p.add_argument("--firmware-version", default="4.5.0", metavar="X.Y.Z",
+                   help="the ArduCopter version the board reports (default %(default)s)")
+    p.add_argument("--sd-capacity", type=int, metavar="BYTES",
+                   help="the SD card's size: MAVFTP writes past it fail (no space), as on a full card")
+    p.add_argument(
+        "--onboard",
+        choices=("python", "lua"),
+        default="python",
+        help="the board's controller: the Python model (default) or the shipped on-board Lua script, run in "
+        "a Lua 5.3 VM with emulated ArduPilot bindings (needs the 'lua' extra; docs/onboard-lua.md)",
     )
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
@@ -145,7 +162,24 @@ def config_from_args(args):
         signing_key=signing_key_bytes(args.signing_key) if args.signing_key is not None else None,
         physics_hz=args.physics_hz,
         wait_client=args.wait_client,
+        firmware=_firmware_options(args),
+        onboard=args.onboard,
     )
+
+
+def _firmware_options(args):
+    from benchtool.plant.firmware import FirmwareOptions, parse_version
+
+    if args.no_scripting and not args.stock_firmware:
+        raise UsageError("--no-scripting needs --stock-firmware (the contract board has no scripting anyway)")
+    if args.sd_capacity is not None and not 0 <= args.sd_capacity <= 1 << 40:
+        raise UsageError(f"--sd-capacity must be 0 to 2^40 bytes, got {args.sd_capacity}")
+    try:
+        version = parse_version(args.firmware_version)
+    except ValueError as exc:
+        raise UsageError(f"--firmware-version: {exc}") from None
+    return FirmwareOptions(stock=args.stock_firmware, scripting=not args.no_scripting, version=version,
+                           sd_capacity_b=args.sd_capacity)
 
 
 def main(argv: list[str] | None = None) -> int:
