@@ -18,6 +18,7 @@ from benchtool.plant.faults import Fault
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
+from benchtool.plant.signing_state import shared_signing_state
 from benchtool.protocols import board_contract as bc
 from benchtool.protocols.attitude import euler_to_quat, quat_to_euler
 
@@ -41,6 +42,8 @@ STREAM_IDS: dict[int, str] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
 }
 MAX_STREAM_HZ = 1000.0
+#: ArduCopter runs failsafe_gcs_check in its three_hz_loop (3.3 Hz)
+FS_GCS_CHECK_PERIOD_S = 0.3
 
 
 @dataclass
@@ -102,6 +105,19 @@ class Board:
             self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
             self.mav.signing.sign_outgoing = True
         self.parsers: dict[int, mavlink.MAVLink] = {}
+        # one signing state for every link: a stream's timestamps must rise across connections (MAVLink 2's
+        # replay rule), so a frame recorded on one TCP connection cannot be replayed on another
+        self.signing_in = shared_signing_state(options.signing_key)
+        self.rx_chan = 0  # the link channel of the message being handled (the lock below is per link)
+        #: whoever started the running motor test or armed the board: (system id, link channel). Motor and
+        #: arming commands from anyone else are DENIED until the board is disarmed (the plant's rule, a lab
+        #: board's; ArduPilot has no such lock)
+        self.owner: tuple[int, int] | None = None
+        self.gcs_seen_s: float | None = None  # last HEARTBEAT from SYSID_MYGCS (board time)
+        self.failsafe_gcs = False
+        #: forward(chan, frame): send a frame to every link but `chan` (a board routes broadcast messages
+        #: between its links, so one ground station sees another's heartbeat); None: a single link
+        self.forward: Callable[[int, bytes], None] | None = None
         self.counters = {"rx": 0, "unsigned_ignored": 0, "bad_data": 0, "tx": 0, "tx_dropped_link": 0}
         # state
         self.armed = False
@@ -137,6 +153,7 @@ class Board:
                 hz = self.params["SR0_EXTRA3"]
             self.set_stream(name, hz)
         self._schedule_control()
+        self.sched.every(FS_GCS_CHECK_PERIOD_S, self._failsafe_gcs_check, "fs-gcs", FS_GCS_CHECK_PERIOD_S)
         self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
 
     def set_stream(self, name: str, hz: float) -> None:
@@ -250,15 +267,15 @@ class Board:
         if parser is None:
             parser = mavlink.MAVLink(None, srcSystem=255, srcComponent=0)
             parser.robust_parsing = True
-            if self.opt.signing_key is not None:
-                parser.signing.secret_key = self.opt.signing_key
-                parser.signing.allow_unsigned_callback = lambda mav, msg_id: True  # judged below
+            if self.signing_in is not None:
+                parser.signing = self.signing_in
             self.parsers[chan] = parser
         try:
             msgs = parser.parse_buffer(data) or []
         except mavlink.MAVError:
             msgs = []
         for msg in msgs:
+            self.rx_chan = chan
             self.handle(msg)
 
     def handle(self, msg: mavlink.MAVLink_message) -> None:
@@ -275,6 +292,8 @@ class Board:
             ignored = "unsigned"
         elif hasattr(msg, "target_system") and msg.target_system not in (0, self.mav.srcSystem):
             ignored = "other-target"
+        elif mtype in ("SET_ATTITUDE_TARGET", "RC_CHANNELS_OVERRIDE") and not self.may_drive(msg):
+            ignored = "not-owner"
         rec = {
             "msg": mtype,
             "fields": fields,
@@ -286,6 +305,11 @@ class Board:
         self.rec.write("rx", self.t, **rec)
         if ignored:
             return
+        gcs = msg.get_srcSystem() == int(self.params["SYSID_MYGCS"])
+        if mtype in ("HEARTBEAT", "MANUAL_CONTROL") and gcs:
+            self.gcs_seen_s = self.t  # ArduPilot: sysid_myggcs_seen() (GCS_Common handle_heartbeat)
+        if mtype == "HEARTBEAT" and self.forward is not None:
+            self.forward(self.rx_chan, bytes(msg.get_msgbuf()))
         handler = getattr(self, "_on_" + mtype.lower(), None)
         if handler is not None:
             handler(msg)
@@ -357,6 +381,8 @@ class Board:
     def _on_rc_channels_override(self, msg) -> None:
         if self.params["RC_OVERRIDE_TIME"] == 0:  # ArduPilot: 0 disables overrides
             return
+        if msg.get_srcSystem() != int(self.params["SYSID_MYGCS"]):  # ArduPilot: "only accept control from
+            return  # our gcs" (GCS_Common handle_rc_channels_override)
         for ch in range(1, 9):
             v = getattr(msg, f"chan{ch}_raw")
             if v == 65535:  # ignore this field
@@ -475,6 +501,19 @@ class Board:
             self.mav.debug_float_array_send(
                 int(t * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data
             )
+
+    # --- who drives the motors, and the ground-station failsafe --------------------------------
+    def requester(self, msg) -> tuple[int, int]:
+        return (msg.get_srcSystem(), self.rx_chan)
+
+    def may_drive(self, msg) -> bool:
+        """False while a motor test or an armed run belongs to another ground station (system id or link)."""
+        return self.owner is None or self.owner == self.requester(msg)
+
+    def _failsafe_gcs_check(self, t: float) -> None:
+        from benchtool.plant.commands import failsafe_gcs_check
+
+        failsafe_gcs_check(self, t)
 
     # --- faults --------------------------------------------------------------------------------
     def _fault(self, fault: Fault, on: bool) -> None:

@@ -29,11 +29,26 @@ ARM_FORCE_MAGIC = 21196
 EVENT_MSG_ID = M.MAVLINK_MSG_ID_DEBUG_FLOAT_ARRAY
 
 
+#: the commands that start motors: refused to a second ground station while the board belongs to the first
+_MOTOR_COMMANDS = (M.MAV_CMD_DO_MOTOR_TEST, M.MAV_CMD_DO_SET_SERVO, M.MAV_CMD_COMPONENT_ARM_DISARM)
+
+
 def dispatch(board: Board, msg) -> int | None:
     handler = _HANDLERS.get(msg.command)
     if handler is None:
         return M.MAV_RESULT_UNSUPPORTED
-    return handler(board, msg)
+    disarm = msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 == 0  # anyone may stop the motors
+    if msg.command in _MOTOR_COMMANDS and not disarm and not board.may_drive(msg):
+        assert board.owner is not None
+        board.rec.write("event", board.t, what="denied-not-owner", command=msg.command,
+                        src=list(board.requester(msg)), owner=list(board.owner))
+        board.statustext(M.MAV_SEVERITY_WARNING, f"Denied: motors belong to system {board.owner[0]}")
+        return M.MAV_RESULT_DENIED
+    result = handler(board, msg)
+    running = board.armed or board.motor_test is not None
+    if result == M.MAV_RESULT_ACCEPTED and board.owner is None and running:
+        board.owner = board.requester(msg)
+    return result
 
 
 def arm_disarm(board: Board, msg) -> int:
@@ -63,6 +78,7 @@ def stop_outputs(board: Board, reason: str) -> None:
     was = board.armed or board.motor_test is not None
     board.armed = False
     board.motor_test = None
+    board.owner = None
     board.sched.cancel("motor-test")
     board._apply_outputs(reason)
     if was:
@@ -141,6 +157,37 @@ def _motor_test_timeout(board: Board) -> None:
         board.sched.at(board.t + mt.timeout_s, lambda t: _motor_test_timeout(board), "motor-test")
         return
     stop_outputs(board, "motor-test-timeout")
+
+
+def failsafe_gcs_check(board: Board, t: float) -> None:
+    """ArduCopter's failsafe_gcs_check: off when disabled or the GCS was never heard; on after FS_GCS_TIMEOUT
+    without its heartbeat, once; cleared when it is heard again."""
+    if board.params["FS_GCS_ENABLE"] == 0 or board.gcs_seen_s is None:
+        return
+    lost = t - board.gcs_seen_s > max(0.0, board.params["FS_GCS_TIMEOUT"])
+    if lost and not board.failsafe_gcs:
+        board.failsafe_gcs = True
+        _failsafe_gcs_on(board, t)
+    elif not lost and board.failsafe_gcs:
+        board.failsafe_gcs = False
+        board.rec.write("event", t, what="failsafe", failsafe="gcs", active=False)
+        board.statustext(M.MAV_SEVERITY_WARNING, "GCS Failsafe Cleared")
+
+
+def _failsafe_gcs_on(board: Board, t: float) -> None:
+    """failsafe_gcs_on_event: overrides cleared; disarmed: a warning only; armed (a motor test arms the
+    motors too) on the ground in STABILIZE with zero throttle, which the stand always is
+    (should_disarm_on_failsafe): disarm at once, which ends a motor test."""
+    board.rc_override.clear()
+    board.rc_last_s = None
+    armed = board.armed or board.motor_test is not None
+    board.rec.write("event", t, what="failsafe", failsafe="gcs", active=True, armed=armed,
+                    last_gcs_heartbeat_s=board.gcs_seen_s)
+    if not armed:
+        board.statustext(M.MAV_SEVERITY_WARNING, "GCS Failsafe")
+        return
+    stop_outputs(board, "gcs-failsafe")
+    board.statustext(M.MAV_SEVERITY_WARNING, "GCS Failsafe - Disarming")
 
 
 def set_message_interval(board: Board, msg) -> int:

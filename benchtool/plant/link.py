@@ -14,7 +14,6 @@ import selectors
 import socket
 import struct
 import termios
-import time
 import tty
 from collections.abc import Callable
 
@@ -29,8 +28,9 @@ _SIOCOUTQNSD = 0x894B  # Linux: bytes in a TCP send queue not yet sent (SIOCOUTQ
 _SOCK_DIAG_BY_FAMILY = 20
 _NETLINK_SOCK_DIAG = 4
 #: a client that has consumed nothing for this long (wall) no longer holds board time (it has stopped
-#: reading, or no client has the pty open): the others, and board time, go on without it
-STALL_WALL_S = 2.0
+#: reading, or no client has the pty open): the others, and board time, go on without it. Well below the
+#: 1 s wall-clock watchdogs of the tools, so an idle second client cannot make a healthy one see a dead link
+STALL_WALL_S = 0.5
 
 
 
@@ -50,12 +50,20 @@ class _Consumer:
     def __init__(self, seen_wall: float = -1e9) -> None:
         self.last = 0
         self.seen_wall = seen_wall  # -1e9: not seen consuming yet
+        self.reading = False  # as of the last update (for the stalled/resumed events)
 
     def update(self, backlog: int, now_wall: float) -> bool:
         if backlog < self.last:
             self.seen_wall = now_wall
         self.last = backlog
         return now_wall - self.seen_wall <= STALL_WALL_S
+
+    def transition(self, backlog: int, now_wall: float) -> tuple[bool, str | None]:
+        """`update`, and "client-stalled" / "client-resumed" when that changed."""
+        reading = self.update(backlog, now_wall)
+        change = None if reading == self.reading else ("client-resumed" if reading else "client-stalled")
+        self.reading = reading
+        return reading, change
 
 
 def _ioctl_int(fd: object, req: int) -> int | None:
@@ -131,6 +139,7 @@ class Transport:
     def __init__(self) -> None:
         self.on_data: DataCallback = lambda chan, data: None
         self.on_peer: Callable[[], None] = lambda: None  # a client connected (TCP) or first wrote (udpin)
+        self.on_event: Callable[..., None] = lambda what, **info: None  # for the plant's record
         self.sel: selectors.BaseSelector | None = None
         self.bytes_dropped = 0
         self.bytes_sent = 0
@@ -184,10 +193,16 @@ class TcpServer(Transport):
         return len(buf) + (_ioctl_int(conn, _SIOCOUTQNSD) or 0) + peer
 
     def backlog(self, now_wall: float) -> int:
+        """The largest backlog of the clients that are reading. A client that has not consumed anything for
+        STALL_WALL_S (or never has) holds nobody: the others and board time go on, what it does not read
+        piles up to _TCP_BACKLOG_LIMIT and is dropped beyond; both transitions go to the record."""
         worst = 0
         for chan in list(self.clients):
             n = self.unconsumed(chan)
-            if self.consumers[chan].update(n, now_wall):
+            reading, change = self.consumers[chan].transition(n, now_wall)
+            if change is not None:
+                self.on_event(change, channel=chan, unconsumed_bytes=n, bytes_dropped=self.bytes_dropped)
+            if reading:
                 worst = max(worst, n)
         return worst
 
@@ -206,7 +221,8 @@ class TcpServer(Transport):
         chan = self._next_chan
         self.clients[chan] = conn
         self.pending[chan] = bytearray()
-        self.consumers[chan] = _Consumer(time.monotonic())  # a client that just connected is reading
+        # holds board time only once seen consuming: an idle client that never reads holds nothing
+        self.consumers[chan] = _Consumer()
         assert self.sel is not None
         self.sel.register(conn, selectors.EVENT_READ, lambda m, c=chan: self._io(c, m))
         self.on_peer()
@@ -258,7 +274,14 @@ class TcpServer(Transport):
 
     def send(self, data: bytes) -> None:
         self.bytes_sent += len(data)
-        for chan in list(self.clients):
+        self._send_to(list(self.clients), data)
+
+    def send_except(self, chan: int, data: bytes) -> None:
+        """To every client but `chan` (a frame routed from one client to the others)."""
+        self._send_to([c for c in self.clients if c != chan], data)
+
+    def _send_to(self, chans: list[int], data: bytes) -> None:
+        for chan in chans:
             buf = self.pending[chan]
             if buf:
                 if len(buf) > _TCP_BACKLOG_LIMIT:

@@ -25,7 +25,7 @@ from typing import Any
 from benchtool.plant.board import Board, BoardOptions
 from benchtool.plant.errors import PlantConfigError
 from benchtool.plant.faults import Fault
-from benchtool.plant.link import Pty, Transport, open_transport
+from benchtool.plant.link import Pty, TcpServer, Transport, open_transport
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
@@ -139,6 +139,8 @@ class Plant:
 
             board_opts = BoardOptions(cfg.attitude_rate_hz, cfg.signing_key, list(cfg.faults), cfg.sysid)
             self.board = Board(self.physics, self.sched, self._send, self.rec, board_opts)
+            if isinstance(self.link, TcpServer):  # several clients: route heartbeats between them
+                self.board.forward = self._forward
             onboard = Onboard(self.board.params)
             self.board.onboard = onboard
         else:
@@ -284,6 +286,14 @@ class Plant:
         else:
             self.link.send(data)
 
+    def _forward(self, chan: int, frame: bytes) -> None:
+        self._flush()  # after what the board sent before it
+        assert isinstance(self.link, TcpServer)
+        self.link.send_except(chan, frame)
+
+    def _on_link_event(self, what: str, **info: Any) -> None:
+        self.rec.write("event", self.t, what=what, **info)
+
     def _flush(self) -> None:
         if self._out:
             data = bytes(self._out)
@@ -308,6 +318,7 @@ class Plant:
 
     def start(self) -> None:
         self.link.register(self.sel, self._on_data)
+        self.link.on_event = self._on_link_event
         self.sel.register(self._wake_r, selectors.EVENT_READ, lambda mask: self._drain_wake())
         if self.scale_link is not None:
             self.scale_link.register(self.sel, self._on_scale_data)

@@ -105,6 +105,15 @@ STOCK_PARAMS: tuple[Param, ...] = (
     _p("SR0_EXTRA1", 50, "Hz", "ATTITUDE stream rate on the first link", 0, 400, integer=True),
     _p("SR0_EXTRA3", 2, "Hz", "SYS_STATUS/BATTERY_STATUS stream rate", 0, 50, integer=True),
     _p("BATT_CAPACITY", 2200, "mAh", "battery capacity", 0, 100000, integer=True),
+    # the ground-station failsafe (ArduCopter events.cpp, failsafe_gcs_check at 3.3 Hz): enabled and no
+    # HEARTBEAT from system SYSID_MYGCS for FS_GCS_TIMEOUT s -> on the ground (STABILIZE, zero throttle:
+    # the stand) disarm at once. ArduPilot documents FS_GCS_TIMEOUT as 2-120 s but takes any value >= 0.
+    _p("FS_GCS_ENABLE", 0, "enum", "ground-station failsafe: 0 off, 1-7 on (the action when flying; on the "
+       "ground it disarms)", 0, 7, integer=True),
+    _p("FS_GCS_TIMEOUT", 5.0, "s", "no heartbeat from SYSID_MYGCS this long triggers the failsafe",
+       0.0, 120.0),
+    _p("SYSID_MYGCS", 255, "1", "system id of the ground station whose heartbeat the failsafe watches",
+       1, 255, integer=True),
     _p("ANGLE_MAX", 4500, "cdeg", "roll/pitch reference at full stick of RC_CHANNELS_OVERRIDE (ArduCopter's "
        "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
