@@ -20,6 +20,7 @@ from benchtool.cli.common import (
     ensure_out_dir,
     make_parser,
     print_json,
+    remove_empty_outputs,
     run_verb,
 )
 
@@ -31,6 +32,20 @@ _NUMBER = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
 LIMIT_NAMES = ("thrust_N", "current_A", "voltage_V")
 #: steps a plan may hold (a 0.0001 us step would list 8 million)
 MAX_PLAN_STEPS = 100_000
+#: --motor-timeout: the board's own stop if the host stops re-sending (re-sent every quarter of it); at most
+#: 1.25 s so that even that path (the host's loop hung, its link alive) keeps motors at minimum <= 1.5 s
+MOTOR_TIMEOUT_RANGE_S = (0.5, 1.25)
+
+#: what the help and docs/calibrate.md promise, counted from the fault (board time): detection + reaction
+STOP_BOUNDS = (
+    "each bound counts board time from the fault itself (detection + reaction). Ctrl-C, SIGTERM, a crossed "
+    "--limit: <= 0.5 s. Heartbeat lost (the board stops talking): 1 s of silence (2 s where the board cannot "
+    "heartbeat at 4 Hz) + 0.5 s: <= 1.5 s (2.5 s). Scale silent: 1 s + 0.5 s: <= 1.5 s. This host killed "
+    "(SIGKILL) or the link lost for good: the board's ground-station failsafe, enabled by the preflight "
+    "(FS_GCS_TIMEOUT 1 s, checked at 3.3 Hz), disarms: <= 1.3 s. This host's loop hung, its link alive: the "
+    "motor-test timeout, <= --motor-timeout + a quarter of it: <= 1.5 s. A refused motor command: at its "
+    "COMMAND_ACK (none: 1.5 s of wall time). No thrust: at the end of the second dead level."
+)
 
 
 def parse_duration(text: str, what: str, *, zero_ok: bool = False, min_s: float = 0.0) -> float:
@@ -74,7 +89,7 @@ def parse_pwm(text: str) -> tuple[float, float, float]:
 
 def build_parser():
     p = make_parser("calibrate", "Sweep a motor's PWM through the board while reading the scale; every "
-                                 "raw sample goes to OUT/raw.csv as it is taken.")
+                                 "raw sample goes to OUT/raw.csv as it is taken. Stops: " + STOP_BOUNDS)
     p.add_argument("--board", help="MAVLink URL of the board (tcp:, udpin:, a serial path...)")
     p.add_argument("--baud", type=int, default=115200, help="board serial baud rate")
     p.add_argument("--scale", help="pyserial URL of the scale (/dev/ttyUSB0, a pty, socket://...)")
@@ -97,9 +112,13 @@ def build_parser():
     p.add_argument("--cooldown", default="0s", help="idle time between sweeps")
     p.add_argument("--limit", action="append", default=[], metavar="EXPR",
                    help="stop when crossed: thrust_N<=8, current_A<=30, voltage_V>=19.8 (repeatable)")
-    p.add_argument("--motor-timeout", default="2s",
-                   help="motor-test timeout sent to the board (re-sent every 0.25 s of board time); if the "
-                        "host dies the board stops the motor after this (default 2s)")
+    p.add_argument("--motor-timeout", default="1s",
+                   help="motor-test timeout sent to the board (re-sent every quarter of it, at most every "
+                        "0.25 s of board time); if the host stops re-sending, the board stops the motor "
+                        "after this; 0.5s to 1.25s (default 1s)")
+    p.add_argument("--allow-other-gcs", action="store_true",
+                   help="start even while another ground station is on the link (recorded in the metadata); "
+                        "by default calibrate refuses, naming it")
     p.add_argument("--lever-ratio", type=float, default=1.0, help="thrust per unit force on the scale")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="s to wait for the first heartbeat")
     p.add_argument("--scale-timeout", type=float, default=3.0, help="s to wait for the scale's first reading")
@@ -142,6 +161,11 @@ def _plan(args):
     for flag, baud in (("--baud", args.baud), ("--scale-baud", args.scale_baud)):
         if baud <= 0:
             raise UsageError(f"{flag} must be a positive baud rate, got {baud}")
+    motor_timeout = parse_duration(args.motor_timeout, "--motor-timeout")
+    lo_s, hi_s = MOTOR_TIMEOUT_RANGE_S
+    if not lo_s <= motor_timeout <= hi_s:
+        raise UsageError(f"--motor-timeout must be between {lo_s:g} s and {hi_s:g} s (the board's own stop "
+                         f"if this host stops re-sending), got {args.motor_timeout!r}")
     n_levels = math.floor((hi - lo) / step) + 1
     if n_levels * args.repeat * (2 if args.sweep == "updown" else 1) > MAX_PLAN_STEPS:
         raise UsageError(f"--pwm {args.pwm} x --repeat {args.repeat}: more than {MAX_PLAN_STEPS:,} steps")
@@ -152,13 +176,13 @@ def _plan(args):
                           seed=args.seed)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    return plan, settle
+    return plan, settle, motor_timeout
 
 
 def _body(args) -> int:
     from benchtool.procedures.thrust_sweep import expected_duration_s
 
-    plan, settle = _plan(args)
+    plan, settle, motor_timeout = _plan(args)  # the one validation, for the dry run and the real run alike
     typical, worst = expected_duration_s(plan, settle)
     if args.dry_run:
         if args.json:
@@ -174,6 +198,8 @@ def _body(args) -> int:
                               ("--scale-protocol", args.scale_protocol), ("--out", args.out)) if not v]
     if missing:
         raise UsageError(f"missing {', '.join(missing)}")
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise UsageError(f"--out {args.out} exists and is not a folder")
     if not args.yes:
         if not sys.stdin.isatty():
             raise UsageError("the stand must be confirmed clear: run on a terminal or pass --yes")
@@ -181,23 +207,29 @@ def _body(args) -> int:
                        "Is the stand clear and the prop secured? [y/N] ")
         if answer.strip().lower() not in ("y", "yes"):
             raise UsageError("not confirmed by the operator")
-    return _run(args, plan, settle, typical)
+    return _run(args, plan, settle, typical, motor_timeout)
 
 
-def _run(args, plan, settle, typical_s: float) -> int:
+def _run(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
+    out: Path = args.out
+    created = ensure_out_dir(out)
+    try:
+        return _run_in(args, plan, settle, typical_s, motor_timeout)
+    except BaseException:  # a failed run leaves no empty folder (nor an empty tlog) behind
+        remove_empty_outputs(created, (out / "board.tlog",))
+        raise
+
+
+def _run_in(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
     from benchtool.devices.board import BoardError, MavlinkBoard
     from benchtool.devices.scales import CalibrationStore, ScaleError, SerialScale
-    from benchtool.procedures.bench_session import BoardSession
+    from benchtool.procedures.bench_session import BoardSession, PreflightError
     from benchtool.procedures.safety import SafetyGuard, SafetyStop
     from benchtool.procedures.thrust_sweep import SWEEP_STREAM_RATES, SweepConfig, run_sweep
     from benchtool.provenance import provenance
     from benchtool.records.rawcsv import RawCsvWriter
 
     out: Path = args.out
-    motor_timeout = parse_duration(args.motor_timeout, "--motor-timeout")
-    if not 0.5 <= motor_timeout <= 10:
-        raise UsageError("--motor-timeout must be between 0.5 s and 10 s")
-    ensure_out_dir(out)
     board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
     # SIGTERM before the guard is up raises SafetyStop too, so the streams are put back on every path
     session = BoardSession(board, heartbeat_timeout_s=args.heartbeat_timeout, handle_sigterm=True)
@@ -211,6 +243,10 @@ def _run(args, plan, settle, typical_s: float) -> int:
     result: dict[str, Any] = {}
     reason = "not started"
     try:
+        try:  # before anything is sent: a second calibrate must not change the first one's streams either
+            session.require_sole_controller(allow=args.allow_other_gcs)
+        except PreflightError as exc:
+            raise RunFailed(f"preflight: {exc}") from None
         rates = session.change_streams(SWEEP_STREAM_RATES)
         hb_fast = rates.get("HEARTBEAT") == "interval"
         pwm_min = board.pwm_min()
@@ -220,6 +256,10 @@ def _run(args, plan, settle, typical_s: float) -> int:
             scale.start(timeout_s=args.scale_timeout)
         except ScaleError as exc:
             raise RunFailed(str(exc)) from None
+        try:  # the board-side stop for a lost host, before anything moves
+            session.enable_gcs_failsafe()
+        except PreflightError as exc:
+            raise RunFailed(f"preflight: {exc}") from None
         store = CalibrationStore(args.scale_store)
         try:
             scale.calibration = store.get(scale.identity)
@@ -232,7 +272,9 @@ def _run(args, plan, settle, typical_s: float) -> int:
         params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
         meta = provenance(
             "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
-                                 "stream_rates": rates, "stream_rates_before": session.streams_before},
+                                 "stream_rates": rates, "stream_rates_before": session.streams_before,
+                                 "gcs_failsafe": session.failsafe,
+                                 "other_ground_stations": session.other_gcs},
             scale={"url": args.scale, "protocol": args.scale_protocol, "identity": scale.identity,
                    "calibration": scale.calibration.__dict__ if scale.calibration else None},
             parameters=params, plan={"steps": len(plan), "expected_s": typical_s},
@@ -249,6 +291,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
         bar = _progress(args, plan)
         try:
             with guard:
+                session.guard_board(guard, allow_other_gcs=args.allow_other_gcs)
                 result = run_sweep(board, scale, plan, writer, guard, settle,
                                    SweepConfig(motor=args.motor, lever_ratio=args.lever_ratio,
                                                motor_timeout_s=motor_timeout, use_servo=args.servo),
@@ -276,12 +319,13 @@ def _run(args, plan, settle, typical_s: float) -> int:
                     "stop_errors": (guard.stop_errors if guard else []) + session.stop_problems}
             writer.stop(info)
             writer.close()
-            _write_outputs(out, writer, info, result, session.streams_restored)
+            _write_outputs(out, writer, info, result, session.streams_restored, session.failsafe)
         if scale is not None:
             scale.close()
     summary = {"out": str(out), "raw_csv": str(out / "raw.csv"), "reason": reason,
                "steps": len(result.get("steps", [])), "tare_g": result.get("tare_g"),
-               "noise_N": result.get("noise_N"), "stream_rates_restored": session.streams_restored}
+               "noise_N": result.get("noise_N"), "stream_rates_restored": session.streams_restored,
+               "gcs_failsafe_restored": session.failsafe.get("restored")}
     if args.json:
         print_json(summary)
     if reason != "completed":
@@ -292,7 +336,7 @@ def _run(args, plan, settle, typical_s: float) -> int:
 
 
 def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, Any],
-                   streams_restored: dict[str, str]) -> None:
+                   streams_restored: dict[str, str], failsafe: dict[str, Any]) -> None:
     from benchtool.provenance import provenance
 
     steps = result.get("steps", [])
@@ -304,7 +348,7 @@ def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, An
             f.write(",".join("" if isinstance(s[c], float) and math.isnan(s[c]) else str(s[c]) for c in cols)
                     + "\n")
     run = provenance("calibrate-run", stop=info, tare_g=result.get("tare_g"), noise_N=result.get("noise_N"),
-                     error=result.get("error"), stream_rates_restored=streams_restored)
+                     error=result.get("error"), stream_rates_restored=streams_restored, gcs_failsafe=failsafe)
     (out / "run.json").write_text(json.dumps(run, indent=2, default=str))
 
 

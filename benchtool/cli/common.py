@@ -6,12 +6,14 @@ Exit codes: 0 success, 1 a run that failed (hardware, link, limit), 2 usage or c
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
 import sys
 import traceback
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, NoReturn
 
 EXIT_OK = 0
@@ -50,17 +52,34 @@ def check_number(flag: str, value: float | None, *, gt: float | None = None, ge:
                          else f"{flag} must be {need}, got {value!r}")
 
 
-def ensure_out_dir(path: str | os.PathLike, flag: str = "--out") -> None:
-    """Create an output folder, or a UsageError saying why it cannot be (a file there, no such place)."""
-    from pathlib import Path
-
+def ensure_out_dir(path: str | os.PathLike, flag: str = "--out") -> list[Path]:
+    """Create an output folder, or a UsageError saying why it cannot be (a file there, no such place).
+    Returns the folders it created, deepest last (for `remove_empty_outputs` after a failed run)."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{flag} {out} exists and is not a folder")
+    created = [p for p in (out, *out.parents) if not p.exists()][::-1]
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"cannot create {flag} {out}: {exc.strerror or exc}") from None
+    return created
+
+
+def remove_empty_outputs(created: list[Path], empty_files: tuple[Path, ...] = ()) -> list[str]:
+    """After a failed run: delete `empty_files` that are empty (a tlog opened before the board answered),
+    then the folders of `created` that are left empty, deepest first. Returns what it removed."""
+    removed = []
+    for f in empty_files:
+        with contextlib.suppress(OSError):
+            if f.is_file() and f.stat().st_size == 0:
+                f.unlink()
+                removed.append(str(f))
+    for d in reversed(created):
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only succeeds when empty
+            removed.append(str(d))
+    return removed
 
 
 def make_parser(verb: str, description: str) -> ArgumentParser:

@@ -12,14 +12,25 @@ from benchtool.cli.common import (
     ensure_out_dir,
     make_parser,
     print_json,
+    remove_empty_outputs,
     run_verb,
+)
+
+#: what the help and docs/step.md promise, counted from the fault (board time): detection + reaction
+STOP_BOUNDS = (
+    "Stops, each counted in board time from the fault itself (detection + reaction): Ctrl-C, SIGTERM, an "
+    "angle or battery limit crossed: <= 0.5 s. Heartbeat lost (the board stops heartbeating): the campaign's "
+    "heartbeat_timeout_s (2 s) + 0.5 s: <= 2.5 s. This host killed (SIGKILL) or the link lost for good: the "
+    "board's ground-station failsafe, enabled by the preflight (FS_GCS_TIMEOUT 1 s, checked at 3.3 Hz), "
+    "disarms: <= 1.3 s (the host itself gives up after link_timeout_s, 1 s of wall time, of silence). Arming "
+    "refused (DENIED, FAILED, no answer): at its COMMAND_ACK."
 )
 
 
 def _parser():
     p = make_parser("step", "Run a step campaign (reference sequence x triggering rules) on the one-axis "
                             "stand: preflight, references paced by board time, a tlog and a JSON sidecar "
-                            "per run.")
+                            "per run. " + STOP_BOUNDS)
     p.add_argument("--board", metavar="URL", help="board link, e.g. tcp:127.0.0.1:5760, udpin:0.0.0.0:14550, "
                                                   "/dev/ttyACM0 (not needed with --dry-run)")
     p.add_argument("--campaign", metavar="NAME|FILE", required=True,
@@ -47,6 +58,9 @@ def _parser():
                         "whose limits differ; the read-back still checks what the board took)")
     p.add_argument("--signing-key", metavar="KEY",
                    help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)")
+    p.add_argument("--allow-other-gcs", action="store_true",
+                   help="start even while another ground station is on the link (recorded in the sidecars); "
+                        "by default the preflight refuses, naming it")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for the first heartbeat (default 5)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -59,9 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         from benchtool.procedures.campaign import CampaignError, build_plan, load_campaign
 
-        check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
-        if args.out.exists() and not args.out.is_dir():
-            raise UsageError(f"--out {args.out} exists and is not a folder")
+        key = _validate(args)  # the one validation, for the dry run and the real run alike
         try:
             campaign = load_campaign(args.campaign, calibration=args.calibration, inertia=args.inertia,
                                      check_ranges=not args.no_contract_ranges)
@@ -80,12 +92,44 @@ def main(argv: list[str] | None = None) -> int:
             return _dry_run(plan, only, args)
         if not args.board:
             raise UsageError("--board URL is needed (or --dry-run)")
-        ensure_out_dir(args.out)
         if args.arm and not args.yes:
             _confirm_arming(campaign.name)
-        return _run(plan, only, args)
+        from benchtool.procedures.step_campaign import campaign_dir
+
+        created = ensure_out_dir(args.out)
+        folder = campaign_dir(args.out, campaign.name, resume=args.resume)
+        created += [p for p in (folder.parent, folder) if not p.exists()]
+        try:
+            return _run(plan, only, args, key)
+        except BaseException:  # a failed run leaves no empty folder (nor an empty tlog) behind
+            _remove_empty(created)
+            raise
 
     return run_verb("step", body)
+
+
+def _validate(args) -> bytes | None:
+    """Every check of the options that the real run makes (the dry run makes the same); the signing key."""
+    check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out} exists and is not a folder")
+    if args.signing_key is None:
+        return None
+    from benchtool.protocols.signing import signing_key_bytes  # the plant's key syntax
+
+    try:
+        return signing_key_bytes(args.signing_key)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _remove_empty(created: list[Path]) -> None:
+    """After a failed run: in the folders it created, the empty tlogs (a link no board answered on), then the
+    folders left empty."""
+    for folder in created:
+        for tlog in folder.glob("*.tlog") if folder.is_dir() else ():
+            remove_empty_outputs([], (tlog,))
+    remove_empty_outputs(created)
 
 
 def _dry_run(plan, only, args) -> int:
@@ -123,7 +167,7 @@ def _confirm_arming(name: str) -> None:
         raise UsageError("not confirmed; nothing was armed")
 
 
-def _run(plan, only, args) -> int:
+def _run(plan, only, args, key: bytes | None) -> int:
     from benchtool.devices.board import BoardError
     from benchtool.procedures.step_campaign import CampaignExists, run_campaign
 
@@ -131,18 +175,11 @@ def _run(plan, only, args) -> int:
         print(line, file=sys.stderr)
 
     progress = not args.json and sys.stderr.isatty()
-    key = None
-    if args.signing_key is not None:
-        from benchtool.protocols.signing import signing_key_bytes  # the plant's key syntax
-
-        try:
-            key = signing_key_bytes(args.signing_key)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
     try:
         summary = run_campaign(args.board, plan, args.out, arm=args.arm, resume=args.resume, notes=args.notes,
                                only=only, reference_via=args.reference_via, progress=progress, echo=echo,
-                               heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key)
+                               heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key,
+                               allow_other_gcs=args.allow_other_gcs)
     except CampaignExists as exc:
         raise UsageError(str(exc)) from None
     except BoardError as exc:

@@ -40,7 +40,10 @@ Design notes:
 - `heartbeat_age_s` is measured on board time (the board keeps talking but stopped heartbeating) and
   `heartbeat_age_wall_s` on the host's monotonic clock (the link went silent, so board time froze too);
   a watchdog should look at both.
-- The host sends a GCS HEARTBEAT at 1 Hz of wall time so the board sees a ground station.
+- The host sends a GCS HEARTBEAT every 0.25 s of wall time or 0.2 s of board time, whichever comes first,
+  so the board's ground-station failsafe (FS_GCS_*, on board time) sees it (see `board_link`).
+- `watch` (`benchtool.devices.board_watch.BoardWatch`): motor commands refused or unanswered, other ground
+  stations on the link, the board's failsafe announcements; the procedures' guards read it.
 - Sends are serialised by a lock; the receive thread never sends except its heartbeat.
 - Every message received can be recorded in a .tlog (pymavlink's own logfile format: 8-byte big-endian
   wall-clock microseconds, then the raw MAVLink frame).
@@ -56,6 +59,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from benchtool.devices.board_link import BoardLink, NoHeartbeat
 from benchtool.devices.board_params import BoardError, BoardParams, ParamError
+from benchtool.devices.board_watch import mav_cmd_name, mav_result_name
 from benchtool.protocols.attitude import euler_to_quat
 
 __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard", "NoHeartbeat", "ParamError"]
@@ -107,6 +111,11 @@ class Board(Protocol):
     def get_param(self, name: str, timeout_s: float = 2.0) -> float: ...
     def set_param(self, name: str, value: float, timeout_s: float = 2.0) -> float: ...
     def motor_test(self, motor: int, pwm_us: float, timeout_s: float = 1.0) -> None: ...
+    def ack_ticket(self, command: int) -> tuple[int, int]: ...
+    def wait_ack(self, ticket: tuple[int, int], timeout_s: float = 1.0) -> int | None: ...
+    def refusal(self, command: int, what: str, result: int | None) -> str | None: ...
+    @property
+    def mavlink(self) -> Any: ...
     def stop_motors(self) -> list[str]: ...
     def battery(self) -> tuple[float, float]: ...
     def pwm_min(self) -> float: ...
@@ -131,22 +140,41 @@ class MavlinkBoard(BoardLink, BoardParams):
                      timeout_s: float = 1.0) -> int | None:
         """COMMAND_LONG; with `wait_ack` return MAV_RESULT (None when no ack came in time)."""
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
-        with self._cond:
-            n = self._acks.get(command, (0, 0))[1]
+        ticket = self.ack_ticket(command)
+        if self.watch is not None:
+            self.watch.sent(command)
         self._send("command_long", self.target_system, self.target_component, command, 0, *p[:7])
         if not wait_ack:
             return None
+        return self.wait_ack(ticket, timeout_s)
+
+    def ack_ticket(self, command: int) -> tuple[int, int]:
+        """Take before sending `command`: `wait_ack(ticket)` then waits for an ack received after it."""
+        with self._cond:
+            return command, self._acks.get(command, (0, 0))[1]
+
+    def wait_ack(self, ticket: tuple[int, int], timeout_s: float = 1.0) -> int | None:
+        """The MAV_RESULT of the first COMMAND_ACK of the ticket's command received after it (None: none
+        came within `timeout_s` of wall time)."""
+        command, n = ticket
         with self._cond:
             if not self._wait_until(lambda: self._acks.get(command, (0, 0))[1] != n,
                                     time.monotonic() + timeout_s):
                 return None
             return self._acks[command][0]
 
-    def _check(self, what: str, result: int | None) -> None:
-        if result is None:
-            raise CommandRejected(f"{what}: no COMMAND_ACK from the board")
-        if result not in (self._mavlink.MAV_RESULT_ACCEPTED, self._mavlink.MAV_RESULT_IN_PROGRESS):
-            raise CommandRejected(f"{what}: rejected by the board (MAV_RESULT {result})")
+    def refusal(self, command: int, what: str, result: int | None) -> str | None:
+        """None when `result` is ACCEPTED or IN_PROGRESS, else one line naming the command and the result:
+        "MAV_CMD_DO_MOTOR_TEST (motor 9 at 1,100 us): DENIED"."""
+        if result in (self._mavlink.MAV_RESULT_ACCEPTED, self._mavlink.MAV_RESULT_IN_PROGRESS):
+            return None
+        detail = f" ({what})" if what else ""
+        return f"{mav_cmd_name(self._mavlink, command)}{detail}: {mav_result_name(self._mavlink, result)}"
+
+    def _check(self, what: str, command: int, result: int | None) -> None:
+        problem = self.refusal(command, what, result)
+        if problem is not None:
+            raise CommandRejected(problem)
 
     def set_message_interval(self, message: str | int, rate_hz: float | None, link: int = 0) -> str:
         """Ask for `message` at `rate_hz` (0 stops it; None: the board's default rate, interval 0, which also
@@ -261,14 +289,16 @@ class MavlinkBoard(BoardLink, BoardParams):
 
     def arm(self, timeout_s: float = 3.0, force: bool = False) -> None:
         mav = self._mavlink
-        self._check("arm", self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1,
-                                             FORCE_ARM_DISARM if force else 0, timeout_s=timeout_s))
+        self._check("arm", mav.MAV_CMD_COMPONENT_ARM_DISARM,
+                    self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, FORCE_ARM_DISARM if force else 0,
+                                      timeout_s=timeout_s))
         self._wait_armed(True, timeout_s)
 
     def disarm(self, timeout_s: float = 3.0, force: bool = True) -> None:
         mav = self._mavlink
-        self._check("disarm", self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0,
-                                                FORCE_ARM_DISARM if force else 0, timeout_s=timeout_s))
+        self._check("disarm", mav.MAV_CMD_COMPONENT_ARM_DISARM,
+                    self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM if force else 0,
+                                      timeout_s=timeout_s))
         self._wait_armed(False, timeout_s)
 
     def _wait_armed(self, want: bool, timeout_s: float) -> None:

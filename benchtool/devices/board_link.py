@@ -14,8 +14,10 @@ reads every message, and offers:
 Board time is the `time_boot_ms` / `time_usec` of the latest message that carries one (the largest seen;
 a `time_usec` that looks like Unix time is ignored): callers wait durations on it, so an accelerated replay
 plant runs in a fraction of the wall time and a real board is paced by its own clock. The host sends a GCS
-HEARTBEAT at 1 Hz of wall time so the board sees a ground station. Sends are serialised by a re-entrant lock
-(a signal handler may stop motors mid-send); the receive thread sends nothing but that heartbeat.
+HEARTBEAT every 0.25 s of wall time or 0.2 s of board time, whichever comes first, so the board sees a
+ground station (and its failsafe, counting board time, does not fire on a plant run faster than real
+time). Sends are serialised by a re-entrant lock (a signal handler may stop motors mid-send); the receive
+thread sends nothing but that heartbeat.
 """
 
 from __future__ import annotations
@@ -28,11 +30,17 @@ from collections.abc import Callable
 from typing import Any, BinaryIO
 
 from benchtool.devices.board_params import BoardError
+from benchtool.devices.board_watch import BoardWatch
 
 __all__ = ["BoardLink", "NoHeartbeat", "TlogRecorder"]
 
 #: time_usec values above this are Unix time (after 1973), not time since boot.
 _UNIX_USEC_THRESHOLD = 1e14
+#: the host's GCS HEARTBEAT goes out this often, of wall time or of board time whichever comes first: the
+#: board's ground-station failsafe (FS_GCS_TIMEOUT, 1 s when a tool enables it) counts board time, which an
+#: accelerated plant runs many times faster than the wall clock
+HEARTBEAT_WALL_S = 0.25
+HEARTBEAT_BOARD_S = 0.2
 
 Listener = Callable[[Any], None]
 
@@ -133,6 +141,7 @@ class BoardLink:
         self._running = False
         self._thread: threading.Thread | None = None
         self._rx_error: BaseException | None = None
+        self.watch: BoardWatch | None = None  # refused commands, other ground stations (set at connect)
 
     # -- connection -----------------------------------------------------------------------------------
     def connect(self, heartbeat_timeout_s: float = 5.0) -> None:
@@ -150,6 +159,7 @@ class BoardLink:
             raise BoardError(f"cannot open board link {self.url!r}: {exc}") from exc
         self._mavlink = mavutil.mavlink
         self._conn = conn
+        self.watch = BoardWatch(self._mavlink, self.source_system, self.source_component)
         conn.mav.WIRE_PROTOCOL_VERSION = "2.0"
         try:
             if self.signing_key is not None:
@@ -226,11 +236,13 @@ class BoardLink:
     # -- receive thread -------------------------------------------------------------------------------
     def _rx_loop(self) -> None:
         last_hb_sent = 0.0
+        last_hb_board = -math.inf
         mav = self._mavlink
         while self._running:
             now = time.monotonic()
-            if now - last_hb_sent >= 1.0:
-                last_hb_sent = now
+            board_now = self._board_time_s
+            if now - last_hb_sent >= HEARTBEAT_WALL_S or board_now - last_hb_board >= HEARTBEAT_BOARD_S:
+                last_hb_sent, last_hb_board = now, board_now
                 try:
                     with self._send_lock:
                         self._conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -265,6 +277,8 @@ class BoardLink:
                 else:
                     self._board_time_s = max(self._board_time_s, t)
             vehicle = mtype == "HEARTBEAT" and msg.type != mav.MAV_TYPE_GCS
+            if mtype == "HEARTBEAT" and self.watch is not None:
+                self.watch.on_heartbeat(msg)
             if vehicle and msg.autopilot != mav.MAV_AUTOPILOT_INVALID:
                 if self.target_system == 0:
                     self.target_system = msg.get_srcSystem()
@@ -281,8 +295,12 @@ class BoardLink:
                 if 0 <= msg.param_index < msg.param_count:  # 65535: an answer to a read by name
                     self._param_index[msg.param_index] = name
             elif mtype == "COMMAND_ACK":
+                if self.watch is not None:
+                    self.watch.on_ack(msg)
                 prev_ack = self._acks.get(msg.command)
                 self._acks[msg.command] = (msg.result, (prev_ack[1] + 1) if prev_ack else 1)
+            elif mtype == "STATUSTEXT" and self.watch is not None:
+                self.watch.on_statustext(msg)
             elif mtype == "MESSAGE_INTERVAL":
                 prev_iv = self._intervals.get(msg.message_id)
                 self._intervals[msg.message_id] = (msg.interval_us, (prev_iv[1] + 1) if prev_iv else 1)

@@ -5,13 +5,27 @@ and the link closed.
     session = BoardSession(MavlinkBoard(url, tlog_path=...), heartbeat_timeout_s=5, handle_sigterm=True)
     session.open()                                   # BoardError (NoHeartbeat...) if the board is not there
     try:
+        session.require_sole_controller(allow=False) # PreflightError naming another ground station
+        session.enable_gcs_failsafe()                # FS_GCS_* set and read back; restored by close()
         session.change_streams(SWEEP_STREAM_RATES)   # the rates before are read first, to be restored
         with SafetyGuard(...) as guard:               # the guard's own SIGINT/SIGTERM handling inside
+            session.guard_board(guard)                # refused motor commands, board failsafe, other GCS
             ...
     except SafetyStop as stop:                       # SIGTERM outside a guard (handle_sigterm)
         ...
     finally:
         session.close()                              # stop motors, restore streams, close; never raises
+
+The board-side stop for a lost host (`enable_gcs_failsafe`): ArduPilot's ground-station failsafe, enabled
+(FS_GCS_ENABLE 1) with FS_GCS_TIMEOUT 1 s: if this host dies or the link drops for good, the board sees no
+heartbeat from SYSID_MYGCS for 1 s and (on the ground, zero throttle: the stand) disarms, which also ends a
+motor test: every motor at minimum within FS_GCS_TIMEOUT + one 3.3 Hz check (1.3 s) of board time. The
+host's heartbeat must come from SYSID_MYGCS: checked. `close()` puts the user's values back, unless the
+board still reports armed (then the failsafe stays on, and `failsafe["restored"]` says so).
+
+One controller at a time (`require_sole_controller`): while another ground station is on the link (its
+heartbeats, which a board routes between links, or acks of commands this host did not send) the run
+does not start, and the session does not touch the motors on the way out (they may be the other's).
 
 `handle_sigterm`: while the session is open and no `SafetyGuard` has taken the signals over, SIGTERM raises
 `SafetyStop("SIGTERM")` in the main thread instead of killing the process, so the clean-up above still runs
@@ -20,16 +34,32 @@ and the link closed.
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
+import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from benchtool.devices.board import MavlinkBoard
+from benchtool.devices.board import BoardError, MavlinkBoard
 from benchtool.devices.streams import apply_rates, read_rates, restore_rates
-from benchtool.procedures.safety import SafetyStop
+from benchtool.procedures.safety import SafetyGuard, SafetyStop
 
-__all__ = ["BoardSession"]
+__all__ = ["FS_GCS_ENABLE", "FS_GCS_TIMEOUT_S", "OTHER_GCS_LISTEN_S", "BoardSession", "PreflightError"]
+
+#: what `enable_gcs_failsafe` sets: enabled (on the ground it disarms whatever the action) with a 1 s timeout
+#: (ArduPilot documents 2-120 s but takes any value >= 0; 1 s keeps host loss -> motors at minimum <= 1.5 s)
+FS_GCS_ENABLE = 1
+FS_GCS_TIMEOUT_S = 1.0
+#: wall time from the connection before the link is judged free of other ground stations: a ground station
+#: heartbeats at 1 Hz
+OTHER_GCS_LISTEN_S = 1.2
+#: wall time close() waits for a heartbeat to report the board disarmed before it restores the failsafe
+ARMED_STATE_WAIT_S = 1.5
+
+
+class PreflightError(Exception):
+    """The board is not fit for the run (or not ours to drive); the message says what is off."""
 
 
 def _always(_board: MavlinkBoard) -> bool:
@@ -46,12 +76,16 @@ class BoardSession:
         self.streams_before: dict[str, float | None] = {}  # what change_streams found, to be restored
         self.streams_restored: dict[str, str] = {}  # how each was put back (close)
         self.stop_problems: list[str] = []
+        self.failsafe: dict[str, Any] = {}  # what enable_gcs_failsafe found, set, and how close restored it
+        self.other_gcs: dict[str, Any] = {}  # what require_sole_controller saw
+        self._connected_wall = math.nan
         self._old_sigterm: Any = None
         self._closed = False
 
     def open(self) -> MavlinkBoard:
         """Connect (BoardError if the board does not answer; nothing to clean up then)."""
         self.board.connect(heartbeat_timeout_s=self.heartbeat_timeout_s)
+        self._connected_wall = time.monotonic()
         if self.handle_sigterm and threading.current_thread() is threading.main_thread():
             self._old_sigterm = signal.signal(signal.SIGTERM, self._on_sigterm)
         return self.board
@@ -67,6 +101,82 @@ class BoardSession:
         if new:
             self.streams_before.update(read_rates(self.board, new))
         return apply_rates(self.board, rates)
+
+    # -- one controller at a time, and the board-side stop ----------------------------------------------
+    def require_sole_controller(self, *, allow: bool = False) -> dict[str, Any]:
+        """Listen OTHER_GCS_LISTEN_S from the connection, then PreflightError naming another ground station on
+        the link, unless `allow` (then it is only recorded). From a refusal on, `close()` leaves the motors
+        alone: they may be running for the other ground station."""
+        wait = OTHER_GCS_LISTEN_S - (time.monotonic() - self._connected_wall)
+        if wait > 0:
+            time.sleep(wait)
+        watch = self.board.watch
+        others = list(watch.others) if watch is not None else []
+        self.other_gcs = {"seen": others, "allowed": allow}
+        if others and not allow:
+            self.stop_on_close = lambda _board: False
+            raise PreflightError(f"another ground station is on the link: {others[0]} (close it, or pass "
+                                 "--allow-other-gcs)")
+        return self.other_gcs
+
+    def enable_gcs_failsafe(self, timeout_s: float = 2.0) -> dict[str, Any]:
+        """FS_GCS_ENABLE / FS_GCS_TIMEOUT read, set and read back (PreflightError if the board lacks them,
+        takes other values, or watches another system id than this host's heartbeat comes from)."""
+        board = self.board
+        names = ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS")
+        try:
+            before = board.get_params(names, timeout_s=timeout_s)
+        except BoardError as exc:
+            raise PreflightError(f"cannot read the board's ground-station failsafe settings: {exc}") from exc
+        if int(before["SYSID_MYGCS"]) != board.source_system:
+            raise PreflightError(f"the board's SYSID_MYGCS is {before['SYSID_MYGCS']:g} but this host sends "
+                                 f"as system {board.source_system}: its ground-station failsafe would never "
+                                 "see this host's heartbeat")
+        want = {"FS_GCS_ENABLE": float(FS_GCS_ENABLE), "FS_GCS_TIMEOUT": FS_GCS_TIMEOUT_S}
+        self.failsafe = {"before": {n: before[n] for n in want}, "set": want}
+        try:
+            board.set_params(want, timeout_s=timeout_s)
+            read_back = board.get_params(want, timeout_s=timeout_s)
+        except BoardError as exc:
+            raise PreflightError(f"cannot enable the board's ground-station failsafe: {exc}") from exc
+        self.failsafe["read_back"] = read_back
+        for n, v in want.items():
+            if not math.isclose(read_back[n], board.wire_value(n, v), rel_tol=1e-6):
+                raise PreflightError(f"parameter {n}: set {v:g}, board reads back {read_back[n]:g}")
+        return self.failsafe
+
+    def guard_board(self, guard: SafetyGuard, *, allow_other_gcs: bool = False) -> None:
+        """Conditions on `guard` from what the board says from now on: a motor command refused or unanswered
+        ("MAV_CMD_DO_MOTOR_TEST: DENIED"), the board's own failsafe ("board failsafe: GCS Failsafe -
+        Disarming"), and unless allowed another ground station commanding the board (its acks; a station
+        that only listens, heartbeating, does not stop a run that has started)."""
+        watch = self.board.watch
+        if watch is None:
+            return
+        n_fail, n_fs, n_other = len(watch.failures), len(watch.failsafes), len(watch.commanders)
+        guard.watch_condition(lambda: watch.failures[n_fail] if len(watch.failures) > n_fail else None)
+        guard.watch_condition(watch.overdue)
+        guard.watch_condition(lambda: f"board failsafe: {watch.failsafes[n_fs]}"
+                              if len(watch.failsafes) > n_fs else None)
+        if not allow_other_gcs:
+            guard.watch_condition(lambda: f"another ground station on the link: {watch.commanders[n_other]}"
+                                  if len(watch.commanders) > n_other else None)
+
+    def _restore_failsafe(self) -> None:
+        before = self.failsafe.get("before")
+        if not before or "read_back" not in self.failsafe:
+            return
+        deadline = time.monotonic() + ARMED_STATE_WAIT_S  # the heartbeat after the stop says disarmed
+        while self.board.armed and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if self.board.armed:  # leaving an armed board behind: its failsafe is the last stop left
+            self.failsafe["restored"] = "kept enabled: the board still reports armed"
+            return
+        try:
+            self.board.set_params(before, timeout_s=1.0, rounds=2)
+            self.failsafe["restored"] = "ok"
+        except Exception as exc:  # close() must not raise
+            self.failsafe["restored"] = f"failed: {type(exc).__name__}: {exc}"
 
     def close(self) -> None:
         """Motors to minimum (when `stop_on_close`), the changed streams restored, the link closed. Never
@@ -89,6 +199,7 @@ class BoardSession:
                     self.stop_problems.append(f"stop_motors: {type(exc).__name__}: {exc}")
             if self.streams_before:
                 self.streams_restored = restore_rates(self.board, self.streams_before)
+            self._restore_failsafe()
         finally:
             self.board.close()
             if self._old_sigterm is not None:

@@ -17,7 +17,8 @@ What trips it, and what happens:
 - leaving the `with` block normally ("completed"), by an exception ("exception: Type: message"), by Ctrl-C
   ("SIGINT") or SIGTERM ("SIGTERM"; handlers installed on entry in the main thread and restored on exit);
 - a watchdog thread polling every `poll_s` of wall time (10 ms): a watched age above its limit
-  ("heartbeat lost: 1.2 s > 1 s");
+  ("heartbeat lost: 1.2 s > 1 s"), or a watched condition that names a problem (`watch_condition`: a
+  refused motor command, the board's own failsafe, another ground station);
 - `update()` with a value crossing a limit ("limit thrust_N<=8 crossed: 8.31").
 On a trip the stop callbacks run at once, from whichever thread noticed (the watchdog does not wait for the
 main loop), under a re-entrant lock that `command()` also takes, so no motor command slips out after a stop.
@@ -95,6 +96,7 @@ class SafetyGuard:
     ) -> None:
         self._stops: list[Callable[[], Any]] = list(stops)
         self._watches: list[tuple[str, Callable[[], float], float]] = []
+        self._conditions: list[Callable[[], str | None]] = []
         self.limits: list[Limit] = []
         self.clock = clock
         self.poll_s = poll_s
@@ -115,6 +117,10 @@ class SafetyGuard:
     def watch(self, name: str, age_s: Callable[[], float], max_age_s: float = 1.0) -> None:
         """Trip when `age_s()` (seconds since `name` was last heard) exceeds `max_age_s`."""
         self._watches.append((name, age_s, max_age_s))
+
+    def watch_condition(self, problem: Callable[[], str | None]) -> None:
+        """Trip with the reason `problem()` returns as soon as it returns one (None: all is well)."""
+        self._conditions.append(problem)
 
     def add_limits(self, limits: Iterable[str | Limit]) -> None:
         for lim in limits:
@@ -193,6 +199,14 @@ class SafetyGuard:
             if age > max_age:
                 what = "lost" if name == "heartbeat" else "silent"
                 self.trip(f"{name} {what}: {age:.2f} s > {max_age:g} s")
+                return
+        for problem in self._conditions:
+            try:
+                reason = problem()
+            except Exception as exc:
+                reason = f"condition watch failed: {type(exc).__name__}: {exc}"
+            if reason:
+                self.trip(reason)
                 return
 
     def _watchdog(self) -> None:

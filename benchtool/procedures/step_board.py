@@ -15,6 +15,7 @@ from typing import Any
 
 from benchtool.devices.board import BoardError, MavlinkBoard, ParamError
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
+from benchtool.procedures.bench_session import PreflightError
 from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
@@ -25,12 +26,10 @@ from benchtool.protocols.board_contract import (
     STOCK_PARAMS,
 )
 
+__all__ = ["PreflightError"]  # (defined with the session, which raises it too) and the functions below
+
 #: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
 RC_ANGLE_MAX_DEG = 45.0
-
-
-class PreflightError(Exception):
-    """The board is not fit for the campaign; the message says what is off."""
 
 
 # --- preflight --------------------------------------------------------------------------------------------

@@ -27,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from benchtool.devices.board import BoardError, MavlinkBoard
+from benchtool.devices.board import BoardError, CommandRejected, MavlinkBoard
 from benchtool.procedures.bench_session import BoardSession
 from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
@@ -147,7 +147,11 @@ def _execute_run(board: MavlinkBoard, run: PlannedRun, campaign: Campaign, send:
             # (arming waits for the heartbeat to say so, and a trip meanwhile must not wait for it).
             sidecar["armed_by_runner"] = True
             write()
-            board.arm()
+            try:
+                board.arm()
+            except CommandRejected as exc:  # DENIED, FAILED, no answer: the cause is the refusal itself
+                guard.trip(str(exc))
+                raise SafetyStop(str(exc)) from None
             sidecar["armed_board_time_s"] = board.board_time_s
         elif step.action == "hold_reference":
             if t0 is None:
@@ -293,6 +297,7 @@ def run_campaign(
     echo: Callable[[str], None] | None = None,
     signing_key: bytes | None = None,
     heartbeat_timeout_s: float = 5.0,
+    allow_other_gcs: bool = False,
 ) -> dict[str, Any]:
     """Run a campaign (a built-in name, a path, a loaded Campaign or a Plan) against the board at `board_url`.
 
@@ -330,7 +335,8 @@ def run_campaign(
     if todo:
         folder.mkdir(parents=True, exist_ok=True)
         _run_all(board_url, plan, todo, folder, via, summary, arm=arm, notes=notes, progress=progress,
-                 echo=echo, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s)
+                 echo=echo, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s,
+                 allow_other_gcs=allow_other_gcs)
     summary["runs"].sort(key=lambda e: e["index"])
     for outcome in ("completed", "skipped", "aborted", "failed"):
         summary[outcome] = sum(1 for e in summary["runs"] if e["outcome"] == outcome)
@@ -371,7 +377,7 @@ def _run_entry(run: PlannedRun, outcome: str, cause: str | None, folder: Path) -
 
 def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, via: str,
              summary: dict[str, Any], *, arm: bool, notes: str, progress: bool, echo: Callable[[str], None],
-             signing_key: bytes | None, heartbeat_timeout_s: float) -> None:
+             signing_key: bytes | None, heartbeat_timeout_s: float, allow_other_gcs: bool) -> None:
     camp = plan.campaign
     first = folder / f"{todo[0].id}.tlog"
     _archive_attempt(folder, todo[0].id)
@@ -383,7 +389,11 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     try:
         session.open()  # inside the try: whatever fails from here on, the bar and the link are closed
         try:
+            # first, before anything is sent: the board may be another ground station's to drive
+            others = session.require_sole_controller(allow=allow_other_gcs)
             board_checks = preflight_board(board, camp, echo)
+            board_checks["other_ground_stations"] = others
+            board_checks["gcs_failsafe"] = session.enable_gcs_failsafe()
             send = ReferenceSender(board, via)
             send.echo = attach_echo_watch(board)
             if via == "rc":
@@ -396,7 +406,8 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
             if k > 0:
                 _archive_attempt(folder, run.id)
                 board.start_tlog(folder / f"{run.id}.tlog")  # the same link, a tlog per run
-            entry = _one_run(board, run, plan, folder, send, notes, board_checks, bar, echo)
+            entry = _one_run(session, run, plan, folder, send, notes, board_checks, bar, echo,
+                             allow_other_gcs=allow_other_gcs)
             summary["runs"].append(entry)
             if entry["outcome"] != "completed":
                 summary["cause"] = f"run {run.id}: {entry['cause']}"
@@ -404,6 +415,8 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
     finally:
         bar.close()
         session.close()
+        summary["gcs_failsafe"] = session.failsafe
+        summary["other_ground_stations"] = session.other_gcs
 
 
 def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str
@@ -445,9 +458,10 @@ def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, v
     summary["cause"] = f"run {run.id}: {data['cause']}"
 
 
-def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
+def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
              notes: str, board_checks: dict[str, Any], bar: _Progress,
-             echo: Callable[[str], None]) -> dict[str, Any]:
+             echo: Callable[[str], None], *, allow_other_gcs: bool) -> dict[str, Any]:
+    board = session.board
     camp = plan.campaign
     path = folder / f"{run.id}.json"
     data = _base_sidecar(run, plan, folder, board_url=board.url, via=send.via, notes=notes)
@@ -483,6 +497,7 @@ def _one_run(board: MavlinkBoard, run: PlannedRun, plan: Plan, folder: Path, sen
     interrupted: BaseException | None = None
     try:
         with guard:
+            session.guard_board(guard, allow_other_gcs=allow_other_gcs)
             _execute_run(board, run, camp, send, guard, data, write, bar)
     except SafetyStop:
         pass

@@ -5,6 +5,12 @@ The plan is a list of `Step`s (`plan_sweep`), so `--dry-run` and the tests just 
 (`run_sweep`) is paced by board time only (scale samples are stamped with the board's clock), keeps the motor
 test alive by re-sending it well before its timeout (so a dead host leaves the board to stop the motor by
 itself within `motor_timeout_s`), and does everything that touches the motor through the `SafetyGuard`.
+The first command of every step waits for its COMMAND_ACK: anything but ACCEPTED (DENIED, FAILED,
+UNSUPPORTED, no answer) trips the guard with one line naming the command and the result (the keep-alives
+are checked as their acks come, by the session's guard conditions). A motor that makes no thrust while its
+PWM is well above idle (two levels at least NO_THRUST_ABOVE_IDLE_US above MOT_PWM_MIN whose thrust is within
+the scale's noise of the tare) trips it too: "no thrust at 1,300 us: motor not turning, or the scale is not
+under it".
 
 Settling: a step is settled when, over the last `window_s` of samples, either the spread (max - min) is below
 the threshold (`SettleSpec.threshold_N`), or, in "auto" mode, the two halves of the window agree within
@@ -24,12 +30,18 @@ from typing import Any
 
 from benchtool.devices.board import Board
 from benchtool.devices.scales import Scale
-from benchtool.procedures.safety import SafetyGuard
+from benchtool.procedures.safety import SafetyGuard, SafetyStop
 from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.rawcsv import RawCsvWriter
 
 G0 = 9.80665
 SWEEP_MODES = ("up", "down", "updown", "random")
+#: wall time the first command of a step waits for its COMMAND_ACK
+ACK_TIMEOUT_S = 1.0
+#: a level this far above MOT_PWM_MIN spins any motor (ESCs start within ~100 us): no thrust there is a fault
+NO_THRUST_ABOVE_IDLE_US = 150.0
+#: "within the scale's noise of the tare": 3 standard deviations of the tared idle readings, at least 1 gf
+NO_THRUST_FLOOR_N = 0.00981
 
 #: The streams during a sweep (Hz): what it reads, faster, and the fast attitude/controller streams off, since
 #: on an accelerated plant (or a slow host) parsing them would delay every reading. They stay so until the
@@ -137,8 +149,8 @@ def _settled(win: list[tuple[float, float]], spec: SettleSpec, noise_N: float) -
 class SweepConfig:
     motor: int = 1
     lever_ratio: float = 1.0  # thrust per unit of force on the scale (stand geometry)
-    motor_timeout_s: float = 2.0  # the board stops the motor by itself this long after the last command
-    keepalive_s: float = 0.25  # re-send the motor test this often (board time)
+    motor_timeout_s: float = 1.0  # the board stops the motor by itself this long after the last command
+    keepalive_s: float = 0.25  # re-send the motor test this often (board time; at most a quarter timeout)
     tare_samples: int = 20
     use_servo: bool = False  # MAV_CMD_DO_SET_SERVO instead of the motor test
 
@@ -159,12 +171,23 @@ def run_sweep(
     state: dict[str, Any] = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0,
                              "direction": "idle", "tared": False}
 
-    def command(pwm: float) -> None:
+    keepalive_s = min(config.keepalive_s, config.motor_timeout_s / 4)
+    mav = board.mavlink
+    cmd_id = mav.MAV_CMD_DO_SET_SERVO if config.use_servo else mav.MAV_CMD_DO_MOTOR_TEST
+
+    def command(pwm: float, confirm: bool = False) -> None:
+        ticket = board.ack_ticket(cmd_id) if confirm else None
         if config.use_servo:
             guard.command(board.set_servo, config.motor, pwm)  # type: ignore[attr-defined]
         else:
             guard.command(board.motor_test, config.motor, pwm, config.motor_timeout_s)
         state["pwm"], state["last_cmd_t"] = pwm, board.board_time_s
+        if ticket is not None:  # waited for outside the guard's lock: a trip meanwhile is not held up
+            what = f"{'output' if config.use_servo else 'motor'} {config.motor} at {pwm:,.0f} µs"
+            problem = board.refusal(cmd_id, what, board.wait_ack(ticket, ACK_TIMEOUT_S))
+            if problem is not None:
+                guard.trip(problem)
+                raise SafetyStop(problem)
 
     def sample(phase: str, settled: bool) -> tuple[float, float, float, float]:
         last = scale.latest()
@@ -178,7 +201,7 @@ def run_sweep(
             guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
         else:  # before the tare the reading includes the rig's weight: not a thrust to limit
             guard.update(current_A=amps, voltage_V=volts)
-        if s.t_s - state["last_cmd_t"] >= config.keepalive_s and phase != "tare":
+        if s.t_s - state["last_cmd_t"] >= keepalive_s and phase != "tare":
             command(state["pwm"])
         return s.t_s, thrust, volts, amps
 
@@ -194,9 +217,11 @@ def run_sweep(
     noise_N = statistics.pstdev(idle_vals) if len(idle_vals) > 1 else 0.0
 
     results: list[StepResult] = []
+    dead_levels: list[float] = []  # PWM levels well above idle that made no thrust
+    dead_band_N = max(3 * noise_N, NO_THRUST_FLOOR_N)
     for step in plan:
         state.update(step=step.index, sweep=step.sweep, direction=step.direction)
-        command(step.pwm_us)
+        command(step.pwm_us, confirm=True)
         t_start = board.board_time_s
         if step.direction == "cooldown":
             while board.board_time_s < t_start + step.dwell_s:
@@ -235,6 +260,13 @@ def run_sweep(
                          statistics.fmean(th), statistics.pstdev(th) if len(th) > 1 else 0.0,
                          _nanmean([v[1] for v in vals]), _nanmean([v[2] for v in vals]))
         results.append(res)
+        if step.pwm_us >= idle + NO_THRUST_ABOVE_IDLE_US and abs(res.thrust_N) <= dead_band_N:
+            dead_levels.append(step.pwm_us)
+            if len(dead_levels) >= 2:
+                problem = (f"no thrust at {max(dead_levels):,.0f} µs: motor not turning, or the scale is not "
+                           "under it")
+                guard.trip(problem)
+                raise SafetyStop(problem)
         if progress:
             progress(step.index, res, {"thrust_N": res.thrust_N, "voltage_V": res.voltage_V,
                                        "current_A": res.current_A})

@@ -51,6 +51,11 @@ def motor1_outputs(plant) -> list[tuple[float, float]]:
     return [(r["t_s"], r["pwm_us"][0]) for r in plant.records() if r["kind"] == "outputs"]
 
 
+def motor_at(plant, t_s: float) -> float:
+    """Motor 1's output at board time t_s, from the plant's record."""
+    return [p for t, p in motor1_outputs(plant) if t <= t_s][-1]
+
+
 def assert_stopped_within(plant, t_trip: float, limit_s: float = 0.5) -> float:
     """The motor's output is at minimum no later than t_trip + limit_s and stays there. Returns when."""
     outs = motor1_outputs(plant)
@@ -60,6 +65,23 @@ def assert_stopped_within(plant, t_trip: float, limit_s: float = 0.5) -> float:
     assert t_min is not None, "the motor was left above minimum"
     assert t_min <= t_trip + limit_s, f"motor at minimum {t_min - t_trip:.3f} s after the trip"
     return t_min
+
+
+def last_rx_s(records) -> float:
+    """Board time of the last message the plant received from a client."""
+    return max(r["t_s"] for r in records if r["kind"] == "rx")
+
+
+def wait_for_stop(plant, timeout_s: float = 30.0) -> float:
+    """Wait (wall) until the plant's record shows motor 1 back at minimum after it ran; the board time of the
+    client's last message then."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        outs = motor1_outputs(plant)
+        if outs and any(p > PWM_MIN for _, p in outs) and outs[-1][1] <= PWM_MIN:
+            return last_rx_s(plant.records())
+        time.sleep(0.05)
+    raise AssertionError("the board never stopped the motor by itself")
 
 
 def wait_rows(raw: Path, pred, timeout_s: float = 60.0) -> list[dict]:
@@ -159,8 +181,11 @@ def test_signals(tmp_path, how):
                                   "100:600", "--json"], capture_output=True, text=True, timeout=60)
             assert fit.returncode == 0, fit.stderr
             assert json.loads(fit.stdout)["c_T_N_per_us"] > 0
-            # no one stopped it: the board's motor-test timeout did (2 s after the last keep-alive)
-            assert_stopped_within(plant, t_before, limit_s=2.0 + 1.0)
+            # no one on the host stopped it: the board did, by its ground-station failsafe (1 s without our
+            # heartbeat, checked at 3.3 Hz) or the motor test's 1 s timeout. Counted from the last message the
+            # plant had from us (at or before the kill): within 1.5 s of board time
+            t_last = wait_for_stop(plant)
+            assert_stopped_within(plant, t_last, limit_s=1.5)
             return
         assert proc.returncode == (130 if how == "SIGINT" else 1), err
         assert err.strip().count("\n") == 0  # one line
@@ -173,18 +198,25 @@ def test_signals(tmp_path, how):
 @pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
                                           ("scale-silent", "scale silent")])
 def test_watchdogs(tmp_path, fault, reason):
-    t_fault = 9.0  # board time from the client's connection: the sweep starts after the tare, near 5 s
+    # board time from the client's connection: the sweep starts after the preflight (it listens 1.2 s of wall
+    # time for other ground stations: 12 s at speed 10) and the tare, near 15 s
+    t_fault = 22.0
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", f"{fault}@{t_fault:g}",
                      *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / fault
         proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s")
         assert proc.returncode == 1, proc.stderr
         assert "stopped:" in proc.stderr and proc.stderr.strip().count("\n") == 0
+        assert motor_at(plant, t_fault) > PWM_MIN, "the sweep was not running at the fault"
         stop = read_rawcsv(out / "raw.csv").stop
         assert stop["reason"].startswith(reason)
         # detected within the 1 s of silence (+ one heartbeat period, + the plant's scheduling)
         assert stop["t_s"] <= t_fault + 1.0 + 0.25 + 0.3
         assert_stopped_within(plant, stop["t_s"])
+        # from the fault itself: 1 s of silence + 0.5 s, the bound the help states (+ the host's 10 ms
+        # watchdog poll and scheduling, 0.3 s of board time at speed 10)
+        t_min = assert_stopped_within(plant, t_fault, limit_s=1.5 + 0.3)
+        print(f"{fault}: motor at minimum {t_min - t_fault:.3f} s of board time after the fault")
         assert_streams_restored(plant, out)
 
 

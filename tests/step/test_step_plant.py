@@ -201,15 +201,46 @@ def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
     disarms = [r["t_s"] for r in events(records, "disarm") if r["t_s"] > FAULT_AT_S]
     assert disarms, "the plant never disarmed"
     if fault.startswith("link-drop"):
-        # nothing reaches the board while the link is down: the stop lands as soon as it is back
-        back_at = FAULT_AT_S + 60
-        assert back_at <= disarms[0] <= back_at + 0.5 * SPEED
+        # nothing of the host's reaches the board while the link is down: the board's ground-station failsafe
+        # (enabled by the preflight: 1 s without the host's heartbeat, checked at 3.3 Hz) disarms by itself
+        (fs,) = [e for e in events(records, "failsafe") if e["active"]]
+        assert fs["armed"] is True and disarms[0] == fs["t_s"]
+        assert disarms[0] - FAULT_AT_S <= 1.0 + 0.3 + 0.01, disarms[0] - FAULT_AT_S
     else:
         # motors stopped within 0.5 s of wall time of the trip (board time runs SPEED times faster)
         assert disarms[0] - tripped <= 0.5 * SPEED
     assert side["stop"]["motors_min_confirmed"] is True
     last_out = [r for r in records if r.get("kind") == "outputs"][-1]
     assert last_out["pwm_us"][:4] == [MOT_PWM_MIN] * 4
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_host_the_board_disarms_by_itself(tmp_path):
+    """Nobody on the host can stop anything: the board's ground-station failsafe disarms within 1.3 s of board
+    time of the last message it had from the host (which is at or before the kill)."""
+    path = short_campaign(tmp_path, LONG_HOLD)
+    out = tmp_path / "logs"
+    with start_plant(speed=SPEED) as plant:
+        proc = subprocess.Popen([sys.executable, "-m", "benchtool", "step", "--board", plant.mavlink_url,
+                                 "--campaign", str(path), "--out", str(out), "--arm", "--yes", "--json"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert _wait_for(lambda: bool(events(plant.records(), "arm")), 30), "never armed"
+            proc.kill()
+            proc.wait(10)
+            assert _wait_for(lambda: bool(events(plant.records(), "failsafe")), 20), "no failsafe"
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        records = final_records(plant)
+    last_rx = max(r["t_s"] for r in records if r["kind"] == "rx")
+    (fs,) = [e for e in events(records, "failsafe") if e["active"]]
+    disarm = [r["t_s"] for r in events(records, "disarm") if r["t_s"] >= last_rx]
+    assert fs["armed"] is True and disarm == [fs["t_s"]]
+    assert fs["t_s"] - last_rx <= 1.0 + 0.3 + 0.01, fs["t_s"] - last_rx
+    print(f"SIGKILL: disarmed {fs['t_s'] - last_rx:.3f} s of board time after the host's last message")
+    assert [r for r in records if r.get("kind") == "outputs"][-1]["pwm_us"][:4] == [MOT_PWM_MIN] * 4
 
 
 @pytest.mark.slow

@@ -1,0 +1,212 @@
+"""The fault paths the host does not control, against the replay plant (accelerated), each timed from the
+fault in the plant's own record: the host killed or its link lost for good (the board's ground-station
+failsafe), a motor test the board refuses, a motor that makes no thrust, and a second ground station."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+from test_plant_acceptance import (
+    PLANT_ARGS,
+    PWM_MIN,
+    SPEED,
+    assert_stopped_within,
+    calibrate_argv,
+    motor1_outputs,
+    motor_at,
+    run_calibrate,
+    wait_rows,
+)
+
+from benchtool.plant.launcher import start_plant
+from benchtool.records.rawcsv import read_rawcsv
+
+SCALE = ("--scale-pty", "--scale-protocol", "mt-sics")
+
+
+def events(plant, what: str) -> list[dict]:
+    return [r for r in plant.records() if r["kind"] == "event" and r.get("what") == what]
+
+
+def params_set(plant, name: str) -> list[float]:
+    return [r["value"] for r in events(plant, "param") if r["name"] == name]
+
+
+def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
+    """Nothing reaches the board from 22 s on: its ground-station failsafe (enabled by the preflight, 1 s)
+    disarms within 1.3 s of board time of the fault, which ends the motor test (unless the motor test's own
+    1 s timeout ended it first)."""
+    t_fault = 22.0
+    with start_plant(*SCALE, "--fault", f"link-drop@{t_fault:g}", *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / "drop"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s")
+        assert proc.returncode == 1, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+        plant.stop()
+        assert motor_at(plant, t_fault) > PWM_MIN, "the sweep was not running at the fault"
+        assert [e for e in events(plant, "failsafe") if e["active"]], "the failsafe never fired"
+        t_min = assert_stopped_within(plant, t_fault, limit_s=1.0 + 0.3 + 0.01)
+        # whichever came first: the failsafe, or the motor test's own 1 s timeout (its last keep-alive was
+        # at or before the fault)
+        (stop,) = [r for r in plant.records() if r["kind"] == "outputs" and r["t_s"] == t_min]
+        assert stop["reason"] in ("gcs-failsafe", "motor-test-timeout"), stop
+        print(f"link lost: motor at minimum {t_min - t_fault:.3f} s of board time after the fault")
+        # the preflight enabled it (and read it back); nothing could restore it over a dead link
+        assert params_set(plant, "FS_GCS_ENABLE")[:1] == [1.0]
+        assert params_set(plant, "FS_GCS_TIMEOUT")[:1] == [1.0]
+        run = json.loads((out / "run.json").read_text())
+        assert run["gcs_failsafe"]["read_back"] == {"FS_GCS_ENABLE": 1.0, "FS_GCS_TIMEOUT": 1.0}
+        assert run["gcs_failsafe"]["restored"].startswith(("failed", "kept"))
+
+
+def test_failsafe_is_enabled_for_the_run_and_the_user_s_setting_restored(tmp_path):
+    with start_plant(*SCALE, *PLANT_ARGS, speed=20.0) as plant:
+        out = tmp_path / "ok"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1200:100", "--dwell", "0.3s")
+        assert proc.returncode == 0, proc.stderr
+        plant.stop()
+        assert params_set(plant, "FS_GCS_ENABLE") == [1.0, 0.0]
+        assert params_set(plant, "FS_GCS_TIMEOUT") == [1.0, 5.0]
+        assert not [e for e in events(plant, "failsafe") if e.get("armed")]  # never fired on a live host
+    meta = read_rawcsv(out / "raw.csv").meta
+    assert meta["board"]["gcs_failsafe"]["before"] == {"FS_GCS_ENABLE": 0.0, "FS_GCS_TIMEOUT": 5.0}
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["gcs_failsafe_restored"] == "ok"
+
+
+def test_a_refused_motor_test_stops_the_run_naming_command_and_result(tmp_path):
+    with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
+        proc = run_calibrate(plant, tmp_path / "m9", "--motor", "9", "--pwm", "1100:1300:100",
+                             "--dwell", "0.5s")
+        assert proc.returncode == 1
+        line = proc.stderr.strip()
+        assert line.count("\n") == 0 and "MAV_CMD_DO_MOTOR_TEST (motor 9 at 1,100 µs): DENIED" in line, line
+        assert json.loads(proc.stdout.strip().splitlines()[-1])["steps"] == 0
+        assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))
+
+
+def test_a_dead_motor_stops_the_sweep(tmp_path):
+    t_fault = 22.0
+    with start_plant(*SCALE, "--fault", f"motor-fail@{t_fault:g}:1", *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / "dead"
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "0.5s")
+        assert proc.returncode == 1
+        raw = read_rawcsv(out / "raw.csv")
+        reason = raw.stop["reason"]
+        assert reason.startswith("no thrust at ") and reason.endswith(
+            " µs: motor not turning, or the scale is not under it"), reason
+        assert reason in proc.stderr and proc.stderr.strip().count("\n") == 0
+        assert motor_at(plant, t_fault) > PWM_MIN
+        assert_stopped_within(plant, raw.stop["t_s"])
+        # two levels after the failure at most (each: settle + dwell), not the rest of the sweep
+        assert raw.stop["t_s"] - t_fault < 2 * (6.0 + 0.5) + 1.0
+
+
+class OtherStation:
+    """A plain pymavlink ground station as system 254: heartbeats at 1 Hz of wall time, as QGC does."""
+
+    def __init__(self, url: str, sysid: int = 254) -> None:
+        from pymavlink import mavutil
+
+        self.conn = mavutil.mavlink_connection(url, source_system=sysid, source_component=190)
+        self.conn.wait_heartbeat(timeout=10)
+        self.next = 0.0
+
+    def pump(self) -> None:
+        if time.monotonic() >= self.next:
+            self.next = time.monotonic() + 1.0
+            self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def test_another_ground_station_refuses_the_run_unless_allowed_and_is_denied_the_motor(tmp_path):
+    with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
+        other = OtherStation(plant.mavlink_url)
+        try:
+            out = tmp_path / "refused"
+            proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1300:100"),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            while proc.poll() is None:
+                other.pump()
+                time.sleep(0.02)
+            err = proc.stderr.read()
+            assert proc.returncode == 1
+            assert err.strip().count("\n") == 0
+            assert "another ground station is on the link: system 254 component 190" in err, err
+            assert not out.exists() or not any(out.iterdir()) or (out / "board.tlog").stat().st_size > 0
+            assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))
+            # the refused run sent no motor command at all (the motors may be the other station's)
+            assert not [r for r in plant.records() if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
+                        and r["src"] == [255, 190] and r["fields"]["command"] == mav.MAV_CMD_DO_MOTOR_TEST]
+
+            out = tmp_path / "allowed"
+            proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1500:100", "--dwell", "1s",
+                                                   "--allow-other-gcs"),
+                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            pushed = False
+            while proc.poll() is None:
+                other.pump()
+                if not pushed and (out / "raw.csv").exists():
+                    rows = wait_rows(out / "raw.csv", lambda rs: float(rs[-1]["pwm_us"]) >= 1200)
+                    assert rows
+                    other.conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_MOTOR_TEST, 0, 1,
+                                                     mav.MOTOR_TEST_THROTTLE_PWM, 1900, 5, 1, 0, 0)
+                    pushed = True
+                time.sleep(0.02)
+            assert proc.returncode == 0, proc.stderr.read()
+        finally:
+            other.close()
+        plant.stop()
+        denied = events(plant, "denied-not-owner")
+        assert pushed and denied and denied[0]["src"][0] == 254 and denied[0]["owner"][0] == 255
+        assert max(p for _, p in motor1_outputs(plant)) <= 1500  # the plan's top, never the other's 1900
+    meta = read_rawcsv(out / "raw.csv").meta
+    assert meta["parameters"]["allow_other_gcs"] is True
+    assert "system 254" in meta["board"]["other_ground_stations"]["seen"][0]
+
+
+def test_two_calibrates_on_one_board(tmp_path):
+    """A second calibrate (the same system id, another connection) refuses at its preflight and touches
+    nothing; the first completes unharmed."""
+    with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
+        first_out, second_out = tmp_path / "first", tmp_path / "second"
+        first = subprocess.Popen(calibrate_argv(plant, first_out, "--pwm", "1100:1700:50", "--dwell", "2s"),
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            wait_rows(first_out / "raw.csv", lambda rs: float(rs[-1]["pwm_us"]) >= 1100)
+            second = subprocess.run(calibrate_argv(plant, second_out, "--pwm", "1100:1200:100"),
+                                    capture_output=True, text=True, timeout=60)
+            _, err = first.communicate(timeout=120)
+        finally:
+            if first.poll() is None:
+                first.kill()
+        assert second.returncode == 1 and "another ground station is on the link" in second.stderr
+        assert first.returncode == 0, err
+    raw = read_rawcsv(first_out / "raw.csv")
+    assert raw.stop["reason"] == "completed" and "dwell" in set(raw.columns["phase"])
+
+
+@pytest.mark.parametrize("flag", ["--motor-timeout 600", "--motor-timeout -1", "--motor-timeout nan",
+                                  "--motor-timeout 2s"])
+def test_dry_run_refuses_what_the_real_run_refuses(flag, capsys):
+    from benchtool.cli import calibrate
+
+    assert calibrate.main(["--dry-run", *flag.split()]) == 2
+    assert "--motor-timeout" in capsys.readouterr().err
+
+
+def test_a_failed_run_leaves_no_empty_folder(tmp_path):
+    out = tmp_path / "a" / "b"
+    proc = subprocess.run([sys.executable, "-m", "benchtool", "calibrate", "--board", "tcp:127.0.0.1:9",
+                           "--scale", "loop://", "--scale-protocol", "mt-sics", "--yes", "--out", str(out),
+                           "--heartbeat-timeout", "0.5"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    assert not (tmp_path / "a").exists()
