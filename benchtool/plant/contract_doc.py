@@ -39,6 +39,21 @@ _COMMANDS = """\
 | MAV_CMD_DO_SET_SERVO (183) | p1 output (5-8), p2 PWM (us) | outputs 1-4 are motors: refused (FAILED), as ArduPilot |
 
 The same commands are accepted as COMMAND_INT (x, y, z as params 5-7). Any other command: MAV_RESULT_UNSUPPORTED.
+
+**The ground-station failsafe** (`FS_GCS_ENABLE`, `FS_GCS_TIMEOUT`, `SYSID_MYGCS`, ArduCopter's semantics):
+enabled, and no HEARTBEAT from system `SYSID_MYGCS` for `FS_GCS_TIMEOUT` s (checked at 3.3 Hz; never before
+that system was first heard), the board clears RC overrides and, armed or in a motor test on the ground with
+zero throttle (the stand), disarms at once, which ends a motor test (STATUSTEXT "GCS Failsafe - Disarming").
+`benchtool calibrate` and `benchtool step` enable it (1, 1 s) for their runs and put the values back after.
+A real board must offer these three parameters with ArduPilot's meaning.
+
+**One controller at a time (the replay plant's rule, not ArduPilot's).** While a motor test or an armed run
+belongs to one ground station (the system id and link that started it), MAV_CMD_DO_MOTOR_TEST,
+MAV_CMD_DO_SET_SERVO and arming from another system id, or the same id on another link, are answered
+MAV_RESULT_DENIED, and their SET_ATTITUDE_TARGET / RC_CHANNELS_OVERRIDE are ignored; a disarm is accepted
+from anyone. Real ArduPilot has no such lock: there only the host's check protects a run (benchtool refuses
+to start while another ground station is on the link). A GCS HEARTBEAT from one link is routed to the
+others (as ArduPilot routes broadcast messages), so each ground station can see the others.
 """
 
 _REFERENCES = """\
