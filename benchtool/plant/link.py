@@ -14,6 +14,7 @@ import selectors
 import socket
 import struct
 import termios
+import time
 import tty
 from collections.abc import Callable
 
@@ -47,23 +48,37 @@ def _bind(sock: socket.socket, addr: tuple[str, int], what: str, action: str) ->
 class _Consumer:
     """Whether one peer is reading: its unconsumed backlog fell between two measurements recently."""
 
-    def __init__(self, seen_wall: float = -1e9) -> None:
+    def __init__(self, since_wall: float = -1e9) -> None:
         self.last = 0
-        self.seen_wall = seen_wall  # -1e9: not seen consuming yet
-        self.reading = False  # as of the last update (for the stalled/resumed events)
+        self.seen_wall: float | None = None  # None: not seen consuming yet
+        self.since_wall = since_wall  # when it appeared (a client that never reads stalls from then)
+        self.state = "new"  # "reading" or "stalled" once known (for the record's events)
 
     def update(self, backlog: int, now_wall: float) -> bool:
+        """True while it holds board time: seen consuming within STALL_WALL_S."""
         if backlog < self.last:
             self.seen_wall = now_wall
         self.last = backlog
-        return now_wall - self.seen_wall <= STALL_WALL_S
+        return self.seen_wall is not None and now_wall - self.seen_wall <= STALL_WALL_S
 
     def transition(self, backlog: int, now_wall: float) -> tuple[bool, str | None]:
-        """`update`, and "client-stalled" / "client-resumed" when that changed."""
-        reading = self.update(backlog, now_wall)
-        change = None if reading == self.reading else ("client-resumed" if reading else "client-stalled")
-        self.reading = reading
-        return reading, change
+        """`update`, and "client-stalled" / "client-resumed" when that changed: stalled once it has data
+        waiting and has consumed nothing for STALL_WALL_S (since it appeared, if it never read)."""
+        holds = self.update(backlog, now_wall)
+        ref = self.seen_wall if self.seen_wall is not None else self.since_wall
+        if holds:
+            state = "reading"
+        elif backlog > 0 and now_wall - ref > STALL_WALL_S:
+            state = "stalled"
+        else:
+            state = self.state
+        change = None
+        if state == "stalled" != self.state:
+            change = "client-stalled"
+        elif state == "reading" and self.state == "stalled":
+            change = "client-resumed"  # (a client starting to read is no news)
+        self.state = state
+        return holds, change
 
 
 def _ioctl_int(fd: object, req: int) -> int | None:
@@ -222,7 +237,7 @@ class TcpServer(Transport):
         self.clients[chan] = conn
         self.pending[chan] = bytearray()
         # holds board time only once seen consuming: an idle client that never reads holds nothing
-        self.consumers[chan] = _Consumer()
+        self.consumers[chan] = _Consumer(time.monotonic())
         assert self.sel is not None
         self.sel.register(conn, selectors.EVENT_READ, lambda m, c=chan: self._io(c, m))
         self.on_peer()
