@@ -4,10 +4,10 @@ receive thread (`on_ack`, `on_heartbeat`, `on_statustext`) and `MavlinkBoard.com
 thread (`sent`).
 
 - Refusals: a COMMAND_ACK for a command that moves a motor (MAV_CMD_DO_MOTOR_TEST, DO_SET_SERVO,
-  COMPONENT_ARM_DISARM) other than ACCEPTED / IN_PROGRESS, or none within `NO_ACK_S` of wall time for the
-  oldest one sent, is a `failure` ("MAV_CMD_DO_MOTOR_TEST: DENIED"). Acks carry no sequence number, so each
-  ack answers the oldest send of its command; a lost ack leaves an entry that the next ack (or `NO_ACK_S`
-  later ones) clears.
+  COMPONENT_ARM_DISARM) other than ACCEPTED / IN_PROGRESS is a `failure` ("MAV_CMD_DO_MOTOR_TEST: DENIED");
+  a motor command sent after the latest ack of its kind and unanswered for `NO_ACK_S` of wall time is
+  `overdue` ("...: no answer"). Acks carry no sequence number: any ack of the command answers the sends
+  before it, so a lost ack (a radio link) is forgiven once a later one comes.
 - Other ground stations: a GCS HEARTBEAT (a board routes them between its links; it never echoes ours back),
   a COMMAND_ACK addressed to another (system, component), or one for a command this host has no send of
   outstanding (another ground station with the same ids). Each is one line in `others`; the two kinds of
@@ -52,7 +52,8 @@ class BoardWatch:
                                mavlink.MAV_CMD_COMPONENT_ARM_DISARM}
         self._ok = {mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS}
         self._lock = threading.Lock()
-        self._pending: dict[int, deque[float]] = {}
+        self._pending: dict[int, deque[float]] = {}  # sends awaiting an ack (to tell acks we never asked for)
+        self._unanswered_since: dict[int, float] = {}  # the first send after the latest ack, per command
         self.failures: list[str] = []
         self.others: list[str] = []
         self.commanders: list[str] = []
@@ -67,6 +68,7 @@ class BoardWatch:
         with self._lock:
             now = time.monotonic() if now_wall is None else now_wall
             self._pending.setdefault(command, deque()).append(now)
+            self._unanswered_since.setdefault(command, now)
 
     def on_ack(self, msg: Any, now_wall: float | None = None) -> None:
         now = time.monotonic() if now_wall is None else now_wall
@@ -85,6 +87,7 @@ class BoardWatch:
             queue.popleft()
             while queue and now - queue[0] > NO_ACK_S:  # their acks were lost: this one came after them
                 queue.popleft()
+            self._unanswered_since.pop(msg.command, None)
             if msg.command in self.motor_commands and msg.result not in self._ok:
                 self._note(self.failures, f"{name}: {mav_result_name(self.mav, msg.result)}")
 
@@ -109,7 +112,7 @@ class BoardWatch:
         """"MAV_CMD_DO_MOTOR_TEST: no answer" when a motor command has waited NO_ACK_S for its ack."""
         now = time.monotonic() if now_wall is None else now_wall
         with self._lock:
-            for command, queue in self._pending.items():
-                if command in self.motor_commands and queue and now - queue[0] > NO_ACK_S:
+            for command, since in self._unanswered_since.items():
+                if command in self.motor_commands and now - since > NO_ACK_S:
                     return f"{mav_cmd_name(self.mav, command)}: no answer within {NO_ACK_S:g} s"
         return None
