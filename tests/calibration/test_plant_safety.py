@@ -210,3 +210,19 @@ def test_a_failed_run_leaves_no_empty_folder(tmp_path):
                            "--heartbeat-timeout", "0.5"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 1, proc.stderr
     assert not (tmp_path / "a").exists()
+
+
+def test_a_board_watching_another_gcs_system_is_refused(tmp_path):
+    """SYSID_MYGCS 254: the board's failsafe would never see benchtool's heartbeat (it sends as 255)."""
+    from benchtool.devices.board import MavlinkBoard
+
+    with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
+        other = MavlinkBoard(plant.mavlink_url)
+        other.connect()
+        other.set_param("SYSID_MYGCS", 254)
+        other.close()
+        proc = run_calibrate(plant, tmp_path / "sysid", "--pwm", "1100:1200:100")
+        assert proc.returncode == 1
+        assert "SYSID_MYGCS is 254 but this host sends as system 255" in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+        assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))

@@ -91,3 +91,21 @@ def test_with_allow_other_gcs_a_denied_arm_stops_the_run_naming_it(tmp_path):
     denied = events(records, "denied-not-owner")
     assert denied and denied[0]["src"][0] == 255 and denied[0]["owner"][0] == 254
     assert not events(records, "arm")
+
+
+def test_dry_run_validates_what_the_real_run_validates(tmp_path, capsys):
+    from benchtool.cli.step import main
+
+    assert main(["--campaign", "table5_2", "--dry-run", "--signing-key", " "]) == 2
+    assert "--signing-key is empty" in capsys.readouterr().err
+    assert main(["--campaign", "table5_2", "--dry-run", "--heartbeat-timeout", "nan"]) == 2
+
+
+def test_a_failed_run_leaves_no_empty_folder(tmp_path):
+    from benchtool.cli.step import main
+
+    out = tmp_path / "logs"
+    rc = main(["--board", "tcp:127.0.0.1:9", "--campaign", "table5_2", "--out", str(out),
+               "--heartbeat-timeout", "0.5"])
+    assert rc == 1
+    assert not out.exists()
