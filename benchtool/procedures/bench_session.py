@@ -21,7 +21,7 @@ The board-side stop for a lost host (`enable_gcs_failsafe`): ArduPilot's ground-
 heartbeat from SYSID_MYGCS for 1 s and (on the ground, zero throttle: the stand) disarms, which also ends a
 motor test: every motor at minimum within FS_GCS_TIMEOUT + one 3.3 Hz check (1.3 s) of board time. The
 host's heartbeat must come from SYSID_MYGCS: checked. `close()` puts the user's values back, unless the
-board still reports armed (then the failsafe stays on, and `failsafe["restored"]` says so).
+board's last heartbeat says armed (then the failsafe stays on, and `failsafe["restored"]` says so).
 
 One controller at a time (`require_sole_controller`): while another ground station is on the link (its
 heartbeats, which a board routes between links, or acks of commands this host did not send) the run
@@ -170,7 +170,7 @@ class BoardSession:
         while self.board.armed and time.monotonic() < deadline:
             time.sleep(0.02)
         if self.board.armed:  # leaving an armed board behind: its failsafe is the last stop left
-            self.failsafe["restored"] = "kept enabled: the board still reports armed"
+            self.failsafe["restored"] = "kept enabled: the board's last heartbeat says armed"
             return
         try:
             self.board.set_params(before, timeout_s=1.0, rounds=2)

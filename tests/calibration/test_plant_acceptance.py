@@ -193,6 +193,7 @@ def test_signals(tmp_path, how):
         assert_stopped_within(plant, t_before)
         assert raw.stop["t_s"] - t_before < 0.5
         assert_streams_restored(plant, out)
+        assert_failsafe_restored(plant)
 
 
 @pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
@@ -218,6 +219,11 @@ def test_watchdogs(tmp_path, fault, reason):
         t_min = assert_stopped_within(plant, t_fault, limit_s=1.5 + 0.3)
         print(f"{fault}: motor at minimum {t_min - t_fault:.3f} s of board time after the fault")
         assert_streams_restored(plant, out)
+        if fault == "heartbeat-stop":  # the last heartbeat said armed (a motor test): the failsafe stays on
+            restored = json.loads((out / "run.json").read_text())["gcs_failsafe"]["restored"]
+            assert restored == "kept enabled: the board's last heartbeat says armed"
+        else:
+            assert_failsafe_restored(plant)
 
 
 def test_limit(tmp_path):
@@ -233,6 +239,7 @@ def test_limit(tmp_path):
                       if f > 1.5 and ph != "tare")
         assert_stopped_within(plant, t_cross)
         assert_streams_restored(plant, out)
+        assert_failsafe_restored(plant)
 
 
 def test_exception_path(tmp_path, monkeypatch):
@@ -261,6 +268,7 @@ def test_exception_path(tmp_path, monkeypatch):
         assert stop["reason"].startswith("exception: OSError")
         assert_stopped_within(plant, state["t"])
         assert_streams_restored(plant, out)
+        assert_failsafe_restored(plant)
 
 
 def test_no_heartbeat_and_no_scale(tmp_path):
@@ -282,6 +290,14 @@ def _intervals_sent(plant, msg_id: int) -> list[float]:
     """The intervals (us) of every SET_MESSAGE_INTERVAL for `msg_id` the plant received, in order."""
     return [f["param2"] for r in plant.records() if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
             for f in [r["fields"]] if f["command"] == 511 and int(f["param1"]) == msg_id]
+
+
+def assert_failsafe_restored(plant) -> None:
+    """The preflight enabled the board's ground-station failsafe (1, 1 s) and the end put back the plant's
+    defaults (0, 5 s), as the plant's record shows."""
+    for name, values in (("FS_GCS_ENABLE", [1.0, 0.0]), ("FS_GCS_TIMEOUT", [1.0, 5.0])):
+        assert [r["value"] for r in plant.records() if r["kind"] == "event" and r.get("what") == "param"
+                and r["name"] == name] == values, name
 
 
 def assert_streams_restored(plant, out: Path | None = None) -> None:
