@@ -185,7 +185,9 @@ def test_signals(tmp_path, how):
             # heartbeat, checked at 3.3 Hz) or the motor test's 1 s timeout. Counted from the last message the
             # plant had from us (at or before the kill): within 1.5 s of board time
             t_last = wait_for_stop(plant)
-            assert_stopped_within(plant, t_last, limit_s=1.5)
+            t_min = assert_stopped_within(plant, t_last, limit_s=1.0 + 0.3 + 0.01)
+            print(f"SIGKILL: motor at minimum {t_min - t_last:.3f} s of board time after the host's last "
+                  "message")
             return
         assert proc.returncode == (130 if how == "SIGINT" else 1), err
         assert err.strip().count("\n") == 0  # one line

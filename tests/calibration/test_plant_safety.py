@@ -226,3 +226,38 @@ def test_a_board_watching_another_gcs_system_is_refused(tmp_path):
         assert "SYSID_MYGCS is 254 but this host sends as system 255" in proc.stderr, proc.stderr
         assert proc.stderr.strip().count("\n") == 0
         assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))
+
+
+def test_a_hung_sweep_loop_is_stopped_by_the_motor_test_timeout(tmp_path, monkeypatch):
+    """The host's main loop hangs (here: writing a row blocks for 3 s of wall time) while its receive thread
+    keeps heartbeating, so the board's failsafe sees a live host: the motor test's own timeout (1 s after the
+    last keep-alive) stops the motor."""
+    from benchtool.cli import calibrate
+    from benchtool.records import rawcsv
+
+    real_row = rawcsv.RawCsvWriter.row
+    hung = {"done": False}
+
+    def row(self, **values):
+        if float(values.get("pwm_us", 0)) >= 1300 and not hung["done"]:
+            hung["done"] = True
+            time.sleep(3.0)
+        return real_row(self, **values)
+
+    monkeypatch.setattr(rawcsv.RawCsvWriter, "row", row)
+    with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
+        out = tmp_path / "hung"
+        calibrate.main(["--board", plant.mavlink_url, "--scale", plant.scale_port, "--scale-protocol",
+                        "mt-sics", "--pwm", "1100:1400:100", "--dwell", "0.5s", "--yes", "--out", str(out),
+                        "--scale-store", str(tmp_path / "s.json")])
+        plant.stop()
+        records = plant.records()
+    assert hung["done"]
+    timeouts = [r for r in records if r["kind"] == "outputs" and r["reason"] == "motor-test-timeout"]
+    assert timeouts, "the motor test never timed out"
+    t_stop = timeouts[0]["t_s"]
+    keepalives = [r["t_s"] for r in records if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
+                  and r["fields"]["command"] == mav.MAV_CMD_DO_MOTOR_TEST and r["t_s"] <= t_stop]
+    assert t_stop - keepalives[-1] <= 1.0 + 0.01  # --motor-timeout 1 s after the last keep-alive
+    assert timeouts[0]["pwm_us"][:4] == [PWM_MIN] * 4
+    print(f"hung loop: motor at minimum {t_stop - keepalives[-1]:.3f} s after the last keep-alive")
