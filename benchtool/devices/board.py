@@ -23,7 +23,10 @@ The API (MavlinkBoard; `Board` is the Protocol the procedures type against):
   (PARAM_SET, then the PARAM_VALUE read back must match, else ParamError), get_params(names) and
   set_params({name: value}) -> read-back values (pipelined: one round trip for the lot), wire_value(name,
   value) (the REAL32 the board stores), fetch_all_params() -> {name: value}.
-- command_long(cmd, *params, wait_ack=True) -> MAV_RESULT | None; set_message_interval(msg, rate_hz) ->
+- command_long(cmd, *params, wait_ack=True) -> MAV_RESULT | None; ack_ticket(cmd) before a send, then
+  wait_ack(ticket, timeout_s) -> MAV_RESULT | None (to wait outside a lock); refusal(cmd, what, result) ->
+  None for ACCEPTED / IN_PROGRESS, else one line ("MAV_CMD_DO_MOTOR_TEST (motor 9 at 1,100 µs): DENIED");
+  set_message_interval(msg, rate_hz) ->
   "interval" or the SRn_/MAVn_ parameter it fell back to (rate_hz None: the board's default rate);
   get_message_intervals(messages) -> {msg: Hz, 0 off, None unanswered} (MAV_CMD_GET_MESSAGE_INTERVAL);
   many streams at once, and putting back what a tool changed: `benchtool.devices.streams`.
