@@ -32,8 +32,10 @@ _NUMBER = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
 LIMIT_NAMES = ("thrust_N", "current_A", "voltage_V")
 #: steps a plan may hold (a 0.0001 us step would list 8 million)
 MAX_PLAN_STEPS = 100_000
-#: --motor-timeout: the board's own stop if the host stops re-sending (re-sent every quarter of it); at most
-#: 1.25 s so that even that path (the host's loop hung, its link alive) keeps motors at minimum <= 1.5 s
+#: --motor-timeout: the board's own stop when this host stops re-sending (it dies, its link drops, its loop
+#: hangs). ArduCopter suspends its ground-station failsafe during a motor test, so this is the only board-side
+#: stop of a sweep: at most 1.25 s, so that with the keep-alive at a quarter of it motors reach minimum within
+#: 1.5 s of board time of the fault whatever the host does
 MOTOR_TIMEOUT_RANGE_S = (0.5, 1.25)
 
 #: what the help and docs/calibrate.md promise, counted from the fault (board time): detection + reaction
@@ -41,10 +43,12 @@ STOP_BOUNDS = (
     "each bound counts board time from the fault itself (detection + reaction). Ctrl-C, SIGTERM, a crossed "
     "--limit: <= 0.5 s. Heartbeat lost (the board stops talking): 1 s of silence (2 s where the board cannot "
     "heartbeat at 4 Hz) + 0.5 s: <= 1.5 s (2.5 s). Scale silent: 1 s + 0.5 s: <= 1.5 s. This host killed "
-    "(SIGKILL) or the link lost for good: the board's ground-station failsafe, enabled by the preflight "
-    "(FS_GCS_TIMEOUT 1 s, checked at 3.3 Hz), disarms: <= 1.3 s. This host's loop hung, its link alive: the "
-    "motor-test timeout, <= --motor-timeout + a quarter of it: <= 1.5 s. A refused motor command: at its "
-    "COMMAND_ACK (none: 1.5 s of wall time). No thrust: at the end of the second dead level."
+    "(SIGKILL), the link lost for good, or this host's loop hung: the board's motor-test timeout, "
+    "--motor-timeout after the last keep-alive (which came at or before the fault): <= --motor-timeout "
+    "(1 s; at most 1.25 s). (ArduCopter suspends its ground-station failsafe during a motor test; the "
+    "preflight enables it all the same, for the moments between tests.) A refused motor command: at its "
+    "COMMAND_ACK (none: 1 s of wall time for a step's first command, 1.5 s for a keep-alive). No thrust: at "
+    "the end of the second dead level."
 )
 
 

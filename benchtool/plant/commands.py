@@ -161,8 +161,10 @@ def _motor_test_timeout(board: Board) -> None:
 
 def failsafe_gcs_check(board: Board, t: float) -> None:
     """ArduCopter's failsafe_gcs_check: off when disabled or the GCS was never heard; on after FS_GCS_TIMEOUT
-    without its heartbeat, once; cleared when it is heard again."""
-    if board.params["FS_GCS_ENABLE"] == 0 or board.gcs_seen_s is None:
+    without its heartbeat, once; cleared when it is heard again. Off during a motor test too: ArduCopter's
+    mavlink_motor_test_start sets failsafe_gcs to FS_GCS_DISABLED until motor_test_stop reloads it (checked on
+    its SITL: a motor test ran on to its own timeout 5 s after the GCS went silent, then "GCS Failsafe")."""
+    if board.params["FS_GCS_ENABLE"] == 0 or board.gcs_seen_s is None or board.motor_test is not None:
         return
     lost = t - board.gcs_seen_s > max(0.0, board.params["FS_GCS_TIMEOUT"])
     if lost and not board.failsafe_gcs:
@@ -175,12 +177,11 @@ def failsafe_gcs_check(board: Board, t: float) -> None:
 
 
 def _failsafe_gcs_on(board: Board, t: float) -> None:
-    """failsafe_gcs_on_event: overrides cleared; disarmed: a warning only; armed (a motor test arms the
-    motors too) on the ground in STABILIZE with zero throttle, which the stand always is
-    (should_disarm_on_failsafe): disarm at once, which ends a motor test."""
+    """failsafe_gcs_on_event: overrides cleared; disarmed: a warning only; armed on the ground in STABILIZE
+    with zero throttle, which the stand always is (should_disarm_on_failsafe): disarm at once."""
     board.rc_override.clear()
     board.rc_last_s = None
-    armed = board.armed or board.motor_test is not None
+    armed = board.armed
     board.rec.write("event", t, what="failsafe", failsafe="gcs", active=True, armed=armed,
                     last_gcs_heartbeat_s=board.gcs_seen_s)
     if not armed:

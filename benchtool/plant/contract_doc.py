@@ -42,8 +42,9 @@ The same commands are accepted as COMMAND_INT (x, y, z as params 5-7). Any other
 
 **The ground-station failsafe** (`FS_GCS_ENABLE`, `FS_GCS_TIMEOUT`, `SYSID_MYGCS`, ArduCopter's semantics):
 enabled, and no HEARTBEAT from system `SYSID_MYGCS` for `FS_GCS_TIMEOUT` s (checked at 3.3 Hz; never before
-that system was first heard), the board clears RC overrides and, armed or in a motor test on the ground with
-zero throttle (the stand), disarms at once, which ends a motor test (STATUSTEXT "GCS Failsafe - Disarming").
+that system was first heard), the board clears RC overrides and, armed on the ground with zero throttle
+(the stand), disarms at once (STATUSTEXT "GCS Failsafe - Disarming"). As ArduCopter, it is suspended during
+a motor test (whose own timeout is the stop then) and live again after it.
 `benchtool calibrate` and `benchtool step` enable it (1, 1 s) for their runs and put the values back after.
 A real board must offer these three parameters with ArduPilot's meaning.
 

@@ -18,8 +18,9 @@ and the link closed.
 
 The board-side stop for a lost host (`enable_gcs_failsafe`): ArduPilot's ground-station failsafe, enabled
 (FS_GCS_ENABLE 1) with FS_GCS_TIMEOUT 1 s: if this host dies or the link drops for good, the board sees no
-heartbeat from SYSID_MYGCS for 1 s and (on the ground, zero throttle: the stand) disarms, which also ends a
-motor test: every motor at minimum within FS_GCS_TIMEOUT + one 3.3 Hz check (1.3 s) of board time. The
+heartbeat from SYSID_MYGCS for 1 s and, armed on the ground with zero throttle (the stand), disarms: every
+motor at minimum within FS_GCS_TIMEOUT + one 3.3 Hz check (1.3 s) of board time. ArduCopter suspends it
+during a motor test, whose own timeout is then the board's stop (the thrust sweep keeps that short). The
 host's heartbeat must come from SYSID_MYGCS: checked. `close()` puts the user's values back, unless the
 board's last heartbeat says armed (then the failsafe stays on, and `failsafe["restored"]` says so).
 

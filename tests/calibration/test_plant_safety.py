@@ -38,9 +38,10 @@ def params_set(plant, name: str) -> list[float]:
 
 
 def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
-    """Nothing reaches the board from 22 s on: its ground-station failsafe (enabled by the preflight, 1 s)
-    disarms within 1.3 s of board time of the fault, which ends the motor test (unless the motor test's own
-    1 s timeout ended it first)."""
+    """Nothing reaches the board from 22 s on: the motor test's own timeout (--motor-timeout, 1 s after the
+    last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the ground-station
+    failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a disarmed
+    board."""
     t_fault = 22.0
     with start_plant(*SCALE, "--fault", f"link-drop@{t_fault:g}", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "drop"
@@ -49,13 +50,12 @@ def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
         assert proc.stderr.strip().count("\n") == 0
         plant.stop()
         assert motor_at(plant, t_fault) > PWM_MIN, "the sweep was not running at the fault"
-        assert [e for e in events(plant, "failsafe") if e["active"]], "the failsafe never fired"
-        t_min = assert_stopped_within(plant, t_fault, limit_s=1.0 + 0.3 + 0.01)
-        # whichever came first: the failsafe, or the motor test's own 1 s timeout (its last keep-alive was
-        # at or before the fault)
+        t_min = assert_stopped_within(plant, t_fault, limit_s=1.0 + 0.01)
         (stop,) = [r for r in plant.records() if r["kind"] == "outputs" and r["t_s"] == t_min]
-        assert stop["reason"] in ("gcs-failsafe", "motor-test-timeout"), stop
+        assert stop["reason"] == "motor-test-timeout", stop
         print(f"link lost: motor at minimum {t_min - t_fault:.3f} s of board time after the fault")
+        fs = [e for e in events(plant, "failsafe") if e["active"]]
+        assert fs and fs[0]["armed"] is False and fs[0]["t_s"] >= t_min  # afterwards, a warning only
         # the preflight enabled it (and read it back); nothing could restore it over a dead link
         assert params_set(plant, "FS_GCS_ENABLE")[:1] == [1.0]
         assert params_set(plant, "FS_GCS_TIMEOUT")[:1] == [1.0]

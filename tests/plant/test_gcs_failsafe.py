@@ -91,29 +91,23 @@ def enable_failsafe(b: Bench, timeout_s: float = 1.0) -> None:
     b.board.params["FS_GCS_TIMEOUT"] = timeout_s
 
 
-def test_lost_gcs_heartbeat_ends_a_motor_test_within_timeout_plus_one_check():
+def test_a_motor_test_suspends_the_failsafe_and_its_own_timeout_stops_the_motor():
+    """As ArduCopter (motor_test.cpp disables failsafe_gcs for the test; checked on its SITL): the host goes
+    silent during a motor test; the test runs on to its own timeout, then the failsafe, live again, fires on a
+    disarmed board (a warning only)."""
     b = Bench()
     enable_failsafe(b, 1.0)
     host = gcs()
-    t = 0.0
-    while t < 2.0:  # heartbeats at 5 Hz of board time, a motor test kept alive
-        b.run_to(t)
-        b.send(1, host, heartbeat(host))
-        if t == 0.0:
-            b.send(1, host, motor_test(host))
-        t = round(t + 0.2, 6)
-    assert b.motor_outputs()[0] == 1400 and not b.rec.events("failsafe")
-    last_hb = b.board.gcs_seen_s
-    b.run_to(last_hb + 3.0)  # the host is gone: no heartbeat from here on
+    b.send(1, host, heartbeat(host))
+    b.send(1, host, motor_test(host, timeout_s=3.0))
+    b.run_to(2.5)
+    assert b.motor_outputs()[0] == 1400 and not b.rec.events("failsafe")  # 2.5 s without a heartbeat
+    b.run_to(4.0)
+    stops = [r for r in b.rec.rows if r["kind"] == "outputs" and r["reason"] == "motor-test-timeout"]
+    assert stops and stops[0]["t_s"] == pytest.approx(3.0) and stops[0]["pwm_us"][:4] == [1000] * 4
     (fs,) = b.rec.events("failsafe")
-    assert fs["armed"] is True and fs["active"] is True
-    # detection: FS_GCS_TIMEOUT after the last heartbeat, checked at 3.3 Hz
-    assert last_hb + 1.0 < fs["t_s"] <= last_hb + 1.0 + FS_GCS_CHECK_PERIOD_S + 1e-9
-    stops = [r for r in b.rec.rows if r["kind"] == "outputs" and r["reason"] == "gcs-failsafe"]
-    assert stops and stops[0]["t_s"] == fs["t_s"] and stops[0]["pwm_us"][:4] == [1000] * 4
-    assert b.board.motor_test is None and not b.board.armed and b.board.owner is None
-    texts = [m.text for m in b.received if m.get_type() == "STATUSTEXT"]
-    assert "GCS Failsafe - Disarming" in texts
+    assert fs["armed"] is False and 3.0 <= fs["t_s"] <= 3.0 + FS_GCS_CHECK_PERIOD_S + 1e-9
+    assert "GCS Failsafe" in [m.text for m in b.received if m.get_type() == "STATUSTEXT"]
 
 
 def test_armed_run_is_disarmed_and_the_failsafe_clears_when_the_gcs_is_back():
@@ -125,6 +119,11 @@ def test_armed_run_is_disarmed_and_the_failsafe_clears_when_the_gcs_is_back():
     assert b.acks(M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED] and b.board.armed
     b.run_to(2.0)
     assert not b.board.armed and b.board.failsafe_gcs
+    (fs,) = b.rec.events("failsafe")
+    assert fs["armed"] is True and 1.0 < fs["t_s"] <= 1.0 + FS_GCS_CHECK_PERIOD_S + 1e-9  # heard at 0
+    stops = [r for r in b.rec.rows if r["kind"] == "outputs" and r["reason"] == "gcs-failsafe"]
+    assert stops and stops[0]["t_s"] == fs["t_s"] and stops[0]["pwm_us"][:4] == [1000] * 4
+    assert "GCS Failsafe - Disarming" in [m.text for m in b.received if m.get_type() == "STATUSTEXT"]
     b.send(1, host, heartbeat(host))
     b.run_to(2.5)
     assert not b.board.failsafe_gcs
@@ -140,9 +139,9 @@ def test_disabled_or_another_system_id_is_not_the_failsafe_s_gcs(enable, hb_sysi
     b.board.params["FS_GCS_TIMEOUT"] = 1.0
     host = gcs(hb_sysid)
     b.send(1, host, heartbeat(host))
-    b.send(1, host, motor_test(host))
+    b.send(1, host, arm(host))
     b.run_to(5.0)
-    assert not b.rec.events("failsafe") and b.motor_outputs()[0] == 1400
+    assert not b.rec.events("failsafe") and b.board.armed
 
 
 def test_a_second_ground_station_is_denied_the_motors_until_the_first_lets_go():
