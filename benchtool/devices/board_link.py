@@ -31,6 +31,7 @@ from typing import Any, BinaryIO
 
 from benchtool.devices.board_params import BoardError
 from benchtool.devices.board_watch import BoardWatch
+from benchtool.protocols.signing import SystemComponentStreams
 
 __all__ = ["BoardLink", "NoHeartbeat", "TlogRecorder"]
 
@@ -164,6 +165,8 @@ class BoardLink:
         try:
             if self.signing_key is not None:
                 conn.setup_signing(self.signing_key, sign_outgoing=True)
+                # a replayed frame is refused whatever link id it claims (protocols.signing)
+                conn.mav.signing.stream_timestamps = SystemComponentStreams()
             conn.logfile = self._tlog  # records nothing until start_tlog
             if self.tlog_path is not None:
                 self.start_tlog(self.tlog_path)

@@ -12,24 +12,12 @@ import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from benchtool.protocols.signing import SystemComponentStreams
+
 __all__ = ["shared_signing_state"]
 
 #: MAVLink 2 signing timestamps count 10 us units since 2015-01-01 00:00 UTC
 _EPOCH_2015_S = 1420070400
-
-
-class _SystemComponentStreams(dict):
-    """pymavlink's signing stream table keyed (link id, system, component), kept by (system, component): a
-    signed frame must be newer than the last one of its sender on any link id too."""
-
-    def __contains__(self, key: object) -> bool:
-        return super().__contains__(key[1:] if isinstance(key, tuple) else key)
-
-    def __getitem__(self, key):
-        return super().__getitem__(key[1:])
-
-    def __setitem__(self, key, value) -> None:
-        super().__setitem__(key[1:], value)
 
 
 def shared_signing_state(key: bytes | None) -> mavlink.MAVLinkSigning | None:
@@ -40,7 +28,7 @@ def shared_signing_state(key: bytes | None) -> mavlink.MAVLinkSigning | None:
     st = mavlink.MAVLinkSigning()
     st.secret_key = key
     st.allow_unsigned_callback = lambda mav, msg_id: True  # judged in handle()
-    st.stream_timestamps = _SystemComponentStreams()
+    st.stream_timestamps = SystemComponentStreams()
     # a new stream more than a minute older than now is a replay (pymavlink's rule, against the wall clock)
     st.timestamp = int((time.time() - _EPOCH_2015_S) * 100000)
     return st

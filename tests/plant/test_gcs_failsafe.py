@@ -188,3 +188,29 @@ def test_a_signed_frame_replayed_on_another_connection_is_ignored():
     assert b.motor_outputs()[0] == 1000
     rx = [r for r in b.rec.rows if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"]
     assert [r.get("ignored") for r in rx] == [None, None, "unsigned"]
+
+
+def test_an_older_timestamp_under_another_link_id_is_refused():
+    """pymavlink keys signing streams by (link id, system, component): a sender's old frame re-sent under a
+    new link id would start a new stream. Both ends key them by (system, component) instead."""
+    from benchtool.protocols.signing import SystemComponentStreams
+
+    key = bytes(range(32))
+    sender = gcs()
+    sender.signing.secret_key = key
+    sender.signing.sign_outgoing = True
+    sender.signing.timestamp = 10_000_000
+    old = motor_test(sender, pwm=1300).pack(sender)
+    sender.signing.link_id = 1
+    new = arm(sender, 0).pack(sender)  # a later timestamp, another link id
+    for table, replay_accepted in ((dict(), True), (SystemComponentStreams(), False)):
+        rx = M.MAVLink(None)
+        rx.signing.secret_key = key
+        rx.signing.stream_timestamps = table
+        rx.signing.allow_unsigned_callback = lambda mav, msg_id: False
+        assert rx.parse_buffer(new)[0].get_type() == "COMMAND_LONG"
+        try:
+            got = rx.parse_buffer(old) or []
+        except M.MAVError:
+            got = []
+        assert bool(got) is replay_accepted
