@@ -357,6 +357,9 @@ def test_signals_stop_the_run(tmp_path, sig, rc):
     assert side["outcome"] == "aborted" and side["cause"] == sig.name
     disarm = [r["t_s"] for r in events(records, "disarm")]
     assert disarm and disarm[-1] - side["stop"]["tripped_board_time_s"] <= 0.5 * SPEED
+    # the preflight enabled the board's ground-station failsafe and the way out put the defaults back
+    for name, values in (("FS_GCS_ENABLE", [1.0, 0.0]), ("FS_GCS_TIMEOUT", [1.0, 5.0])):
+        assert [r["value"] for r in events(records, "param") if r["name"] == name] == values, name
 
 
 @pytest.mark.slow
