@@ -67,6 +67,7 @@ class FakeBoard:
         m = mav.MAVLink(_Sock(c), srcSystem=1, srcComponent=1)
         m.robust_parsing = True
         tick = 0
+        gone = False  # the host closed: what it sent before is still read and recorded, then we stop
         while not self._stop:
             tick += 1
             self.t_ms += int(self.dt_s * 1000)
@@ -77,14 +78,20 @@ class FakeBoard:
                 m.system_time_send(0, self.t_ms)
                 if tick % 5 == 0:
                     m.sys_status_send(0, 0, 0, 500, 22200, 1234, -1, 0, 0, 0, 0, 0, 0)
-                try:
-                    data = c.recv(4096)
-                except BlockingIOError:
-                    data = b""
-                if data:
-                    for msg in m.parse_buffer(data) or []:
-                        self._handle(m, msg)
             except OSError:
+                gone = True
+            try:
+                data = c.recv(4096)
+            except BlockingIOError:
+                data = b""
+            except OSError:
+                break
+            for msg in (m.parse_buffer(data) or []) if data else []:
+                try:
+                    self._handle(m, msg)  # records the command before it answers
+                except OSError:
+                    gone = True
+            if gone and not data:
                 break
             time.sleep(0.005)
         c.close()
