@@ -203,11 +203,11 @@ def test_signals(tmp_path, how):
 def test_watchdogs(tmp_path, fault, reason):
     # board time from the client's connection: the sweep starts after the preflight (it listens 1.2 s of wall
     # time for other ground stations: 12 s at speed 10) and the tare, near 15 s
-    t_fault = 22.0
+    t_fault = 26.0
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", f"{fault}@{t_fault:g}",
                      *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / fault
-        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s")
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "1s")
         assert proc.returncode == 1, proc.stderr
         assert "stopped:" in proc.stderr and proc.stderr.strip().count("\n") == 0
         assert motor_at(plant, t_fault) > PWM_MIN, "the sweep was not running at the fault"

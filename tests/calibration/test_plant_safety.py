@@ -38,14 +38,14 @@ def params_set(plant, name: str) -> list[float]:
 
 
 def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
-    """Nothing reaches the board from 22 s on: the motor test's own timeout (--motor-timeout, 1 s after the
+    """Nothing reaches the board from 26 s on: the motor test's own timeout (--motor-timeout, 1 s after the
     last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the ground-station
     failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a disarmed
     board."""
-    t_fault = 22.0
+    t_fault = 26.0
     with start_plant(*SCALE, "--fault", f"link-drop@{t_fault:g}", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "drop"
-        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s")
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "1s")
         assert proc.returncode == 1, proc.stderr
         assert proc.stderr.strip().count("\n") == 0
         plant.stop()
@@ -90,10 +90,10 @@ def test_a_refused_motor_test_stops_the_run_naming_command_and_result(tmp_path):
 
 
 def test_a_dead_motor_stops_the_sweep(tmp_path):
-    t_fault = 22.0
+    t_fault = 26.0
     with start_plant(*SCALE, "--fault", f"motor-fail@{t_fault:g}:1", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "dead"
-        proc = run_calibrate(plant, out, "--pwm", "1100:1700:50", "--dwell", "0.5s")
+        proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "0.5s")
         assert proc.returncode == 1
         raw = read_rawcsv(out / "raw.csv")
         reason = raw.stop["reason"]

@@ -177,7 +177,9 @@ def test_refused_parameter_is_caught_by_the_read_back(tmp_path, capsys):
     assert all(r["value"] != 1.5 for r in events(records, "param") if r["name"] == "ETC_ALPHA")
 
 
-FAULT_AT_S = 40.0  # board time: after the preflight (armed at ~17-30 s), inside the 120 s hold
+#: board time: after the preflight (armed at ~35-45 s: it listens 1.2 s of wall time for other ground stations
+#: first, 24 s at 20x), inside the 120 s hold
+FAULT_AT_S = 60.0
 LONG_HOLD = '[[reference.step]]\nroll_deg = -30\nhold_s = 120\n[[run]]\nrule = "periodic"\n'
 
 
