@@ -167,6 +167,10 @@ class BoardSession:
         before = self.failsafe.get("before")
         if not before or "read_back" not in self.failsafe:
             return
+        silent = self.board.heartbeat_age_wall_s
+        if silent > 1.0:  # no heartbeat to tell the armed state, and every request would time out
+            self.failsafe["restored"] = f"not restored: no heartbeat for {silent:.1f} s"
+            return
         deadline = time.monotonic() + ARMED_STATE_WAIT_S  # the heartbeat after the stop says disarmed
         while self.board.armed and time.monotonic() < deadline:
             time.sleep(0.02)

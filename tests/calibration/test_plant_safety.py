@@ -61,7 +61,7 @@ def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
         assert params_set(plant, "FS_GCS_TIMEOUT")[:1] == [1.0]
         run = json.loads((out / "run.json").read_text())
         assert run["gcs_failsafe"]["read_back"] == {"FS_GCS_ENABLE": 1.0, "FS_GCS_TIMEOUT": 1.0}
-        assert run["gcs_failsafe"]["restored"].startswith(("failed", "kept"))
+        assert run["gcs_failsafe"]["restored"].startswith("not restored: no heartbeat for")
 
 
 def test_failsafe_is_enabled_for_the_run_and_the_user_s_setting_restored(tmp_path):
