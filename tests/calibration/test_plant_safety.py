@@ -148,7 +148,7 @@ def test_another_ground_station_refuses_the_run_unless_allowed_and_is_denied_the
                         and r["src"] == [255, 190] and r["fields"]["command"] == mav.MAV_CMD_DO_MOTOR_TEST]
 
             out = tmp_path / "allowed"
-            proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1500:100", "--dwell", "1s",
+            proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1400:100", "--dwell", "0.5s",
                                                    "--allow-other-gcs"),
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             pushed = False
@@ -167,7 +167,7 @@ def test_another_ground_station_refuses_the_run_unless_allowed_and_is_denied_the
         plant.stop()
         denied = events(plant, "denied-not-owner")
         assert pushed and denied and denied[0]["src"][0] == 254 and denied[0]["owner"][0] == 255
-        assert max(p for _, p in motor1_outputs(plant)) <= 1500  # the plan's top, never the other's 1900
+        assert max(p for _, p in motor1_outputs(plant)) <= 1400  # the plan's top, never the other's 1900
     meta = read_rawcsv(out / "raw.csv").meta
     assert meta["parameters"]["allow_other_gcs"] is True
     assert "system 254" in meta["board"]["other_ground_stations"]["seen"][0]
@@ -229,7 +229,7 @@ def test_a_board_watching_another_gcs_system_is_refused(tmp_path):
 
 
 def test_a_hung_sweep_loop_is_stopped_by_the_motor_test_timeout(tmp_path, monkeypatch):
-    """The host's main loop hangs (here: writing a row blocks for 3 s of wall time) while its receive thread
+    """The host's main loop hangs (here: writing a row blocks for 2 s of wall time) while its receive thread
     keeps heartbeating, so the board's failsafe sees a live host: the motor test's own timeout (1 s after the
     last keep-alive) stops the motor."""
     from benchtool.cli import calibrate
@@ -241,7 +241,7 @@ def test_a_hung_sweep_loop_is_stopped_by_the_motor_test_timeout(tmp_path, monkey
     def row(self, **values):
         if float(values.get("pwm_us", 0)) >= 1300 and not hung["done"]:
             hung["done"] = True
-            time.sleep(3.0)
+            time.sleep(2.0)
         return real_row(self, **values)
 
     monkeypatch.setattr(rawcsv.RawCsvWriter, "row", row)
