@@ -21,6 +21,8 @@ FORBIDDEN = {
     "plant": {"devices", "procedures", "cli", "simboard"},
     "devices": {"plant", "procedures", "cli", "simboard"},
     "procedures": {"cli", "simboard"},
+    # what runs on a board: rendered from the contract and the model, never from the host or the plant
+    "firmware": {"sim", "devices", "plant", "procedures", "records", "analysis", "report", "cli", "simboard"},
     # the in-process bench joins the two ends of the wire (plant behind the device ports): the only layer
     # that may import both, and nothing but tests and cli may import it
     "simboard": {"records", "analysis", "report", "cli"},
@@ -188,11 +190,12 @@ def _strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
 #: may shrink or go (no list change needed); a new one, or a module joining one, fails.
 ALLOWED_CIRCLES = {
     frozenset({"benchtool.records", "benchtool.records.dataflash", "benchtool.records.export",
-               "benchtool.records.logdata", "benchtool.records.tlog"}):
+               "benchtool.records.logdata", "benchtool.records.tlog", "benchtool.records.ulog"}):
         "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
         "types, byte access and dispatch (#17)",
-    frozenset({"benchtool.plant.board", "benchtool.plant.commands"}):
-        "the command handlers act on the board, which dispatches to them; the shared constants to move out",
+    frozenset({"benchtool.plant.board", "benchtool.plant.commands", "benchtool.plant.firmware"}):
+        "the command handlers (and the firmware's) act on the board, which dispatches to them; the shared "
+        "constants to move out",
     frozenset({"benchtool.sim.report", "benchtool.sim.scenarios"}):
         "the scenarios' report and the scenarios that name their report sections",
     frozenset({"benchtool.report", "benchtool.report.build"}):
@@ -243,6 +246,11 @@ ALLOWED_LONG_FUNCTIONS = {
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
     "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "
                              "step's did (#17)",
+    "cli/calibrate.py:_run_in": "the same orchestration (the session's failsafe and watch added); same",
+    "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
+                                                       "by stage",
+    "report/analyse.py:analyse_log": "every analysis of one log; to shrink with an honest LogData (#17)",
+    "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",
     "procedures/thrust_sweep.py:run_sweep": "the sweep's loop and the closures that share its state; to "

@@ -8,6 +8,8 @@ inheritance from the MAVLink driver (tests/devices/test_ports.py checks both str
 - `Telemetry`: what the board reports (heartbeat ages, armed, the latest message of a type and counts, the
   battery, the attitude, the outputs it drives), plus a per-message listener hook;
 - `Motors`: motor tests, servo outputs, arming, and the stop that every exit path calls;
+- `Commands`: the command vocabulary (`mavlink`, the dialect module) and a command's answer: take an
+  `ack_ticket` before sending, `wait_ack` for the board's result, `refusal` says what a result means;
 - `Parameters`: get and set (read back), one or many, and the REAL32 value a board stores;
 - `Streams`: message rates (MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL);
 - `References`: attitude references (SET_ATTITUDE_TARGET) and RC overrides;
@@ -16,7 +18,8 @@ inheritance from the MAVLink driver (tests/devices/test_ports.py checks both str
 
 The composites below are the sets the procedures take: `MotorBoard` (the thrust sweep, a stop that waits for
 the board's own account of its outputs), `PreflightBoard` (the step campaign's checks), `ReferenceBoard` (a
-reference sender), `SessionBoard` (one bench session) and `BenchBoard` (a whole step run: every port).
+reference sender), `SessionBoard` (one bench session: also its `watch`, the board's refusals, failsafes and
+other ground stations) and `BenchBoard` (a whole step run: every port).
 """
 
 from __future__ import annotations
@@ -27,10 +30,12 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
     from benchtool.devices.board import Attitude
+    from benchtool.devices.board_watch import BoardWatch
 
 __all__ = [
-    "BenchBoard", "Clock", "Files", "Link", "MotorBoard", "Motors", "Parameters", "PreflightBoard",
-    "ReferenceBoard", "References", "SessionBoard", "Streams", "Telemetry", "port_members", "port_mismatches",
+    "BenchBoard", "Clock", "Commands", "Files", "Link", "MotorBoard", "Motors", "Parameters",
+    "PreflightBoard", "ReferenceBoard", "References", "SessionBoard", "Streams", "Telemetry", "port_members",
+    "port_mismatches",
 ]
 
 
@@ -75,6 +80,17 @@ class Motors(Protocol):
     def stop_motors(self) -> list[str]: ...
     def arm(self, timeout_s: float = 3.0, force: bool = False) -> None: ...
     def disarm(self, timeout_s: float = 3.0, force: bool = True) -> None: ...
+
+
+@runtime_checkable
+class Commands(Protocol):
+    """The command vocabulary and the board's answers to commands (COMMAND_ACK)."""
+
+    @property
+    def mavlink(self) -> Any: ...
+    def ack_ticket(self, command: int) -> tuple[int, int]: ...
+    def wait_ack(self, ticket: tuple[int, int], timeout_s: float = 1.0) -> int | None: ...
+    def refusal(self, command: int, what: str, result: int | None) -> str | None: ...
 
 
 @runtime_checkable
@@ -124,6 +140,7 @@ class Link(Protocol):
     """The connection: where it goes, who answers, open and close."""
 
     url: str
+    source_system: int
     target_system: int
     target_component: int
 
@@ -132,8 +149,8 @@ class Link(Protocol):
 
 
 @runtime_checkable
-class MotorBoard(Telemetry, Motors, Protocol):
-    """Motors driven and watched: the thrust sweep, the stop and its confirmation."""
+class MotorBoard(Telemetry, Motors, Commands, Protocol):
+    """Motors driven and watched, their commands confirmed: the thrust sweep, a stop and its confirmation."""
 
 
 @runtime_checkable
@@ -147,12 +164,15 @@ class ReferenceBoard(Clock, References, Protocol):
 
 
 @runtime_checkable
-class SessionBoard(Link, Telemetry, Motors, Streams, Protocol):
-    """One bench session: connect, change and restore streams, stop the motors, close."""
+class SessionBoard(Link, Telemetry, Motors, Parameters, Streams, Protocol):
+    """One bench session: connect, change and restore streams, the board's failsafe set and put back, its
+    refusals and other ground stations watched, stop the motors, close."""
+
+    watch: BoardWatch | None
 
 
 @runtime_checkable
-class BenchBoard(Link, Telemetry, Motors, Parameters, Streams, References, Files, Protocol):
+class BenchBoard(Link, Telemetry, Motors, Commands, Parameters, Streams, References, Files, Protocol):
     """Every port: a whole step run."""
 
 

@@ -15,9 +15,11 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from benchtool.plant.faults import Fault
+from benchtool.plant.firmware import Firmware
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
+from benchtool.plant.signing_state import shared_signing_state
 from benchtool.protocols import board_contract as bc
 from benchtool.protocols.attitude import euler_to_quat, quat_to_euler
 
@@ -41,6 +43,8 @@ STREAM_IDS: dict[int, str] = {
     M.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
 }
 MAX_STREAM_HZ = 1000.0
+#: ArduCopter runs failsafe_gcs_check in its three_hz_loop (3.3 Hz)
+FS_GCS_CHECK_PERIOD_S = 0.3
 
 
 @dataclass
@@ -102,6 +106,19 @@ class Board:
             self.mav.signing.timestamp = int((time.time() - 1420070400) * 100000)
             self.mav.signing.sign_outgoing = True
         self.parsers: dict[int, mavlink.MAVLink] = {}
+        # one signing state for every link: a stream's timestamps must rise across connections (MAVLink 2's
+        # replay rule), so a frame recorded on one TCP connection cannot be replayed on another
+        self.signing_in = shared_signing_state(options.signing_key)
+        self.rx_chan = 0  # the link channel of the message being handled (the lock below is per link)
+        #: whoever started the running motor test or armed the board: (system id, link channel). Motor and
+        #: arming commands from anyone else are DENIED until the board is disarmed (the plant's rule, a lab
+        #: board's; ArduPilot has no such lock)
+        self.owner: tuple[int, int] | None = None
+        self.gcs_seen_s: float | None = None  # last HEARTBEAT from SYSID_MYGCS (board time)
+        self.failsafe_gcs = False
+        #: forward(chan, frame): send a frame to every link but `chan` (a board routes broadcast messages
+        #: between its links, so one ground station sees another's heartbeat); None: a single link
+        self.forward: Callable[[int, bytes], None] | None = None
         self.counters = {"rx": 0, "unsigned_ignored": 0, "bad_data": 0, "tx": 0, "tx_dropped_link": 0}
         # state
         self.armed = False
@@ -118,6 +135,11 @@ class Board:
         self.scale_fault: Callable[[str | None], None] | None = None
         self.stream_hz: dict[str, float] = {}
         self.event_enabled = True
+        # the parameter table (the stock-firmware option changes it) and the firmware (MAVFTP, reboot)
+        self.param_specs: tuple[bc.Param, ...] = bc.ALL_PARAMS
+        self.param_by_name: dict[str, bc.Param] = dict(bc.PARAMS_BY_NAME)
+        self.firmware: Firmware | None = None
+        self.boot_s = 0.0  # board time of the last boot: messages carry the time since it
         self._apply_outputs("boot")
 
     # --- time and startup ----------------------------------------------------------------------
@@ -127,6 +149,13 @@ class Board:
             self.sched.at(fault.at_s, lambda t, f=fault: self._fault(f, True))
             if fault.duration_s is not None:
                 self.sched.at(fault.at_s + fault.duration_s, lambda t, f=fault: self._fault(f, False))
+        self.start_streams()
+        self._schedule_control()
+        self.sched.every(FS_GCS_CHECK_PERIOD_S, self._failsafe_gcs_check, "fs-gcs", FS_GCS_CHECK_PERIOD_S)
+        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
+
+    def start_streams(self) -> None:
+        """Every stream at its default rate (at start, and after a reboot)."""
         rate = self.opt.attitude_rate_hz
         for name, (hz, _) in bc.STREAMS.items():
             if name == bc.EVENT_MESSAGE:
@@ -136,8 +165,6 @@ class Board:
             elif name in ("SYS_STATUS", "BATTERY_STATUS"):
                 hz = self.params["SR0_EXTRA3"]
             self.set_stream(name, hz)
-        self._schedule_control()
-        self.statustext(M.MAV_SEVERITY_INFO, "benchtool plant: board ready")
 
     def set_stream(self, name: str, hz: float) -> None:
         """Stream `name` at hz (0 stops it). Phase: the next tick is one period from now."""
@@ -169,7 +196,8 @@ class Board:
         self.mav.statustext_send(severity, text.encode()[:50])
         self.rec.write("event", self.t, what="statustext", severity=severity, text=text)
 
-    def _stream(self, name: str, t: float) -> None:
+    def _stream(self, name: str, t_board: float) -> None:
+        t = t_board - self.boot_s  # what the board reports: time since its boot
         ms = int(t * 1000.0 + 1e-6) & 0xFFFFFFFF
         mav = self.mav
         ph = self.physics
@@ -236,10 +264,10 @@ class Board:
         self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, 0, status)
 
     def send_param(self, name: str) -> None:
-        p = bc.PARAMS_BY_NAME[name]
+        p = self.param_by_name[name]
         ptype = M.MAV_PARAM_TYPE_INT32 if p.integer else M.MAV_PARAM_TYPE_REAL32
         self.mav.param_value_send(
-            name.encode(), self.params[name], ptype, len(bc.ALL_PARAMS), bc.ALL_PARAMS.index(p)
+            name.encode(), self.params[name], ptype, len(self.param_specs), self.param_specs.index(p)
         )
 
     # --- receiving -----------------------------------------------------------------------------
@@ -250,15 +278,15 @@ class Board:
         if parser is None:
             parser = mavlink.MAVLink(None, srcSystem=255, srcComponent=0)
             parser.robust_parsing = True
-            if self.opt.signing_key is not None:
-                parser.signing.secret_key = self.opt.signing_key
-                parser.signing.allow_unsigned_callback = lambda mav, msg_id: True  # judged below
+            if self.signing_in is not None:
+                parser.signing = self.signing_in
             self.parsers[chan] = parser
         try:
             msgs = parser.parse_buffer(data) or []
         except mavlink.MAVError:
             msgs = []
         for msg in msgs:
+            self.rx_chan = chan
             self.handle(msg)
 
     def handle(self, msg: mavlink.MAVLink_message) -> None:
@@ -275,6 +303,8 @@ class Board:
             ignored = "unsigned"
         elif hasattr(msg, "target_system") and msg.target_system not in (0, self.mav.srcSystem):
             ignored = "other-target"
+        elif mtype in ("SET_ATTITUDE_TARGET", "RC_CHANNELS_OVERRIDE") and not self.may_drive(msg):
+            ignored = "not-owner"
         rec = {
             "msg": mtype,
             "fields": fields,
@@ -286,26 +316,34 @@ class Board:
         self.rec.write("rx", self.t, **rec)
         if ignored:
             return
+        gcs = msg.get_srcSystem() == int(self.params["SYSID_MYGCS"])
+        if mtype in ("HEARTBEAT", "MANUAL_CONTROL") and gcs:
+            self.gcs_seen_s = self.t  # ArduPilot: sysid_myggcs_seen() (GCS_Common handle_heartbeat)
+        if mtype == "HEARTBEAT" and self.forward is not None:
+            self.forward(self.rx_chan, bytes(msg.get_msgbuf()))
+        on_rx = getattr(self.onboard, "on_rx", None)  # the Lua script's mavlink:receive_chan and last_seen
+        if on_rx is not None:
+            on_rx(msg)
         handler = getattr(self, "_on_" + mtype.lower(), None)
         if handler is not None:
             handler(msg)
 
     def _on_param_request_list(self, msg) -> None:
-        for p in bc.ALL_PARAMS:
+        for p in self.param_specs:
             self.send_param(p.name)
 
     def _on_param_request_read(self, msg) -> None:
         if msg.param_index >= 0:
-            if msg.param_index < len(bc.ALL_PARAMS):
-                self.send_param(bc.ALL_PARAMS[msg.param_index].name)
+            if msg.param_index < len(self.param_specs):
+                self.send_param(self.param_specs[msg.param_index].name)
             return
         name = _param_name(msg.param_id)
-        if name in self.params:
+        if name in self.param_by_name:
             self.send_param(name)
 
     def _on_param_set(self, msg) -> None:
         name = _param_name(msg.param_id)
-        p = bc.PARAMS_BY_NAME.get(name)
+        p = self.param_by_name.get(name)
         if p is None:
             self.statustext(M.MAV_SEVERITY_WARNING, f"unknown parameter {name}"[:50])
             return
@@ -345,6 +383,10 @@ class Board:
         if name in ("MOT_PWM_MIN", "MOT_PWM_MAX"):
             self._apply_outputs("param")
 
+    def _on_file_transfer_protocol(self, msg) -> None:
+        if self.firmware is not None:
+            self.firmware.on_ftp(msg)
+
     def _on_set_attitude_target(self, msg) -> None:
         if msg.type_mask & 0b10000000:  # ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
             return
@@ -357,6 +399,8 @@ class Board:
     def _on_rc_channels_override(self, msg) -> None:
         if self.params["RC_OVERRIDE_TIME"] == 0:  # ArduPilot: 0 disables overrides
             return
+        if msg.get_srcSystem() != int(self.params["SYSID_MYGCS"]):  # ArduPilot: "only accept control from
+            return  # our gcs" (GCS_Common handle_rc_channels_override)
         for ch in range(1, 9):
             v = getattr(msg, f"chan{ch}_raw")
             if v == 65535:  # ignore this field
@@ -467,14 +511,29 @@ class Board:
         # costs most of the plant's CPU at --speed 20 (calibration sweeps run disarmed, by motor test).
         if self.onboard is None or not self.armed or self.motor_test is not None:
             return
+        if self.params.get("ETC_ENABLE", 1.0) < 1:  # a stock board's script: ETC_ENABLE 0 overrides nothing
+            return
         sample = self.onboard.sample(self.physics.estimate(), self.reference, self.params)
         self.held_pwm = list(sample.pwm_us)
         self._apply_outputs("control")
-        if self.event_enabled:
+        if self.event_enabled and sample.event_fields is not None:  # None: the script is not engaged
             data = sample.event_fields
             self.mav.debug_float_array_send(
-                int(t * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data
+                int((t - self.boot_s) * 1e6), bc.EVENT_NAME.encode(), int(self.params["ETC_RULE"]), data
             )
+
+    # --- who drives the motors, and the ground-station failsafe --------------------------------
+    def requester(self, msg) -> tuple[int, int]:
+        return (msg.get_srcSystem(), self.rx_chan)
+
+    def may_drive(self, msg) -> bool:
+        """False while a motor test or an armed run belongs to another ground station (system id or link)."""
+        return self.owner is None or self.owner == self.requester(msg)
+
+    def _failsafe_gcs_check(self, t: float) -> None:
+        from benchtool.plant.commands import failsafe_gcs_check
+
+        failsafe_gcs_check(self, t)
 
     # --- faults --------------------------------------------------------------------------------
     def _fault(self, fault: Fault, on: bool) -> None:

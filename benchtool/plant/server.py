@@ -18,14 +18,15 @@ import selectors
 import signal
 import socket
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from benchtool.plant.board import Board, BoardOptions
 from benchtool.plant.errors import PlantConfigError
 from benchtool.plant.faults import Fault
-from benchtool.plant.link import Pty, Transport, open_transport
+from benchtool.plant.firmware import Firmware, FirmwareOptions
+from benchtool.plant.link import Pty, TcpServer, Transport, open_transport
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
@@ -73,6 +74,28 @@ class PlantConfig:
     physics_hz: float = 1000.0
     sysid: int = 1
     wait_client: bool = False  # board time stands at 0 until the first MAVLink client appears
+    firmware: FirmwareOptions = field(default_factory=FirmwareOptions)  # contract board, or stock ArduCopter
+    onboard: str = "python"  # ONBOARD_CHOICES: the model in Python, or the shipped Lua script
+
+
+#: --onboard: which implementation of the board's controller runs at every control sample
+ONBOARD_CHOICES = ("python", "lua")
+
+
+def make_onboard(kind: str, board: Board):
+    """The Python model's onboard controller, or the shipped Lua script in a Lua VM (docs/onboard-lua.md)."""
+    if kind == "lua":
+        try:
+            from benchtool.plant.lua_onboard import LuaOnboard
+        except ImportError as exc:  # lupa is the optional 'lua' extra
+            raise PlantConfigError(f"--onboard lua needs lupa (pip install 'benchtool[lua]'): {exc}") \
+                from None
+        return LuaOnboard(board)
+    if kind != "python":
+        raise PlantConfigError(f"--onboard: must be one of {', '.join(ONBOARD_CHOICES)}, got {kind!r}")
+    from benchtool.plant.onboard import Onboard
+
+    return Onboard(board.params)
 
 
 def build_truth(cfg: PlantConfig):
@@ -135,12 +158,17 @@ class Plant:
             self.close()
             raise
         if self.replay_frames is None:
-            from benchtool.plant.onboard import Onboard
-
             board_opts = BoardOptions(cfg.attitude_rate_hz, cfg.signing_key, list(cfg.faults), cfg.sysid)
             self.board = Board(self.physics, self.sched, self._send, self.rec, board_opts)
-            onboard = Onboard(self.board.params)
-            self.board.onboard = onboard
+            try:
+                self.board.onboard = make_onboard(cfg.onboard, self.board)
+            except BaseException:
+                self.close()
+                raise
+            self.board.firmware = Firmware(self.board, cfg.firmware)
+            self.board.firmware.on_down = getattr(self.link, "drop_clients", None)  # TCP: the link closes
+            if isinstance(self.link, TcpServer):  # several clients: route heartbeats between them
+                self.board.forward = self._forward
         else:
             self.board = None
         self.t = 0.0
@@ -178,6 +206,7 @@ class Plant:
             "replay": self.cfg.replay,
             "signing": self.cfg.signing_key is not None,
             "faults": [f.spec() for f in self.cfg.faults],
+            "firmware": asdict(self.cfg.firmware),
             "truth": self.describe(),
         }
 
@@ -284,6 +313,14 @@ class Plant:
         else:
             self.link.send(data)
 
+    def _forward(self, chan: int, frame: bytes) -> None:
+        self._flush()  # after what the board sent before it
+        assert isinstance(self.link, TcpServer)
+        self.link.send_except(chan, frame)
+
+    def _on_link_event(self, what: str, **info: Any) -> None:
+        self.rec.write("event", self.t, what=what, **info)
+
     def _flush(self) -> None:
         if self._out:
             data = bytes(self._out)
@@ -308,6 +345,7 @@ class Plant:
 
     def start(self) -> None:
         self.link.register(self.sel, self._on_data)
+        self.link.on_event = self._on_link_event
         self.sel.register(self._wake_r, selectors.EVENT_READ, lambda mask: self._drain_wake())
         if self.scale_link is not None:
             self.scale_link.register(self.sel, self._on_scale_data)
@@ -445,6 +483,8 @@ def _jsonable_cfg(cfg: PlantConfig) -> dict[str, Any]:
             out[k] = None if v is None else "<set>"
         elif k == "faults":
             out[k] = [f.spec() for f in v]
+        elif k == "firmware":
+            out[k] = asdict(v)
         elif isinstance(v, Path):
             out[k] = str(v)
         else:

@@ -16,6 +16,7 @@ from typing import Any
 from benchtool.devices.board import BoardError, ParamError
 from benchtool.devices.ports import MotorBoard, Parameters, PreflightBoard, ReferenceBoard, Streams, Telemetry
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
+from benchtool.procedures.bench_session import PreflightError
 from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
@@ -26,12 +27,10 @@ from benchtool.protocols.board_contract import (
     STOCK_PARAMS,
 )
 
+__all__ = ["PreflightError"]  # (defined with the session, which raises it too) and the functions below
+
 #: RC override: 1500 us is level and +-500 us is +-RC_ANGLE_MAX_DEG (ArduPilot's ANGLE_MAX default, 45 deg).
 RC_ANGLE_MAX_DEG = 45.0
-
-
-class PreflightError(Exception):
-    """The board is not fit for the campaign; the message says what is off."""
 
 
 # --- preflight --------------------------------------------------------------------------------------------

@@ -105,6 +105,15 @@ STOCK_PARAMS: tuple[Param, ...] = (
     _p("SR0_EXTRA1", 50, "Hz", "ATTITUDE stream rate on the first link", 0, 400, integer=True),
     _p("SR0_EXTRA3", 2, "Hz", "SYS_STATUS/BATTERY_STATUS stream rate", 0, 50, integer=True),
     _p("BATT_CAPACITY", 2200, "mAh", "battery capacity", 0, 100000, integer=True),
+    # the ground-station failsafe (ArduCopter events.cpp, failsafe_gcs_check at 3.3 Hz): enabled and no
+    # HEARTBEAT from system SYSID_MYGCS for FS_GCS_TIMEOUT s -> on the ground (STABILIZE, zero throttle:
+    # the stand) disarm at once. ArduPilot documents FS_GCS_TIMEOUT as 2-120 s but takes any value >= 0.
+    _p("FS_GCS_ENABLE", 0, "enum", "ground-station failsafe: 0 off, 1-7 on (the action when flying; on the "
+       "ground it disarms)", 0, 7, integer=True),
+    _p("FS_GCS_TIMEOUT", 5.0, "s", "no heartbeat from SYSID_MYGCS this long triggers the failsafe",
+       0.0, 120.0),
+    _p("SYSID_MYGCS", 255, "1", "system id of the ground station whose heartbeat the failsafe watches",
+       1, 255, integer=True),
     _p("ANGLE_MAX", 4500, "cdeg", "roll/pitch reference at full stick of RC_CHANNELS_OVERRIDE (ArduCopter's "
        "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
@@ -112,6 +121,12 @@ STOCK_PARAMS: tuple[Param, ...] = (
 #: ArduPilot's magic number in param2 of MAV_CMD_COMPONENT_ARM_DISARM: force (arm past the checks, disarm
 #: even if flying). The host sends it, the plant honours it.
 FORCE_ARM_DISARM = 21196
+
+#: The on-board Lua script's own switch (benchtool/firmware, docs/onboard-lua.md): it overrides nothing
+#: unless this is 1 and the vehicle is armed. The replay plant does not offer it (its controller runs
+#: whenever armed); `benchtool plant --onboard lua` runs the script with it held at 1.
+ENABLE_PARAM = _p("ETC_ENABLE", 0, "1", "on-board script: 1 lets it drive the motors while armed, 0 stops it",
+                  0, 1, integer=True)
 
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in ALL_PARAMS}
@@ -141,6 +156,26 @@ EVENT_FIELDS: tuple[tuple[str, str], ...] = (
     ("w_z", "rad/s"),
 )
 EVENT_INDEX: dict[str, int] = {name: i for i, (name, _) in enumerate(EVENT_FIELDS)}
+
+# --- The event record in the board's DataFlash log (.bin) ----------------------------------------------
+#: A board running the on-board script also writes every sample into its own log as message EVENT_LOG_NAME
+#: (plus ArduPilot's TimeUS): one column per EVENT_FIELDS entry, in the same order, named as below
+#: (ArduPilot's limits: 4-character name, labels under 58 characters, at most 14 fields). The report counts
+#: triggers from these rows exactly as from the DEBUG_FLOAT_ARRAY messages of a tlog.
+EVENT_LOG_NAME = "ETC"
+EVENT_LOG_LABELS: tuple[str, ...] = (
+    "Upd", "Smp", "NUpd", "V", "Vdot", "TX", "TY", "TZ", "Phi", "Th", "ERoll", "WX", "WY", "WZ",
+)
+#: DataFlash format letters: B uint8, I uint32, f float
+EVENT_LOG_FORMAT = "BII" + "f" * (len(EVENT_FIELDS) - 3)
+#: DataFlash unit letters (AP_Logger's table has no N.m: torques carry '-', their unit is EVENT_FIELDS')
+_LOG_UNIT = {"1": "-", "J": "J", "W": "W", "N.m": "-", "rad": "r", "rad/s": "E"}
+EVENT_LOG_UNITS = "".join(_LOG_UNIT[u] for _, u in EVENT_FIELDS)
+EVENT_LOG_MULTS = "---" + "0" * (len(EVENT_FIELDS) - 3)
+
+#: Firmware whose scripts cannot send DEBUG_FLOAT_ARRAY (no mavlink:send_chan): the on-board script sends one
+#: NAMED_VALUE_FLOAT per sample with this name and the `updates` counter as its value instead.
+EVENT_NAMED_FLOAT = "ETC_UPD"
 
 # --- What the board streams ---------------------------------------------------------------------------
 #: message -> (default rate in Hz, why it is there). ATTITUDE_TARGET echoes the reference the controller

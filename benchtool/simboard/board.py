@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from benchtool.devices.board import MavlinkBoard
 from benchtool.devices.board_link import NoHeartbeat
 from benchtool.devices.board_params import BoardError
+from benchtool.devices.board_watch import BoardWatch
 
 if TYPE_CHECKING:
     from benchtool.simboard.bench import SimBench
@@ -73,6 +74,7 @@ class SimBoard(MavlinkBoard):
     def connect(self, heartbeat_timeout_s: float = 5.0) -> None:
         self._mavlink = mavlink
         self._conn = _InProcessConnection(self.bench, self.source_system, self.source_component)
+        self.watch = BoardWatch(self._mavlink, self.source_system, self.source_component)
         if self.tlog_path is not None:
             self.start_tlog(self.tlog_path)
         self.bench.start()

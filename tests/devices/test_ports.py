@@ -7,14 +7,20 @@ import pytest
 from benchtool.devices import ports
 from benchtool.devices.board import MavlinkBoard
 
-ALL_PORTS = [ports.Clock, ports.Telemetry, ports.Motors, ports.Parameters, ports.Streams, ports.References,
-             ports.Files, ports.Link, ports.MotorBoard, ports.PreflightBoard, ports.ReferenceBoard,
-             ports.SessionBoard, ports.BenchBoard]
+ALL_PORTS = [ports.Clock, ports.Telemetry, ports.Motors, ports.Commands, ports.Parameters, ports.Streams,
+             ports.References, ports.Files, ports.Link, ports.MotorBoard, ports.PreflightBoard,
+             ports.ReferenceBoard, ports.SessionBoard, ports.BenchBoard]
 
 
 @pytest.fixture
 def board():
-    return MavlinkBoard("udpout:127.0.0.1:9")  # never connected: construction opens nothing
+    board = MavlinkBoard("udpout:127.0.0.1:9")  # never connected: construction opens nothing
+    # the dialect, as connect() selects it: before that `mavlink` raises BoardError, which isinstance's
+    # attribute probe (hasattr) would not catch
+    from pymavlink.dialects.v20 import ardupilotmega
+
+    board._mavlink = ardupilotmega
+    return board
 
 
 @pytest.mark.parametrize("port", ALL_PORTS, ids=lambda p: p.__name__)
@@ -33,8 +39,8 @@ def test_ports_split_by_capability():
     assert set(ports.port_members(ports.Clock)) < set(ports.port_members(ports.Telemetry))
     assert not set(ports.port_members(ports.Motors)) & set(ports.port_members(ports.Parameters))
     assert set(ports.port_members(ports.BenchBoard)) == set().union(
-        *(ports.port_members(p) for p in (ports.Link, ports.Telemetry, ports.Motors, ports.Parameters,
-                                          ports.Streams, ports.References, ports.Files)))
+        *(ports.port_members(p) for p in (ports.Link, ports.Telemetry, ports.Motors, ports.Commands,
+                                          ports.Parameters, ports.Streams, ports.References, ports.Files)))
 
 
 def test_a_board_without_a_capability_is_told_apart():

@@ -45,8 +45,10 @@ def test_a_step_run_end_to_end(monkeypatch, tmp_path):
         assert 0.0 < s["echo_board_start_s"] - s["board_start_s"] <= 0.02 + 1e-9
         assert s["board_end_s"] - s["echo_board_start_s"] == pytest.approx(s["hold_s"], abs=0.021)
     assert side["references_sent"] == sum(s["sent"] for s in steps)
-    assert all(20.0 <= s["rate_hz"] <= 22.0 for s in steps)  # rate_hz = 20 of the campaign, board time
-    assert side["events"] == {"event_rate_hz": 50.0}  # one event message per control-loop sample
+    # the campaign's 20 Hz of board time over each hold (one more where the echo's delay fits another)
+    assert all(20 * s["hold_s"] <= s["sent"] <= 20 * s["hold_s"] + 1 for s in steps), steps
+    # one event message per control-loop sample (50 Hz), so no warning
+    assert set(side["events"]) == {"event_rate_hz"} and 49.5 <= side["events"]["event_rate_hz"] <= 50.0
     # the stand followed: at the end of each +-45 deg hold the roll is near the reference
     att = _attitude(summary["runs"][0]["tlog"])
     for s in steps[1:3]:

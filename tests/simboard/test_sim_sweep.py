@@ -22,6 +22,7 @@ STAMP_S = 0.05 + 1e-9
 
 def test_the_sim_board_implements_every_port():
     bench = SimBench()
+    bench.board.connect()  # the dialect (`mavlink`) is known from then on, as on the wire
     assert isinstance(bench.board, ports.BenchBoard)
     assert ports.port_mismatches(bench.board, ports.BenchBoard) == []
     assert isinstance(bench.scale, Scale)
