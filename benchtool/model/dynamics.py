@@ -51,30 +51,89 @@ def rigid_body_derivative(
     return body_rate_derivative(q_body, w), _matvec(Ji, rhs)
 
 
-def _deriv(x: Array, tau: Array, J: Array, Ji: Array, gyroscopic: bool) -> Array:
-    """d/dt [q_b, w], component by component (the inner loop of every simulation)."""
-    q1, q2, q3, q4 = x[..., 0], x[..., 1], x[..., 2], x[..., 3]
-    w1, w2, w3 = x[..., 4], x[..., 5], x[..., 6]
-    t1, t2, t3 = tau[..., 0], tau[..., 1], tau[..., 2]
+def _rows(M: Array) -> tuple[Array, ...]:
+    """The nine entries of (..., 3, 3) as contiguous arrays (row-major), so the inner loop never strides."""
+    return tuple(M[..., i, j].copy() for i in range(3) for j in range(3))
+
+
+def _deriv(
+    x: tuple[Array, ...],
+    tau: tuple[Array, ...],
+    J: tuple[Array, ...],
+    Ji: tuple[Array, ...],
+    gyroscopic: bool,
+) -> tuple[Array, ...]:
+    """d/dt [q_b, w], component by component (the inner loop of every simulation).
+
+    x, tau, J and Ji are tuples of components (7, 3, 9, 9 arrays of the batch shape): stacking into
+    (..., 7) and slicing strided columns cost more than the arithmetic at batch sizes of 10^3-10^4.
+    """
+    q1, q2, q3, q4, w1, w2, w3 = x
+    t1, t2, t3 = tau
     if gyroscopic:
-        h1 = J[..., 0, 0] * w1 + J[..., 0, 1] * w2 + J[..., 0, 2] * w3
-        h2 = J[..., 1, 0] * w1 + J[..., 1, 1] * w2 + J[..., 1, 2] * w3
-        h3 = J[..., 2, 0] * w1 + J[..., 2, 1] * w2 + J[..., 2, 2] * w3
+        h1 = J[0] * w1 + J[1] * w2 + J[2] * w3
+        h2 = J[3] * w1 + J[4] * w2 + J[5] * w3
+        h3 = J[6] * w1 + J[7] * w2 + J[8] * w3
         t1 = h2 * w3 - h3 * w2 + t1
         t2 = h3 * w1 - h1 * w3 + t2
         t3 = h1 * w2 - h2 * w1 + t3
-    return np.stack(
-        (
-            0.5 * (q4 * w1 + q2 * w3 - q3 * w2),
-            0.5 * (q4 * w2 + q3 * w1 - q1 * w3),
-            0.5 * (q4 * w3 + q1 * w2 - q2 * w1),
-            -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
-            Ji[..., 0, 0] * t1 + Ji[..., 0, 1] * t2 + Ji[..., 0, 2] * t3,
-            Ji[..., 1, 0] * t1 + Ji[..., 1, 1] * t2 + Ji[..., 1, 2] * t3,
-            Ji[..., 2, 0] * t1 + Ji[..., 2, 1] * t2 + Ji[..., 2, 2] * t3,
-        ),
-        axis=-1,
+    return (
+        0.5 * (q4 * w1 + q2 * w3 - q3 * w2),
+        0.5 * (q4 * w2 + q3 * w1 - q1 * w3),
+        0.5 * (q4 * w3 + q1 * w2 - q2 * w1),
+        -0.5 * (q1 * w1 + q2 * w2 + q3 * w3),
+        Ji[0] * t1 + Ji[1] * t2 + Ji[2] * t3,
+        Ji[3] * t1 + Ji[4] * t2 + Ji[5] * t3,
+        Ji[6] * t1 + Ji[7] * t2 + Ji[8] * t3,
     )
+
+
+class RigidBodyRK4:
+    """RK4 of eq. (2.9) for one inertia J (3, 3) or a batch (..., 3, 3), with J's entries unpacked once.
+
+    The simulator keeps one per plant; `rk4_step` builds one per call. Same arithmetic either way.
+    """
+
+    def __init__(self, J: ArrayLike, gyroscopic: bool = True, J_inv: ArrayLike | None = None) -> None:
+        J = np.asarray(J, dtype=float)
+        Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
+        self.J = _rows(J)
+        self.Ji = _rows(Ji)
+        self.gyroscopic = gyroscopic
+
+    def step(self, state: ArrayLike, tau: ArrayLike, dt: float, substeps: int = 1,
+             normalize: bool = True) -> Array:
+        if substeps < 1:
+            raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
+        x0 = np.asarray(state, dtype=float)
+        tau = np.asarray(tau, dtype=float)
+        shape = np.broadcast_shapes(x0.shape[:-1], tau.shape[:-1])
+        x = tuple(np.broadcast_to(x0[..., i], shape).copy() for i in range(7))
+        t = tuple(np.broadcast_to(tau[..., i], shape).copy() for i in range(3))
+        J, Ji, g = self.J, self.Ji, self.gyroscopic
+        h = dt / substeps
+        hh = 0.5 * h
+        h6 = h / 6.0
+        for _ in range(substeps):
+            k1 = _deriv(x, t, J, Ji, g)
+            k2 = _deriv(tuple(a + hh * b for a, b in zip(x, k1)), t, J, Ji, g)
+            k3 = _deriv(tuple(a + hh * b for a, b in zip(x, k2)), t, J, Ji, g)
+            k4 = _deriv(tuple(a + h * b for a, b in zip(x, k3)), t, J, Ji, g)
+            x = tuple(
+                a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
+            )
+        out = np.empty(shape + (7,))
+        if normalize:
+            q1, q2, q3, q4 = x[:4]
+            n = np.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
+            for i in range(4):
+                np.divide(x[i], n, out=out[..., i])
+        else:
+            for i in range(4):
+                out[..., i] = x[i]
+        for i in range(4, 7):
+            out[..., i] = x[i]
+        return out
 
 
 def rk4_step(
@@ -93,22 +152,7 @@ def rk4_step(
     """
     if substeps < 1:
         raise ValueError(f"substeps: must be >= 1, got {substeps!r}")
-    x = np.asarray(state, dtype=float)
-    tau = np.asarray(tau, dtype=float)
-    J = np.asarray(J, dtype=float)
-    Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
-    h = dt / substeps
-    for _ in range(substeps):
-        k1 = _deriv(x, tau, J, Ji, gyroscopic)
-        k2 = _deriv(x + 0.5 * h * k1, tau, J, Ji, gyroscopic)
-        k3 = _deriv(x + 0.5 * h * k2, tau, J, Ji, gyroscopic)
-        k4 = _deriv(x + h * k3, tau, J, Ji, gyroscopic)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    if normalize:
-        q = x[..., :4]
-        n = np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
-        x = np.concatenate((q / n, x[..., 4:]), axis=-1)
-    return x
+    return RigidBodyRK4(J, gyroscopic, J_inv).step(state, tau, dt, substeps, normalize)
 
 
 def kinetic_energy(w: ArrayLike, J: ArrayLike) -> Array:

@@ -118,6 +118,31 @@ class _Rule:
         self.updates = self.updates + m
         self._store(qn, w, out, m)
 
+    def commit_rows(
+        self, rows: NDArray[np.intp] | slice, q: ArrayLike, w: ArrayLike, out: ControlOutput
+    ) -> None:
+        """commit for the runs `rows` of a 1-D batch only: q, w and out hold those runs alone.
+
+        The same state as commit(q_all, w_all, out_all, mask) with mask true at `rows`, stored in place; the
+        simulator uses it to run the control law only on the runs that update (a few % at 1 kHz).
+        """
+        qn = normalize_error(q)
+        w = np.asarray(w, dtype=float)
+        D = np.asarray(out.D, dtype=float)
+        Dw = np.einsum("...ij,...j->...i", D, w)
+        self.q_k[rows] = qn
+        self.w_k[rows] = w
+        self.D_k[rows] = D
+        self.Dw_k[rows] = Dw
+        self.wDw_k[rows] = _dot(w, Dw)
+        self.T_k[rows] = np.asarray(out.T, dtype=float)
+        self.has[rows] = True
+        self.updates[rows] += 1
+        self._store_rows(rows, qn, w, out)
+
+    def _store_rows(self, rows: NDArray[np.intp] | slice, q: Array, w: Array, out: ControlOutput) -> None:
+        return None
+
     def _damping_terms(self, w: Array) -> Array:
         """(w - w_k)' D_k w_k"""
         return _dot(w - self.w_k, self.Dw_k)
@@ -195,6 +220,11 @@ class Linearised(_Rule):
         self.c_k[mask] = self._coords(qm)
         self.G_k[mask] = jacobian_T(qm, self.params, self.coords)
         self.jacobian_evaluations += int(np.count_nonzero(mask))
+
+    def _store_rows(self, rows: NDArray[np.intp] | slice, q: Array, w: Array, out: ControlOutput) -> None:
+        self.c_k[rows] = self._coords(q)
+        self.G_k[rows] = jacobian_T(q, self.params, self.coords)
+        self.jacobian_evaluations += len(q)
 
     def _fires(self, q: Array, w: Array) -> Array:
         dT = np.einsum("...ij,...j->...i", self.G_k, self._coords(q) - self.c_k)

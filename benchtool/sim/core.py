@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from benchtool.model.controller import control, lyapunov_terms
-from benchtool.model.dynamics import OneAxisStand, rk4_step
+from benchtool.model.controller import control, decompose, lyapunov_terms, normalize_error
+from benchtool.model.dynamics import OneAxisStand, RigidBodyRK4
 from benchtool.model.params import ControllerParams
 from benchtool.model.quaternion import IDENTITY, error_quaternion, from_euler, quat_conj
 from benchtool.model.rules import TriggerRule
@@ -57,12 +57,13 @@ class RigidBodyPlant:
     def __post_init__(self) -> None:
         self.J = np.asarray(self.J, dtype=float)
         self.J_inv = np.linalg.inv(self.J)
+        self._rk4 = RigidBodyRK4(self.J, self.gyroscopic, self.J_inv)
 
     def measure(self, x: Array, t: float) -> tuple[Array, Array]:
         return error_quaternion(x[..., :4], self.q_desired), x[..., 4:]
 
     def step(self, x: Array, tau: Array, dt: float, substeps: int) -> Array:
-        return rk4_step(x, tau, dt, self.J, substeps, self.gyroscopic, self.J_inv)
+        return self._rk4.step(x, tau, dt, substeps)
 
     @staticmethod
     def initial_state(q_error: Array, w: Array, q_desired: Array = IDENTITY) -> Array:
@@ -123,6 +124,7 @@ class SimResult:
     substeps: int
     params: ControllerParams
     extra: dict[str, Array] = field(default_factory=dict)
+    metrics: dict[str, Array] | None = None  # per-run step metrics (simulate(metrics=True))
 
     @property
     def samples(self) -> int:
@@ -196,12 +198,17 @@ def simulate(
     full: bool = True,
     counts_only: bool = False,
     progress: Callable[[int], None] | None = None,
+    keep: int | None = None,
+    metrics: bool = False,
 ) -> SimResult:
     """Run the sampled loop for round(duration_s * rate_hz) samples from plant state x0 (..., n_state).
 
     The rule must be fresh (or reset) and made with batch_shape = x0.shape[:-1]. full=False skips the
     per-sample q, w, tau records (the batch benchmark); phi, theta, V, V-dot and the update flags are
     kept unless counts_only (then they are NaN: for update counts alone, e.g. Table 3.2).
+    keep=K (a 1-D batch only) records the per-sample arrays of runs 0..K-1 alone (K = 0: none), so memory
+    no longer grows with samples x runs. metrics=True computes the per-run step metrics online, without
+    any per-sample record (see StepMetrics), into res.metrics.
     progress(k) is called with the number of samples done, every 100 samples.
     """
     if not (isinstance(rate_hz, int | float) and rate_hz > 0 and math.isfinite(rate_hz)):
@@ -218,17 +225,25 @@ def simulate(
     x = np.array(x0, dtype=float)
     batch = x.shape[:-1]
     scalar = batch == ()
+    if keep is not None and len(batch) != 1:
+        raise ValueError("keep: needs a 1-D batch of runs")
+    sel: slice = slice(None) if keep is None else slice(0, max(0, int(keep)))
+    rec_batch = batch if keep is None else (len(range(*sel.indices(batch[0]))),)
+    # the control law only on the runs that update (a 1-D batch with a rule that stores rows in place)
+    by_rows = len(batch) == 1 and hasattr(rule, "commit_rows")
     tau = np.zeros(batch + (3,))
     t = np.arange(n) * dt
     names = ("phi", "theta", "phi_dot", "s_phi", "V", "Vdot")
     if counts_only:  # read-only NaN views: no memory for N runs x n samples
-        rec = {name: np.broadcast_to(np.float64(np.nan), (n,) + batch) for name in names}
+        rec = {name: np.broadcast_to(np.float64(np.nan), (n,) + rec_batch) for name in names}
     else:
-        rec = {name: np.full((n,) + batch, np.nan) for name in names}
-    updated = np.zeros((n,) + batch, dtype=bool)
-    qs = np.empty((n,) + batch + (4,)) if full else None
-    ws = np.empty((n,) + batch + (3,)) if full else None
-    taus = np.empty((n,) + batch + (3,)) if full else None
+        rec = {name: np.full((n,) + rec_batch, np.nan) for name in names}
+    updated = np.zeros((n,) + rec_batch, dtype=bool)
+    qs = np.empty((n,) + rec_batch + (4,)) if full else None
+    ws = np.empty((n,) + rec_batch + (3,)) if full else None
+    taus = np.empty((n,) + rec_batch + (3,)) if full else None
+    online = StepMetrics(n, dt) if metrics else None
+    J_rec = plant.J if keep is None or np.ndim(plant.J) < 3 else plant.J[sel]
     p = params
     for k in range(n):
         q, w = plant.measure(x, t[k])
@@ -238,30 +253,46 @@ def simulate(
                 out = control(q, w, p)
                 rule.commit(q, w, out)
                 tau = out.tau
+        elif by_rows:
+            rows = np.flatnonzero(m)
+            if rows.size == m.size:
+                out = control(q, w, p)
+                rule.commit_rows(slice(None), q, w, out)  # type: ignore[attr-defined]
+                tau[...] = out.tau
+            elif rows.size:
+                q_up, w_up = q[rows], w[rows]
+                out = control(q_up, w_up, p)
+                rule.commit_rows(rows, q_up, w_up, out)  # type: ignore[attr-defined]
+                tau[rows] = out.tau
         elif np.any(m):
             out = control(q, w, p)
             rule.commit(q, w, out, m)
             tau = np.where(m[..., None], out.tau, tau)
-        updated[k] = m
+        updated[k] = m if keep is None else m[sel]
+        if online is not None:
+            online.add(k, q, tau, m)
         if full:
-            qs[k], ws[k], taus[k] = q, w, tau
-        if counts_only:
-            x = plant.step(x, tau, dt, sub)
-            continue
-        d, V, Vdot = lyapunov_terms(q, w, tau, plant.J, p)
-        rec["phi"][k] = d.phi
-        rec["theta"][k] = d.theta
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rec["phi_dot"][k] = np.where(d.A > 0, -(d.qx * w[..., 0] + d.qy * w[..., 1]) / d.A, 0.0)
-            rec["s_phi"][k] = np.where(
-                d.phi > p.phi_l, -np.sqrt(np.abs(p.vphimax**2 - 2 * p.txy * (p.phi_l - d.phi) / p.J1)), np.nan
-            )
-        rec["V"][k] = V
-        rec["Vdot"][k] = Vdot
+            qs[k], ws[k], taus[k] = (q, w, tau) if keep is None else (q[sel], w[sel], tau[sel])
+        if not counts_only and rec_batch != (0,):
+            qr, wr, tr = (q, w, tau) if keep is None else (q[sel], w[sel], tau[sel])
+            d, V, Vdot = lyapunov_terms(qr, wr, tr, J_rec, p)
+            rec["phi"][k] = d.phi
+            rec["theta"][k] = d.theta
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rec["phi_dot"][k] = np.where(d.A > 0, -(d.qx * wr[..., 0] + d.qy * wr[..., 1]) / d.A, 0.0)
+                rec["s_phi"][k] = np.where(
+                    d.phi > p.phi_l,
+                    -np.sqrt(np.abs(p.vphimax**2 - 2 * p.txy * (p.phi_l - d.phi) / p.J1)),
+                    np.nan,
+                )
+            rec["V"][k] = V
+            rec["Vdot"][k] = Vdot
         x = plant.step(x, tau, dt, sub)
         if progress is not None and (k + 1) % 100 == 0:
             progress(100)
-    return SimResult(
+    if progress is not None and n % 100:
+        progress(n % 100)
+    res = SimResult(
         t,
         qs,
         ws,
@@ -278,6 +309,77 @@ def simulate(
         sub,
         p,
     )
+    if online is not None:
+        res.metrics = online.result(t)
+    return res
+
+
+class StepMetrics:
+    """The per-run step metrics, accumulated sample by sample (no per-sample record is kept).
+
+    With e = the total error angle 2 atan2(|q_v|, q4), phi/theta the decomposition's angles and u0 the
+    initial error axis:
+    - settling_time_s: as `summary` (first sample time after which max(phi, theta) stays within 2 % of its
+      initial value; NaN: never); phi_settling_time_s: after which phi stays below 1 deg;
+    - overshoot_pct: the largest excursion past zero along u0 (the signed angle 2 atan2(q_v.u0, q4)), in %
+      of the initial one (for the stand's roll step: past the target, in % of the 90 deg step);
+    - iae_deg_s: sum of e over the samples times 1/f (the sampled error's integral), in deg s;
+    - peak_torque_Nm: the largest ||tau|| commanded; updates; final_phi_deg, final_theta_deg.
+    """
+
+    def __init__(self, n: int, dt: float, settle_fraction: float = 0.02, phi_settle_deg: float = 1.0) -> None:
+        self.n = n
+        self.dt = dt
+        self.settle_fraction = settle_fraction
+        self.phi_settle = math.radians(phi_settle_deg)
+
+    def add(self, k: int, q: Array, tau: Array, updated: Any) -> None:
+        d = decompose(q)
+        both = np.maximum(d.phi, d.theta)
+        d_q = normalize_error(q)
+        qv = d_q[..., :3]
+        qv_norm = np.sqrt(np.sum(qv * qv, axis=-1))
+        angle = 2.0 * np.arctan2(qv_norm, d_q[..., 3])
+        if k == 0:
+            self.threshold = self.settle_fraction * both
+            with np.errstate(divide="ignore", invalid="ignore"):
+                self.axis = np.where(qv_norm[..., None] > 0, qv / qv_norm[..., None], 0.0)
+            self.last_above = np.full(both.shape, -1)
+            self.last_phi_above = np.full(both.shape, -1)
+            self.angle0 = 2.0 * np.arctan2(np.sum(qv * self.axis, axis=-1), d_q[..., 3])
+            self.min_signed = self.angle0.copy()
+            self.iae = np.zeros(both.shape)
+            self.peak_torque = np.zeros(both.shape)
+            self.updates = np.zeros(both.shape, dtype=np.int64)
+        self.last_above = np.where(both > self.threshold, k, self.last_above)
+        self.last_phi_above = np.where(d.phi > self.phi_settle, k, self.last_phi_above)
+        signed = 2.0 * np.arctan2(np.sum(qv * self.axis, axis=-1), d_q[..., 3])
+        np.minimum(self.min_signed, signed, out=self.min_signed)
+        self.iae += angle
+        np.maximum(self.peak_torque, np.sqrt(np.sum(tau * tau, axis=-1)), out=self.peak_torque)
+        self.updates += updated
+        self.final_phi, self.final_theta = d.phi, d.theta
+
+    def _settle(self, last: Array, t: Array) -> Array:
+        idx = last + 1
+        return np.where(idx < self.n, t[np.minimum(idx, self.n - 1)], np.nan)
+
+    def result(self, t: Array) -> dict[str, Array]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            overshoot = np.where(
+                self.angle0 > 0, 100.0 * np.maximum(0.0, -self.min_signed) / self.angle0, 0.0
+            )
+        return {
+            "updates": self.updates,
+            "update_share": self.updates / self.n,
+            "settling_time_s": self._settle(self.last_above, t),
+            "phi_settling_time_s": self._settle(self.last_phi_above, t),
+            "overshoot_pct": overshoot,
+            "iae_deg_s": np.degrees(self.iae) * self.dt,
+            "peak_torque_Nm": self.peak_torque,
+            "final_phi_deg": np.degrees(self.final_phi),
+            "final_theta_deg": np.degrees(self.final_theta),
+        }
 
 
 # --- metrics ---------------------------------------------------------------------------------------

@@ -140,27 +140,64 @@ def perturbed_inertias(
 
     Draws that are not positive definite are redrawn. With nominal_first, run 0 is J^ itself.
     """
-    J_hat = np.asarray(J_hat, dtype=float)
-    out = np.empty((n, 3, 3))
-    bound = spread * J_hat[0, 0]
-    for i in range(n):
-        if i == 0 and nominal_first or spread == 0.0:
-            out[i] = J_hat
-            continue
-        while True:
-            upper = rng.uniform(-bound, bound, (3, 3))
-            dJ = np.triu(upper) + np.triu(upper, 1).T
-            J = J_hat + dJ
-            if np.linalg.eigvalsh(J).min() > 0:
-                out[i] = J
-                break
-    return out
+    return InertiaStream(J_hat, spread, rng, nominal_first).take(n)
+
+
+class InertiaStream:
+    """The inertias of perturbed_inertias handed out in order, a block at a time (for chunked batches).
+
+    take(a) then take(b) gives exactly perturbed_inertias(a + b) (the candidates are drawn from the one
+    generator in the same order; a block's surplus candidates are kept for the next block).
+    """
+
+    def __init__(self, J_hat: np.ndarray, spread: float, rng: np.random.Generator,
+                 nominal_first: bool = True) -> None:
+        self.J_hat = np.asarray(J_hat, dtype=float)
+        self.spread = float(spread)
+        self.rng = rng
+        self.nominal_pending = nominal_first
+        self.pool = np.empty((0, 3, 3))
+
+    def take(self, n: int) -> np.ndarray:
+        out = np.empty((n, 3, 3))
+        if n == 0:
+            return out
+        if self.spread == 0.0:
+            out[:] = self.J_hat
+            return out
+        i = 0
+        if self.nominal_pending:
+            out[0] = self.J_hat
+            self.nominal_pending = False
+            i = 1
+        bound = self.spread * self.J_hat[0, 0]
+        while len(self.pool) < n - i:
+            m = max(64, 2 * (n - i - len(self.pool)))
+            upper = self.rng.uniform(-bound, bound, (m, 3, 3))
+            dJ = np.triu(upper) + np.swapaxes(np.triu(upper, 1), -1, -2)
+            J = self.J_hat + dJ
+            self.pool = np.concatenate((self.pool, J[np.linalg.eigvalsh(J)[:, 0] > 0]))
+        out[i:] = self.pool[: n - i]
+        self.pool = self.pool[n - i :]
+        return out
 
 
 def _params(spec: RunSpec) -> ControllerParams:
     if spec.scenario == "table3.2":
         return TABLE_3_1.replace(variant=spec.variant)
     return table_5_1(STAND_J1, STAND_J2, variant=spec.variant)
+
+
+def design_inertia(spec: RunSpec) -> np.ndarray:
+    """J^ of the scenario (3, 3): the centre of its inertia perturbations."""
+    if spec.scenario == "table3.2":
+        return _params(spec).J_hat
+    return np.diag([STAND_J1, STAND_J1, STAND_J2])
+
+
+def inertia_stream(spec: RunSpec) -> InertiaStream:
+    """The run-by-run inertias of a (resolved) spec: run i of any chunking is run i of one batch."""
+    return InertiaStream(design_inertia(spec), spec.inertia_spread, np.random.default_rng(spec.seed))
 
 
 def run(
@@ -173,9 +210,26 @@ def run(
     """Simulate a RunSpec (one run, or spec.runs runs in one vectorised batch); see core.simulate for
     full and counts_only."""
     spec = spec.resolved()
+    J = inertia_stream(spec).take(spec.runs)
+    return run_inertias(spec, J if spec.runs > 1 else J[0], full=full, counts_only=counts_only,
+                        progress=progress)
+
+
+def run_inertias(
+    spec: RunSpec,
+    J: np.ndarray,
+    *,
+    full: bool = True,
+    counts_only: bool = False,
+    progress: Callable[[int], None] | None = None,
+    keep: int | None = None,
+    metrics: bool = False,
+) -> SimResult:
+    """Simulate the resolved spec's scenario for the given inertias: (3, 3) one run, (n, 3, 3) a batch of n
+    (a chunk of a larger batch: spec.runs is not used). keep and metrics as core.simulate."""
     params = _params(spec)
-    n = spec.runs
-    batch = () if n == 1 else (n,)
+    n = 1 if J.ndim == 2 else len(J)
+    batch = () if J.ndim == 2 else (n,)
     rule = make_rule(
         spec.rule,
         params,
@@ -185,22 +239,17 @@ def run(
         batch_shape=batch,
         jacobian_coords=spec.jacobian_coords,
     )
-    rng = np.random.default_rng(spec.seed)
     if spec.scenario == "table3.2":
-        J = perturbed_inertias(params.J_hat, n, spec.inertia_spread, rng)
         x0 = RigidBodyPlant.initial_state(table_3_2_q0(spec.initial_state), TABLE_3_2_W0)
-        if n == 1:
-            J = J[0]
-        else:
+        if batch:
             x0 = np.tile(x0, (n, 1))
         plant: Any = RigidBodyPlant(J, gyroscopic=spec.variant == "corrected")
     else:
-        J = perturbed_inertias(np.diag([STAND_J1, STAND_J1, STAND_J2]), n, spec.inertia_spread, rng)
-        J_roll = J[:, 0, 0] if n > 1 else float(J[0, 0, 0])
+        J_roll = J[:, 0, 0].copy() if batch else float(J[0, 0])
         target = math.radians(STAND_TARGET_DEG)
         plant = StandPlant(OneAxisStand(J_roll=J_roll), lambda t: target, STAND_J2)
         x0 = np.array([math.radians(STAND_START_DEG), 0.0])
-        if n > 1:
+        if batch:
             x0 = np.tile(x0, (n, 1))
     res = simulate(
         plant,
@@ -213,6 +262,8 @@ def run(
         full=full,
         counts_only=counts_only,
         progress=progress,
+        keep=keep,
+        metrics=metrics,
     )
     if spec.scenario == "stand-step":
         res.extra["roll_rad"] = _stand_roll(res, target)
