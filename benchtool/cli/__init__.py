@@ -13,6 +13,7 @@ from benchtool import __version__
 #: verb -> (module under benchtool.cli, one-line summary)
 VERBS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate", "simulate the controller and triggering rules offline (thesis ch. 3)"),
+    "sweep": ("sweep", "rules x parameters x rates over an inertia spread: Pareto fronts, a campaign"),
     "plant": ("plant", "run the replay plant: a simulated board, stands and scale on loopback/ptys"),
     "calibrate": ("calibrate", "sweep a motor's PWM through the board while reading the scale"),
     "fit": ("fit", "fit the thrust constant c_T over the linear PWM window, per battery level"),

@@ -27,7 +27,18 @@ def _parser():
     p.add_argument("--rate", type=float, default=None, help="sampling frequency in Hz (100; stand-step 50)")
     p.add_argument("--duration", type=float, default=None, help="simulated time in s (2.5; stand-step 5)")
     p.add_argument("--variant", default="corrected", help="corrected (default) or thesis")
-    p.add_argument("--runs", type=int, default=1, help="number of runs in one vectorised batch (1)")
+    p.add_argument(
+        "--runs", type=int, default=1, help="number of runs, simulated in chunks that fit --memory (1)"
+    )
+    p.add_argument(
+        "--memory", default="1GB", help="memory budget of a --runs batch, e.g. 512MB, 4GB (1GB)"
+    )
+    p.add_argument(
+        "--keep-series",
+        type=int,
+        default=1,
+        help="with --runs: keep the time series of runs 0..K-1 only (1; the files show run 0)",
+    )
     p.add_argument(
         "--inertia-spread",
         type=float,
@@ -94,41 +105,57 @@ def _validate(args) -> None:
         raise UsageError("--figures and --fast need --out DIR")
     if args.initial_state not in ("printed", "angles"):
         raise UsageError(f"unknown --initial-state {args.initial_state!r} (printed or angles)")
+    if args.keep_series < 1:
+        raise UsageError(f"--keep-series must be >= 1, got {args.keep_series}")
+    from benchtool.sim.chunks import parse_memory
+
+    try:
+        args.memory_bytes = parse_memory(args.memory)
+    except ValueError as exc:
+        raise UsageError(f"--{exc}") from None
     if args.initial_state != "printed" and args.scenario != "table3.2" and not args.table:
         raise UsageError("--initial-state applies to the table3.2 scenario only")
 
 
-#: samples x runs one batch may hold (the time series are kept in memory: ~0.5 GB at this size)
-MAX_BATCH_SAMPLES = 2_000_000
-#: RK4 steps (samples x substeps x runs) one run may take: ~0.5 ms each, so about 7 hours
+#: samples one run may record (its time series are kept in memory: ~0.3 GB at this size)
+MAX_RUN_SAMPLES = 2_000_000
+#: RK4 steps (samples x substeps) one run may take
 MAX_RK4_STEPS = 50_000_000
 
 
-def _validate_resolved(spec) -> None:
+def _validate_resolved(spec, args) -> None:
     samples = round(spec.rate_hz * spec.duration_s)
     if samples < 1:
         raise UsageError(f"--duration {spec.duration_s:g} s is shorter than one sample at "
                          f"{spec.rate_hz:g} Hz")
-    if samples * spec.runs > MAX_BATCH_SAMPLES:
+    kept = min(args.keep_series, spec.runs)
+    if samples * kept > MAX_RUN_SAMPLES:
         raise UsageError(
-            f"{spec.rate_hz:g} Hz x {spec.duration_s:g} s x {spec.runs} run(s) = "
-            f"{samples * spec.runs:,} samples: more than one batch holds ({MAX_BATCH_SAMPLES:,}); "
-            "lower --rate, --duration or --runs"
+            f"{spec.rate_hz:g} Hz x {spec.duration_s:g} s x {kept} kept series = {samples * kept:,} "
+            f"samples: more than the series may hold ({MAX_RUN_SAMPLES:,}); lower --rate, --duration or "
+            "--keep-series"
         )
     from benchtool.sim.core import default_substeps
 
     substeps = spec.substeps or default_substeps(spec.rate_hz)
-    if samples * substeps * spec.runs > MAX_RK4_STEPS:
-        raise UsageError(f"{samples * spec.runs:,} samples x {substeps} RK4 steps each: more than "
-                         f"{MAX_RK4_STEPS:,} steps; lower --duration, --runs or --substeps")
+    if samples * substeps > MAX_RK4_STEPS:
+        raise UsageError(f"{samples:,} samples x {substeps} RK4 steps each: more than "
+                         f"{MAX_RK4_STEPS:,} steps a run; lower --duration or --substeps")
+    if spec.runs > 1:
+        from benchtool.sim.chunks import chunk_runs
+
+        try:
+            chunk_runs(spec, args.memory_bytes, kept)
+        except ValueError as exc:
+            raise UsageError(f"--{exc}") from None
 
 
-def _progress(total: int, enabled: bool):
+def _progress(total: int, enabled: bool, unit: str = "sample"):
     try:
         from tqdm import tqdm
     except ImportError:  # pragma: no cover
         return None, None
-    bar = tqdm(total=total, unit="sample", file=sys.stderr, disable=not enabled, leave=False)
+    bar = tqdm(total=total, unit=unit, file=sys.stderr, disable=not enabled, leave=False)
     return bar, bar.update
 
 
@@ -138,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     def body() -> int:
         _validate(args)
         from benchtool.sim.core import summary
-        from benchtool.sim.report import batch_statistics, run_provenance, write_timeseries_csv
+        from benchtool.sim.report import run_provenance, write_timeseries_csv
         from benchtool.sim.scenarios import RunSpec, format_table, run, table_3_2
 
         spec = RunSpec(
@@ -161,30 +188,20 @@ def main(argv: list[str] | None = None) -> int:
             spec = spec.resolved()
         except ValueError as exc:
             raise UsageError(str(exc)) from None
-        _validate_resolved(spec)
+        _validate_resolved(spec, args)
         show = sys.stderr.isatty() and not args.json
-        bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
-        try:
-            res = run(spec, progress=tick)
-        finally:
-            if bar is not None:
-                bar.close()
-        single = res.run(0 if spec.runs > 1 else None)
-        result: dict[str, Any] = {
-            "scenario": spec.scenario,
-            "rule": spec.rule,
-            "variant": spec.variant,
-            "rate_hz": spec.rate_hz,
-            "duration_s": spec.duration_s,
-        }
-        result.update(summary(single))
         if spec.runs > 1:
-            per_run = summary(res)
-            per_run.pop("samples")
-            result["runs"] = spec.runs
-            result["inertia_spread"] = spec.inertia_spread
-            result["per_run"] = per_run
-            result["stats"] = batch_statistics(per_run)
+            result, res, single = _run_batch(spec, args, show)
+        else:
+            bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
+            try:
+                res = run(spec, progress=tick)
+            finally:
+                if bar is not None:
+                    bar.close()
+            single = res
+            result = _head(spec)
+            result.update(summary(single))
         if args.table:
             # 4 rules x 2 variants at 100 Hz and 1 kHz, 2.5 s each
             bar, tick = _progress(4 * 2 * (250 + 2500), show)
@@ -208,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
             stem = f"{spec.scenario}_{spec.rule}_{spec.variant}_{int(spec.rate_hz)}Hz"
             title = f"{spec.scenario}, rule {spec.rule}, {spec.variant}, {spec.rate_hz:g} Hz"
             png = plot_run(single, out / f"{stem}.png", title)
-            header = run_provenance(spec, res, summary={k: result[k] for k in ("updates", "samples")})
+            header = run_provenance(spec, single, summary={k: result[k] for k in ("updates", "samples")})
             csv = write_timeseries_csv(single.to_frame(), out / f"{stem}.csv", header)
             files = {"png": str(png), "csv": str(csv)}
             if args.table:
@@ -235,6 +252,52 @@ def main(argv: list[str] | None = None) -> int:
     return run_verb("simulate", body)
 
 
+def _head(spec) -> dict[str, Any]:
+    return {
+        "scenario": spec.scenario,
+        "rule": spec.rule,
+        "variant": spec.variant,
+        "rate_hz": spec.rate_hz,
+        "duration_s": spec.duration_s,
+    }
+
+
+#: up to this many runs, --json also lists every run's metrics (per_run)
+MAX_PER_RUN_LISTED = 1000
+
+
+def _run_batch(spec, args, show: bool):
+    """spec.runs runs in memory-sized chunks (benchtool.sim.chunks): run 0's summary, the streamed stats."""
+    import numpy as np
+
+    from benchtool.sim.chunks import METRICS, run_batched
+    from benchtool.sim.core import summary
+
+    bar, tick = _progress(spec.runs, show, unit="run")
+    try:
+        batch = run_batched(spec, memory_bytes=args.memory_bytes,
+                            keep_series=min(args.keep_series, spec.runs), progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    series = batch.series
+    single = series.run(0)
+    result = _head(spec)
+    result.update(summary(single))
+    result["runs"] = spec.runs
+    result["inertia_spread"] = spec.inertia_spread
+    result["stats"] = batch.stats.result()
+    result["chunks"] = {"runs_per_chunk": batch.chunk_size, "count": batch.chunks,
+                        "memory_budget_bytes": args.memory_bytes, "kept_series": series.phi.shape[1]}
+    if spec.runs <= MAX_PER_RUN_LISTED:
+        result["per_run"] = {
+            k: [None if not np.isfinite(v) else (int(v) if k == "updates" else float(v))
+                for v in batch.stats.column(k)]
+            for k in METRICS
+        }
+    return result, series, single
+
+
 def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
     if v is None:
         return "never"
@@ -254,11 +317,17 @@ def _print_human(r: dict[str, Any]) -> None:
     print(f"  max V-dot        {r['max_vdot']:.4g} W")
     print(f"  final phi/theta  {r['final_phi_deg']:.4f} / {r['final_theta_deg']:.4f} deg")
     if "stats" in r:
-        u = r["stats"]["updates"]
+        u, st = r["stats"]["updates"], r["stats"]["settling_time_s"]
         print(
             f"  {r['runs']} runs (spread {r['inertia_spread']:g}): updates mean {u['mean']:.1f}, "
-            f"min {u['min']:.0f}, max {u['max']:.0f}"
+            f"std {u['std']:.1f}, min {u['min']:.0f}, p5 {u['p5']:.0f}, p95 {u['p95']:.0f}, "
+            f"max {u['max']:.0f}"
         )
+        if st["n"]:
+            print(f"  settling time    mean {st['mean']:.3f} s, p95 {st['p95']:.3f} s "
+                  f"({st['n']} of {r['runs']} runs settle)")
+        else:
+            print("  settling time    no run settles")
     if "table_markdown" in r:
         print()
         print(r["table_markdown"])

@@ -15,7 +15,9 @@ Layout of a campaign file (see `campaigns/table5_2.toml`, the thesis's campaign)
     [reference]  via ("attitude_target" | "rc"), rate_hz (>= 10), repeat, [[reference.step]] roll_deg,
                  pitch_deg, yaw_deg, hold_s
     [safety]     angle_limit_deg, min_battery_V, heartbeat_timeout_s, link_timeout_s, min_attitude_rate_hz
-    [[run]]      name, rule (a RULE_NAMES key), alpha | delta_e, notes, [run.params] ETC_ overrides
+    [[run]]      name, rule (a RULE_NAMES key), alpha | delta_e, notes, [run.params] ETC_ overrides,
+                 [run.predicted] numbers a simulation predicts (e.g. updates_mean from `benchtool sweep
+                 --suggest-campaign`), carried into the sidecar so `benchtool report` can show them
 
 Relative file paths in a campaign resolve against the campaign file's folder.
 """
@@ -115,6 +117,7 @@ class RunSpec:
     delta_e: float | None
     params: dict[str, float]
     notes: str
+    predicted: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -162,6 +165,7 @@ class PlannedRun:
     reference: tuple[ReferenceStep, ...]
     steps: tuple[Step, ...]
     notes: str
+    predicted: dict[str, float] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -180,6 +184,8 @@ class PlannedRun:
         out["duration_s"] = sum(s.hold_s for s in self.reference)
         out["steps"] = [{"action": s.action, "description": s.describe()} for s in self.steps]
         out["notes"] = self.notes
+        if self.predicted:
+            out["predicted"] = dict(self.predicted)
         return out
 
 
@@ -490,8 +496,12 @@ def _parse_run(item: Any, i: int, check_ranges: bool) -> RunSpec:
     params = _parse_params(t.table("params"), check_ranges)
     if "ETC_RULE" in params:
         raise CampaignError(t.path("params.ETC_RULE"), "set the rule with run.rule")
+    pred = t.table("predicted")
+    predicted = {str(key): pred.number(key) for key in list(pred.data)}
+    pred.finish()
     t.finish()
-    return RunSpec(name=name, rule=rule, alpha=alpha, delta_e=delta_e, params=params, notes=notes)
+    return RunSpec(name=name, rule=rule, alpha=alpha, delta_e=delta_e, params=params, notes=notes,
+                   predicted=predicted)
 
 
 def _input(read: Any, path: Path) -> FileRef:
@@ -571,5 +581,5 @@ def build_plan(campaign: Campaign, *, arm: bool = False) -> Plan:
             runs.append(PlannedRun(index=index, id=run_id, rule=spec.rule,
                                    rule_code=int(RULE_NAMES[spec.rule]), repeat=repeat, parameters=params,
                                    reference=campaign.reference.steps,
-                                   steps=tuple(steps), notes=spec.notes))
+                                   steps=tuple(steps), notes=spec.notes, predicted=dict(spec.predicted)))
     return Plan(campaign=campaign, runs=tuple(runs))

@@ -69,6 +69,8 @@ CAMPAIGN_CSV_FIELDS = (
     "steps",
     "outcome",
     "sidecar_parameters",
+    "predicted_updates",
+    "predicted_settling_time_s",
 )
 
 
@@ -133,6 +135,8 @@ def campaign_row(a: RunAnalysis) -> dict[str, Any]:
         "steps": len(a.steps),
         "outcome": a.summary["sidecar"].get("outcome"),
         "sidecar_parameters": a.summary["sidecar"].get("parameters", {}),
+        "predicted_updates": a.summary["sidecar"].get("predicted", {}).get("updates_mean"),
+        "predicted_settling_time_s": a.summary["sidecar"].get("predicted", {}).get("settling_time_s_mean"),
     }
 
 

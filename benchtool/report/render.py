@@ -87,8 +87,8 @@ def _campaign_rows(report: dict[str, Any]) -> list[list[str]]:
                 r["run"],
                 r["rule"],
                 r["parameters"] or "",
-                f"{fmt(r.get('updates'))} ({pct} %)",
-                fmt(r.get("settling_time_s"), 2),
+                f"{fmt(r.get('updates'))} ({pct} %)" + _predicted(r.get("predicted_updates"), 0),
+                fmt(r.get("settling_time_s"), 2) + _predicted(r.get("predicted_settling_time_s"), 2),
                 fmt(r.get("overshoot_pct"), 1),
                 r["source"],
                 r.get("outcome") or "",
@@ -96,6 +96,11 @@ def _campaign_rows(report: dict[str, Any]) -> list[list[str]]:
             ]
         )
     return rows
+
+
+def _predicted(value: Any, digits: int) -> str:
+    """', predicted N' when the run's campaign carried a simulation's prediction ([run.predicted])."""
+    return "" if value is None else f", predicted {fmt(value, digits)}"
 
 
 def _common_text(report: dict[str, Any]) -> str:

@@ -47,6 +47,10 @@ def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
         "outcome": data.get("outcome"),
         "cause": data.get("cause"),
         "parameters": {str(k): v for k, v in params.items()},
+        # a simulation's prediction for this run (campaign [run.predicted], e.g. from benchtool sweep)
+        "predicted": {
+            str(k): v for k, v in _dict(run.get("predicted")).items() if isinstance(v, int | float)
+        },
         "parameters_source": "read back"
         if _dict(data.get("parameters_read_back"))
         else ("requested" if params else None),
