@@ -104,22 +104,15 @@ class Decomposition:
 def normalize_error(q: ArrayLike) -> Array:
     """Normalise and sign-fix (q4 >= 0, sgn(0) = +1) an error quaternion."""
     q = np.asarray(q, dtype=float)
-    n = np.sqrt(np.sum(q * q, axis=-1))
-    s = np.where(q[..., 3] < 0.0, -1.0, 1.0)
+    q1, q2, q3, q4 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n = np.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)  # = sqrt(sum(q * q)), in the same order
+    s = np.where(q4 < 0.0, -1.0, 1.0)
     return q * (s / n)[..., None]
 
 
 def decompose(q: ArrayLike) -> Decomposition:
     """The thrust-direction / yaw decomposition of the (normalised, sign-fixed) error quaternion."""
-    q = normalize_error(q)
-    q1, q2, q3, q4 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n = np.sqrt(q3 * q3 + q4 * q4)
-    degenerate = n < 1e-300  # phi = pi: q_z undefined, take the identity
-    ns = np.where(degenerate, 1.0, n)
-    qz = np.where(degenerate, 0.0, q3 / ns)
-    qw = np.where(degenerate, 1.0, q4 / ns)
-    qx = qw * q1 - qz * q2
-    qy = qz * q1 + qw * q2
+    qx, qy, qz, n, qw = _coords(q)  # n = 0 (phi = pi): q_z undefined, the identity is taken
     A = np.sqrt(qx * qx + qy * qy)
     B = np.abs(qz)
     phi = 2.0 * np.arctan2(A, n)
@@ -127,10 +120,22 @@ def decompose(q: ArrayLike) -> Decomposition:
     return Decomposition(qx, qy, qz, n, qw, A, B, phi, theta)
 
 
+def _coords(q: ArrayLike) -> tuple[Array, Array, Array, Array, Array]:
+    """(qx, qy, qz, qp, qw) exactly as decompose computes them, without the two angles (arctan2 is the
+    costliest operation of a batched step, and rule (3.17) needs the coordinates at every sample)."""
+    q = normalize_error(q)
+    q1, q2, q3, q4 = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    n = np.sqrt(q3 * q3 + q4 * q4)
+    degenerate = n < 1e-300
+    ns = np.where(degenerate, 1.0, n)
+    qz = np.where(degenerate, 0.0, q3 / ns)
+    qw = np.where(degenerate, 1.0, q4 / ns)
+    return qw * q1 - qz * q2, qz * q1 + qw * q2, qz, n, qw
+
+
 def decomposition_coords(q: ArrayLike) -> Array:
     """(qx, qy, qz, qp, qw) as an array (..., 5): the coordinates of Appendix A."""
-    d = decompose(q)
-    return np.stack((d.qx, d.qy, d.qz, d.qp, d.qw), axis=-1)
+    return np.stack(_coords(q), axis=-1)
 
 
 def _factor(params: ControllerParams) -> float:
@@ -286,11 +291,16 @@ def _kappa(a: Array, b: Array, c: Array) -> Array:
     return np.clip(k, 0.0, 1.0)
 
 
-def control(q: ArrayLike, w: ArrayLike, params: ControllerParams) -> ControlOutput:
-    """The control law tau = T(q) - D(x) w at error quaternion q (..., 4) and body rate w (..., 3) rad/s."""
+def control(
+    q: ArrayLike, w: ArrayLike, params: ControllerParams, decomposition: Decomposition | None = None
+) -> ControlOutput:
+    """The control law tau = T(q) - D(x) w at error quaternion q (..., 4) and body rate w (..., 3) rad/s.
+
+    decomposition: decompose(q) when the caller has it already (the simulator does: it is the same
+    computation, done once a sample)."""
     p = params
     w = np.asarray(w, dtype=float)
-    d = decompose(q)
+    d = decompose(q) if decomposition is None else decomposition
     f = _factor(p)
     tq = _torque(d, p, f)
     wx, wy, wz = w[..., 0], w[..., 1], w[..., 2]

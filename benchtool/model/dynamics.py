@@ -108,8 +108,11 @@ class RigidBodyRK4:
         x0 = np.asarray(state, dtype=float)
         tau = np.asarray(tau, dtype=float)
         shape = np.broadcast_shapes(x0.shape[:-1], tau.shape[:-1])
-        x = tuple(np.broadcast_to(x0[..., i], shape).copy() for i in range(7))
-        t = tuple(np.broadcast_to(tau[..., i], shape).copy() for i in range(3))
+        # components first and contiguous: one copy (none when the state is a step's own output)
+        xb = np.ascontiguousarray(np.moveaxis(np.broadcast_to(x0, shape + (7,)), -1, 0))
+        tb = np.ascontiguousarray(np.moveaxis(np.broadcast_to(tau, shape + (3,)), -1, 0))
+        x = tuple(xb[i] for i in range(7))
+        t = tuple(tb[i] for i in range(3))
         J, Ji, g = self.J, self.Ji, self.gyroscopic
         h = dt / substeps
         hh = 0.5 * h
@@ -122,18 +125,20 @@ class RigidBodyRK4:
             x = tuple(
                 a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
             )
-        out = np.empty(shape + (7,))
+        out = np.empty((7,) + shape)
         if normalize:
             q1, q2, q3, q4 = x[:4]
             n = np.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
             for i in range(4):
-                np.divide(x[i], n, out=out[..., i])
+                np.divide(x[i], n, out=out[i, ...])
         else:
             for i in range(4):
-                out[..., i] = x[i]
+                out[i, ...] = x[i]
         for i in range(4, 7):
-            out[..., i] = x[i]
-        return out
+            out[i, ...] = x[i]
+        # (..., 7) as a view of the component-first buffer: its columns stay contiguous for the next step
+        # and for the measurement
+        return np.moveaxis(out, 0, -1)
 
 
 def rk4_step(
@@ -199,9 +204,23 @@ class OneAxisStand:
         """p' (rad/s^2) for roll (rad), roll rate p (rad/s) and applied roll torque tau_x (N.m)."""
         roll = np.asarray(roll, dtype=float)
         p = np.asarray(p, dtype=float)
-        friction = self.viscous_Nms * p + self.coulomb_Nm * np.tanh(p / self.coulomb_smoothing_rad_s)
-        gravity = self.mass_kg * self.g * self.com_offset_m * np.sin(roll)
-        return (np.asarray(tau_x, dtype=float) - friction + gravity) / self.J_roll
+        acc = np.asarray(tau_x, dtype=float)
+        # a term whose coefficient is 0 adds exactly 0: skipped (the same numbers, a quarter of the work
+        # for the frictionless stand the thesis simulated)
+        if self.viscous_Nms or self.coulomb_Nm:
+            acc = acc - (self.viscous_Nms * p + self.coulomb_Nm * np.tanh(p / self.coulomb_smoothing_rad_s))
+        if self._gravity_gain:
+            acc = acc + self._gravity_gain * np.sin(roll)
+        return acc / self.J_roll
+
+    @property
+    def _gravity_gain(self) -> float:
+        return self.mass_kg * self.g * self.com_offset_m
+
+    @property
+    def state_free(self) -> bool:
+        """True when p' depends on the torque alone (no friction, no gravity torque)."""
+        return not (self.viscous_Nms or self.coulomb_Nm or self._gravity_gain)
 
     def step(
         self, roll: ArrayLike, p: ArrayLike, tau_x: ArrayLike, dt: float, substeps: int = 1
@@ -212,6 +231,16 @@ class OneAxisStand:
         r = np.asarray(roll, dtype=float)
         v = np.asarray(p, dtype=float)
         h = dt / substeps
+        if self.state_free:  # the torque is held: p' is one constant over the whole step
+            # the general loop below with a1 = a2 = a3 = a4 = a, its constant products taken out once
+            a = self.accel(r, v, tau_x)
+            half_ha, ha, a_sum = 0.5 * h * a, h * a, a + 2.0 * a + 2.0 * a + a
+            for _ in range(substeps):
+                v2 = v + half_ha  # = v3
+                v4 = v + ha
+                r = r + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v2 + v4)
+                v = v + (h / 6.0) * a_sum
+            return r, v
         for _ in range(substeps):
             a1 = self.accel(r, v, tau_x)
             r2, v2 = r + 0.5 * h * v, v + 0.5 * h * a1

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-from benchtool.model.controller import control, decompose, lyapunov_terms, normalize_error
+from benchtool.model.controller import control, decompose, lyapunov_terms
 from benchtool.model.dynamics import OneAxisStand, RigidBodyRK4
 from benchtool.model.params import ControllerParams
 from benchtool.model.quaternion import IDENTITY, error_quaternion, from_euler, quat_conj
@@ -248,6 +248,7 @@ def simulate(
     for k in range(n):
         q, w = plant.measure(x, t[k])
         m = rule.decide(q, w)
+        d_all = decompose(q) if online is not None else None  # shared by the metrics and the control law
         if scalar:
             if m:
                 out = control(q, w, p)
@@ -256,7 +257,7 @@ def simulate(
         elif by_rows:
             rows = np.flatnonzero(m)
             if rows.size == m.size:
-                out = control(q, w, p)
+                out = control(q, w, p, d_all)
                 rule.commit_rows(slice(None), q, w, out)  # type: ignore[attr-defined]
                 tau[...] = out.tau
             elif rows.size:
@@ -270,7 +271,7 @@ def simulate(
             tau = np.where(m[..., None], out.tau, tau)
         updated[k] = m if keep is None else m[sel]
         if online is not None:
-            online.add(k, q, tau, m)
+            online.add(k, d_all, q, tau, m)
         if full:
             qs[k], ws[k], taus[k] = (q, w, tau) if keep is None else (q[sel], w[sel], tau[sel])
         if not counts_only and rec_batch != (0,):
@@ -317,13 +318,14 @@ def simulate(
 class StepMetrics:
     """The per-run step metrics, accumulated sample by sample (no per-sample record is kept).
 
-    With e = the total error angle 2 atan2(|q_v|, q4), phi/theta the decomposition's angles and u0 the
-    initial error axis:
-    - settling_time_s: as `summary` (first sample time after which max(phi, theta) stays within 2 % of its
-      initial value; NaN: never); phi_settling_time_s: after which phi stays below 1 deg;
-    - overshoot_pct: the largest excursion past zero along u0 (the signed angle 2 atan2(q_v.u0, q4)), in %
-      of the initial one (for the stand's roll step: past the target, in % of the 90 deg step);
-    - iae_deg_s: sum of e over the samples times 1/f (the sampled error's integral), in deg s;
+    With e = max(phi, theta) (the decomposition's angles: the error `summary` settles; on the stand the roll
+    error itself) and u0 the initial error's axis (q's vector part at sample 0):
+    - settling_time_s: as `summary` (first sample time after which e stays within 2 % of its initial
+      value; NaN: never); phi_settling_time_s: after which phi stays below 1 deg;
+    - overshoot_pct: the largest e at the samples where the error has crossed zero (q_v.u0 < 0: it points
+      the other way round), in % of the initial e; for the stand's roll step, the excursion past the
+      target in % of the 90 deg step;
+    - iae_deg_s: the sum of e over the samples times 1/f (the sampled error's integral), in deg s;
     - peak_torque_Nm: the largest ||tau|| commanded; updates; final_phi_deg, final_theta_deg.
     """
 
@@ -333,30 +335,29 @@ class StepMetrics:
         self.settle_fraction = settle_fraction
         self.phi_settle = math.radians(phi_settle_deg)
 
-    def add(self, k: int, q: Array, tau: Array, updated: Any) -> None:
-        d = decompose(q)
+    def add(self, k: int, d: Any, q: Array, tau: Array, updated: Any) -> None:
+        """Sample k: d = decompose(q) (computed once a sample by the engine), q the error quaternion (its
+        vector part's direction is all that is used here), tau the torque held from this sample on."""
         both = np.maximum(d.phi, d.theta)
-        d_q = normalize_error(q)
-        qv = d_q[..., :3]
-        qv_norm = np.sqrt(np.sum(qv * qv, axis=-1))
-        angle = 2.0 * np.arctan2(qv_norm, d_q[..., 3])
+        q1, q2, q3 = q[..., 0], q[..., 1], q[..., 2]
         if k == 0:
             self.threshold = self.settle_fraction * both
-            with np.errstate(divide="ignore", invalid="ignore"):
-                self.axis = np.where(qv_norm[..., None] > 0, qv / qv_norm[..., None], 0.0)
+            self.axis = (q1, q2, q3)  # the initial error axis, unnormalised: only signs are taken
+            self.angle0 = both
             self.last_above = np.full(both.shape, -1)
             self.last_phi_above = np.full(both.shape, -1)
-            self.angle0 = 2.0 * np.arctan2(np.sum(qv * self.axis, axis=-1), d_q[..., 3])
-            self.min_signed = self.angle0.copy()
+            self.past_zero = np.zeros(both.shape)
             self.iae = np.zeros(both.shape)
             self.peak_torque = np.zeros(both.shape)
             self.updates = np.zeros(both.shape, dtype=np.int64)
-        self.last_above = np.where(both > self.threshold, k, self.last_above)
-        self.last_phi_above = np.where(d.phi > self.phi_settle, k, self.last_phi_above)
-        signed = 2.0 * np.arctan2(np.sum(qv * self.axis, axis=-1), d_q[..., 3])
-        np.minimum(self.min_signed, signed, out=self.min_signed)
-        self.iae += angle
-        np.maximum(self.peak_torque, np.sqrt(np.sum(tau * tau, axis=-1)), out=self.peak_torque)
+        np.copyto(self.last_above, k, where=both > self.threshold)
+        np.copyto(self.last_phi_above, k, where=d.phi > self.phi_settle)
+        u1, u2, u3 = self.axis
+        crossed = q1 * u1 + q2 * u2 + q3 * u3 < 0.0  # the error now points the other way round
+        np.maximum(self.past_zero, np.where(crossed, both, 0.0), out=self.past_zero)
+        self.iae += both
+        t1, t2, t3 = tau[..., 0], tau[..., 1], tau[..., 2]
+        np.maximum(self.peak_torque, np.sqrt(t1 * t1 + t2 * t2 + t3 * t3), out=self.peak_torque)
         self.updates += updated
         self.final_phi, self.final_theta = d.phi, d.theta
 
@@ -366,9 +367,7 @@ class StepMetrics:
 
     def result(self, t: Array) -> dict[str, Array]:
         with np.errstate(divide="ignore", invalid="ignore"):
-            overshoot = np.where(
-                self.angle0 > 0, 100.0 * np.maximum(0.0, -self.min_signed) / self.angle0, 0.0
-            )
+            overshoot = np.where(self.angle0 > 0, 100.0 * self.past_zero / self.angle0, 0.0)
         return {
             "updates": self.updates,
             "update_share": self.updates / self.n,
