@@ -4,8 +4,9 @@
 with `git archive` into a temporary folder and run in a subprocess; "after" is this checkout. Both run the
 same cases in the same run of this script, alternately, each case `--repeat` times. Times are the child's
 CPU time (time.process_time), the best of the repeats: on a shared machine wall time mostly measures the
-other users; CPU time still suffers their cache and memory-bandwidth contention. Per case: the time per run and per closed-loop step, the ratio, whether every run's
-update count is identical, and the peak RSS of the process that ran it.
+other users; CPU time still suffers their cache and memory-bandwidth contention. Per case: the time per run
+and per closed-loop step, the ratio, whether every run's update count is identical, and the peak RSS of
+the process that ran it.
 
 - before: scenarios.run(spec, full=False), what `simulate --runs` and every Monte Carlo study needed (it
   records phi, theta, V and V-dot per sample, from which settling time and the rest are computed);
