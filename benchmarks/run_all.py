@@ -16,6 +16,8 @@ HERE = Path(__file__).resolve().parent
 #: (script, arguments): the targets of issues 2, 3 and 7
 BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_batch_sim.py", ()),
+    ("bench_sim_speed.py", ()),
+    ("bench_chunks.py", ()),
     ("bench_plant.py", ()),
     ("bench_export.py", ()),
 )

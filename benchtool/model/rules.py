@@ -151,6 +151,11 @@ class _Rule:
 class Periodic(_Rule):
     name = "periodic"
 
+    def decide(self, q: ArrayLike, w: ArrayLike) -> bool | NDArray[np.bool_]:
+        # every sample updates: what _Rule.decide returns, without normalising q first
+        shape = np.broadcast_shapes(np.shape(q)[:-1], self.batch_shape)
+        return True if shape == () else np.ones(shape, dtype=bool)
+
     def _fires(self, q: Array, w: Array) -> Array:
         return np.ones(np.broadcast_shapes(q.shape[:-1], self.batch_shape), dtype=bool)
 

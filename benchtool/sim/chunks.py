@@ -45,8 +45,8 @@ QUANTILES: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
 #: the budget a chunk may use.
 BASE_BYTES = 200 * 2**20
 #: Working memory of one run in a chunk: the plant and rule state and the temporaries of one closed-loop
-#: step (~250 float64 live at the peak of the control law and the Jacobian; measured with tracemalloc by
-#: benchmarks/bench_chunks.py), plus the kept per-run metrics.
+#: step. benchmarks/bench_chunks.py measures ~1.5 KB with tracemalloc (rule 3.17, the costliest); 4 KB
+#: leaves room for the allocator's overhead and fragmentation, which tracemalloc does not see.
 BYTES_PER_RUN = 4096
 #: Per sample of a kept time series: q, w, tau, phi, theta, phi-dot, s_phi, V, V-dot, updated.
 BYTES_PER_SERIES_SAMPLE = 17 * 8 + 1
