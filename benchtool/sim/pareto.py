@@ -95,6 +95,8 @@ def thesis_cost(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             f = front(at_rate, objective)
             mine = t.get(key)
             entry[f"on_{objective}_front"] = any(p["point_id"] == t["point_id"] for p in f)
+            own = front([r for r in at_rate if r["rule"] == t["rule"]], objective)
+            entry[f"on_rule_{objective}_front"] = any(p["point_id"] == t["point_id"] for p in own)
             if mine is None or not math.isfinite(mine):
                 continue
             same_quality = [p for p in f if p[key] <= mine]
@@ -125,17 +127,36 @@ PREDICTED_KEYS: tuple[str, ...] = (
 )
 
 
-def pick_campaign_points(rows: list[dict[str, Any]], n: int, rate_hz: float) -> list[dict[str, Any]]:
-    """n points of the all-rules settling front at rate_hz (periodic left out), spread evenly along it by
-    update count, the two ends included. Fewer when the front is shorter."""
-    at_rate = [r for r in rows if r["rate_hz"] == rate_hz and r["rule"] != "periodic"]
-    f = front(at_rate, "settling") or front(at_rate, "iae")
-    if n >= len(f):
-        return f
+def _spread(front_rows: list[dict[str, Any]], n: int) -> list[dict[str, Any]]:
+    """n rows spread evenly along a front by update count, both ends included (all when it is shorter)."""
+    if n >= len(front_rows):
+        return list(front_rows)
     if n == 1:
-        return [f[len(f) // 2]]
-    picks = sorted({round(i * (len(f) - 1) / (n - 1)) for i in range(n)})
-    return [f[i] for i in picks]
+        return [front_rows[len(front_rows) // 2]]
+    return [front_rows[i] for i in sorted({round(i * (len(front_rows) - 1) / (n - 1)) for i in range(n)})]
+
+
+def pick_campaign_points(rows: list[dict[str, Any]], n: int, rate_hz: float) -> list[dict[str, Any]]:
+    """n points for the stand at rate_hz (periodic left out): spread along the all-rules settling front;
+    when it holds fewer than n, the rest spread along each rule's own front in turn. Sorted by updates."""
+    at_rate = [r for r in rows if r["rate_hz"] == rate_hz and r["rule"] != "periodic"]
+    picked = _spread(front(at_rate, "settling") or front(at_rate, "iae"), n)
+    ids = {r["point_id"] for r in picked}
+    rules = sorted({r["rule"] for r in at_rate})
+    per_rule = {rule: [r for r in front([x for x in at_rate if x["rule"] == rule], "settling")
+                       if r["point_id"] not in ids] for rule in rules}
+    while len(picked) < n and any(per_rule.values()):
+        for rule in rules:
+            if len(picked) >= n or not per_rule[rule]:
+                continue
+            left = n - len(picked)
+            take = _spread(per_rule[rule], max(1, left // max(1, sum(1 for v in per_rule.values() if v))))
+            for r in take:
+                if len(picked) < n and r["point_id"] not in ids:
+                    picked.append(r)
+                    ids.add(r["point_id"])
+            per_rule[rule] = [r for r in per_rule[rule] if r["point_id"] not in ids]
+    return sorted(picked, key=lambda r: r["updates_mean"])
 
 
 def campaign_toml(rows: list[dict[str, Any]], picks: list[dict[str, Any]], *, name: str, rate_hz: float,
