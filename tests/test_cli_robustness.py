@@ -80,6 +80,10 @@ USAGE_CASES = [
     (["simulate", "--rate", "1e-3", "--duration", "2000"], 2, "--rate"),  # 1e6 RK4 steps a sample: a hang
     (["simulate", "--rate", "1000", "--duration", "1000", "--substeps", "1000"], 2, "RK4 steps"),
     (["simulate", "--scenario", "stand-step", "--initial-state", "angles"], 2, "--initial-state"),
+    (["simulate", "--runs", "10", "--memory", "1 potato"], 2, "--memory"),
+    (["sweep", "--rule", "3.17", "--alpha", "0.1", "--runs", "2", "--scheduler", "none",
+      "--out", "/proc/x/y"], 2, "--out"),
+    (["sweep", "--rule", "3.18", "--delta-e", "log:0:1:3", "--out", "x"], 2, "--delta-e"),
     (["simulate", "--rule", "bogus"], 2, "unknown rule"),
     (["simulate", "--variant", "bogus"], 2, "unknown variant"),
     # plant: a binary airframe was a UnicodeDecodeError traceback; NaN CoM offset accepted

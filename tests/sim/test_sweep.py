@@ -130,3 +130,18 @@ def test_chunk_results_do_not_depend_on_the_order_they_arrive():
     for c in sorted(chunks, key=lambda c: c.start):
         backward.add(c.metrics)
     assert forward.result()["updates"]["p95"] == backward.result()["updates"]["p95"]
+
+
+def test_report_shows_a_campaign_runs_prediction():
+    from benchtool.report import render
+    from benchtool.report.sidecars import sidecar_summary
+
+    side = sidecar_summary({"run": {"id": "3.17-0.5", "rule": "3.17",
+                                    "predicted": {"updates_mean": 89.5, "settling_time_s_mean": 1.44,
+                                                  "bad": "x"}}})
+    assert side["predicted"] == {"updates_mean": 89.5, "settling_time_s_mean": 1.44}
+    row = {"run": "3.17-0.5", "rule": "3.17", "parameters": "alpha=0.5", "updates": 95, "updates_pct": 38.0,
+           "settling_time_s": 1.5, "overshoot_pct": 12.0, "source": "events", "outcome": "completed",
+           "sidecar_parameters": {}, "predicted_updates": 89.5, "predicted_settling_time_s": 1.44}
+    cells = render._campaign_rows({"campaign": [row]})[0]
+    assert "predicted 90" in cells[3] and "predicted 1.44" in cells[4]
