@@ -177,11 +177,12 @@ def main(argv: list[str] | None = None) -> int:
                        substeps=args.substeps, jacobian_coords=args.jacobian_coords).resolved()
         default_rate = 100.0 if args.scenario == "table3.2" else 50.0
         points = build_points(base, grids, _rates(args, default_rate))
-        _check_sizes(points, memory_bytes)
+        _check_sizes(points, memory_bytes, 1)
         out = Path(args.out)
         ensure_out_dir(out)
         map_fn, workers, execution, close = _executor(args, memory_bytes)
         try:
+            _check_sizes(points, memory_bytes, workers)  # each worker gets memory / workers
             result = _run(args, points, out, memory_bytes, map_fn, workers, execution)
         finally:
             close()
@@ -194,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     return run_verb("sweep", body)
 
 
-def _check_sizes(points, memory_bytes: int) -> None:
+def _check_sizes(points, memory_bytes: int, workers: int) -> None:
     from benchtool.sim.chunks import chunk_runs
     from benchtool.sim.core import default_substeps
 
@@ -205,9 +206,9 @@ def _check_sizes(points, memory_bytes: int) -> None:
         if samples * (s.substeps or default_substeps(s.rate_hz)) > 50_000_000:
             raise UsageError(f"{samples:,} samples at {s.rate_hz:g} Hz: more than 50,000,000 RK4 steps a run")
         try:
-            chunk_runs(s, memory_bytes, keep_series=0)
+            chunk_runs(s, memory_bytes, keep_series=0, workers=workers)
         except ValueError as exc:
-            raise UsageError(f"--{exc}") from None
+            raise UsageError(f"--{exc} ({workers} worker(s) share the budget)") from None
 
 
 def _run(args, points, out: Path, memory_bytes: int, map_fn, workers: int, execution: dict) -> dict:

@@ -84,9 +84,10 @@ def chunk_runs(spec: RunSpec, memory_bytes: int, keep_series: int = 1, workers: 
     per_worker -= spec.runs * len(METRICS) * 8  # the kept per-run values (exact quantiles)
     n = int(per_worker // BYTES_PER_RUN)
     if n < 1:
-        need = memory_bytes - per_worker + BYTES_PER_RUN
+        need = max(1, workers) * (memory_bytes / max(1, workers) - per_worker + BYTES_PER_RUN)
         raise ValueError(f"memory: {memory_bytes / 2**20:.0f} MB cannot hold one chunk of this batch "
-                         f"(about {need / 2**20:.0f} MB needed); raise --memory or lower --keep-series")
+                         f"(about {need / 2**20:.0f} MB needed: the interpreter, the kept series and "
+                         f"the per-run values); raise --memory")
     return max(1, min(n, MAX_CHUNK_RUNS, spec.runs))
 
 
@@ -217,14 +218,14 @@ def run_batched(
 ) -> BatchResult:
     """spec.runs runs of a resolved spec in chunks that fit memory_bytes; progress(runs done) per chunk."""
     size = chunk_runs(spec, memory_bytes, keep_series, workers)
-    tasks = list(chunk_tasks(spec, size, keep_series))
+    count = len(plan_chunks(spec.runs, size))
     stats = StreamingStats()
     series = None
     results: Iterable[ChunkResult]
-    if map_fn is None:
-        results = (run_chunk(spec, a, J, k) for a, J, k in tasks)
+    if map_fn is None:  # lazily: one chunk's inertias in memory at a time
+        results = (run_chunk(spec, a, J, k) for a, J, k in chunk_tasks(spec, size, keep_series))
     else:
-        results = map_fn(run_chunk, [(spec, a, J, k) for a, J, k in tasks])
+        results = map_fn(run_chunk, [(spec, a, J, k) for a, J, k in chunk_tasks(spec, size, keep_series)])
     for r in results:
         stats.add(r.metrics)
         if r.series is not None:
@@ -232,4 +233,4 @@ def run_batched(
         if progress is not None:
             progress(r.stop - r.start)
     sub = spec.substeps or default_substeps(spec.rate_hz)
-    return BatchResult(spec, stats, series, size, len(tasks), sub)
+    return BatchResult(spec, stats, series, size, count, sub)
