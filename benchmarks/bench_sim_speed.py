@@ -12,7 +12,7 @@ the process that ran it.
   records phi, theta, V and V-dot per sample, from which settling time and the rest are computed);
 - after: chunks.run_chunk, the sweep's and `simulate --runs`'s path (online metrics, no record).
 
-    python benchmarks/bench_sim_speed.py [--runs 1000] [--repeat 2] [--quick] [--json]
+    python benchmarks/bench_sim_speed.py [--runs 1000,8000] [--repeat 2] [--quick] [--json]
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def _child(pythonpath: str, case: tuple, runs: int, mode: str) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=1000)
+    ap.add_argument("--runs", default="1000,8000", help="batch sizes, a comma list (1000,8000)")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--before", default="7bc4bb6", help="git revision of the 'before' engine")
     ap.add_argument("--quick", action="store_true", help="a fifth of the duration (a rough look)")
@@ -79,33 +79,33 @@ def main(argv: list[str] | None = None) -> int:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.before, "benchtool"],
                                  capture_output=True, check=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
-        for case in CASES:
+        for case, runs in ((c, int(n)) for n in args.runs.split(",") for c in CASES):
             if args.quick:
                 case = (*case[:3], case[3] / 5)
             best = {"before": None, "after": None}
             for _ in range(args.repeat):
                 for mode, path in (("before", tmp), ("after", str(ROOT))):
-                    r = _child(path, case, args.runs, mode)
+                    r = _child(path, case, runs, mode)
                     if best[mode] is None or r["elapsed_s"] < best[mode]["elapsed_s"]:
                         best[mode] = r
             b, a = best["before"], best["after"]
             steps = round(case[2] * case[3])
             row = {
                 "scenario": case[0], "rule": case[1], "rate_hz": case[2], "duration_s": case[3],
-                "runs": args.runs,
-                "before_ms_per_run": round(1e3 * b["elapsed_s"] / args.runs, 3),
-                "after_ms_per_run": round(1e3 * a["elapsed_s"] / args.runs, 3),
-                "before_us_per_step": round(1e6 * b["elapsed_s"] / args.runs / steps, 3),
-                "after_us_per_step": round(1e6 * a["elapsed_s"] / args.runs / steps, 3),
+                "runs": runs,
+                "before_ms_per_run": round(1e3 * b["elapsed_s"] / runs, 3),
+                "after_ms_per_run": round(1e3 * a["elapsed_s"] / runs, 3),
+                "before_us_per_step": round(1e6 * b["elapsed_s"] / runs / steps, 3),
+                "after_us_per_step": round(1e6 * a["elapsed_s"] / runs / steps, 3),
                 "speedup": round(b["elapsed_s"] / a["elapsed_s"], 2),
                 "update_counts_identical": b["updates"] == a["updates"],
-                "mean_updates": sum(a["updates"]) / args.runs,
+                "mean_updates": sum(a["updates"]) / runs,
                 "before_peak_rss_MB": round(b["peak_rss_MB"], 1),
                 "after_peak_rss_MB": round(a["peak_rss_MB"], 1),
             }
             results.append(row)
             if not args.json:
-                print(f"{case[0]:>10} {case[1]:>8} {case[2]:>6g} Hz {case[3]:g} s: before "
+                print(f"{case[0]:>10} {case[1]:>8} {case[2]:>6g} Hz {case[3]:g} s, {runs} runs: before "
                       f"{row['before_ms_per_run']:.3f} ms/run ({row['before_us_per_step']:.2f} us/step, "
                       f"{row['before_peak_rss_MB']:.0f} MB), after {row['after_ms_per_run']:.3f} ms/run "
                       f"({row['after_us_per_step']:.2f} us/step, {row['after_peak_rss_MB']:.0f} MB): "

@@ -50,8 +50,10 @@ BASE_BYTES = 200 * 2**20
 BYTES_PER_RUN = 4096
 #: Per sample of a kept time series: q, w, tau, phi, theta, phi-dot, s_phi, V, V-dot, updated.
 BYTES_PER_SERIES_SAMPLE = 17 * 8 + 1
-#: Past a few thousand runs a chunk's arrays fall out of the CPU caches and each step gets slower per run.
-MAX_CHUNK_RUNS = 2048
+#: The cost of a run falls with the chunk's size (numpy's per-call cost is shared by more runs): measured
+#: on rule 3.18, 1 kHz, 1.85 us a closed-loop step at 1,000 runs, 1.28 at 2,000, 0.90 at 4,000, 0.74 at
+#: 8,000 (CPU time, loaded machine). Past ~16,000 the arrays leave the caches and the gain stops.
+MAX_CHUNK_RUNS = 16384
 
 _MEMORY = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:e[0-9]+)?)\s*([kmgt]?i?b?)?\s*$", re.IGNORECASE)
 

@@ -5,6 +5,7 @@ import pytest
 
 from benchtool.cli.simulate import main
 from benchtool.sim.chunks import (
+    MAX_CHUNK_RUNS,
     METRICS,
     StreamingStats,
     chunk_runs,
@@ -85,7 +86,7 @@ def test_memory_and_chunk_plans():
     assert plan_chunks(10, 4) == [(0, 3), (3, 7), (7, 10)]
     assert plan_chunks(3, 10) == [(0, 3)]
     spec = RunSpec("table3.2", runs=100_000, rate_hz=1000.0).resolved()
-    assert 1 <= chunk_runs(spec, 2**30) <= 2048
+    assert 1 <= chunk_runs(spec, 2**30) <= MAX_CHUNK_RUNS
     with pytest.raises(ValueError, match="memory"):
         chunk_runs(spec, 100 * 2**20)
 
