@@ -17,7 +17,7 @@ here, as in the controller), w the body rate (rad/s).
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -262,8 +262,8 @@ def make_rule(
     name: str,
     params: ControllerParams,
     *,
-    alpha: float = 0.1,
-    delta_e: float = 0.1,
+    alpha: Any = 0.1,
+    delta_e: Any = 0.1,
     relative: bool = False,
     batch_shape: tuple[int, ...] = (),
     jacobian_coords: str = "decomposition",
@@ -273,22 +273,35 @@ def make_rule(
     alpha is used by (3.8) and (3.17) and must lie in [0, 1[ (0 only makes sense for (3.8), figure 3.2);
     delta_e > 0 by (3.18); relative=True turns "3.18" into "3.18-relative". jacobian_coords picks the
     coordinates of (3.17)'s linearisation: "decomposition" (qx, qy, qz, qp, qw) (Appendix A) or "quaternion".
+    In a batch, alpha and delta_e may also be arrays of batch_shape: one value per run (a sweep simulates
+    several parameter values in one batch; each run's numbers are those of a batch of its value alone).
     """
     if name not in RULES:
         raise ValueError(f"rule: unknown rule {name!r} (choose from {', '.join(RULES)})")
     if not isinstance(params, ControllerParams):
         raise ValueError("params: must be a ControllerParams")
-    if not (isinstance(alpha, int | float) and 0.0 <= alpha < 1.0):
-        raise ValueError(f"alpha: must lie in [0, 1[, got {alpha!r}")
-    if not (isinstance(delta_e, int | float) and delta_e > 0.0 and np.isfinite(delta_e)):
-        raise ValueError(f"delta_e: must be > 0, got {delta_e!r}")
     shape = tuple(int(n) for n in batch_shape)
+    alpha = _parameter("alpha", alpha, shape, lambda a: 0.0 <= a < 1.0, "must lie in [0, 1[")
+    delta_e = _parameter("delta_e", delta_e, shape, lambda d: d > 0.0 and np.isfinite(d), "must be > 0")
     if name == "periodic":
         return Periodic(params, shape)
     if name == "3.8":
-        return Direct(params, float(alpha), shape)
+        return Direct(params, alpha, shape)
     if name == "3.12":
         return Guaranteed(params, shape)
     if name == "3.17":
-        return Linearised(params, float(alpha), shape, jacobian_coords)
-    return Heuristic(params, float(delta_e), relative or name == "3.18-relative", shape)
+        return Linearised(params, alpha, shape, jacobian_coords)
+    return Heuristic(params, delta_e, relative or name == "3.18-relative", shape)
+
+
+def _parameter(name: str, value: Any, shape: tuple[int, ...], ok: Any, problem: str) -> Any:
+    """A float, or (per run) a float array of the batch's shape, every value checked."""
+    if isinstance(value, np.ndarray) and shape:
+        if value.shape != shape or not np.issubdtype(value.dtype, np.number):
+            raise ValueError(f"{name}: per-run values must be numbers of the batch's shape {shape}")
+        if not all(ok(float(v)) for v in np.unique(value)):
+            raise ValueError(f"{name}: {problem}, got {value!r}")
+        return value.astype(float)
+    if not (isinstance(value, int | float) and not isinstance(value, bool) and ok(value)):
+        raise ValueError(f"{name}: {problem}, got {value!r}")
+    return float(value)

@@ -108,11 +108,12 @@ class ChunkResult:
     series: SimResult | None = None  # runs start..start+K-1 (only the first chunk keeps any)
 
 
-def run_chunk(spec: RunSpec, start: int, J: np.ndarray, keep: int = 0) -> ChunkResult:
-    """Simulate runs start..start+len(J)-1 of a resolved spec (J: their inertias, (n, 3, 3)).
+def run_chunk(spec: RunSpec, start: int, J: np.ndarray, keep: int = 0, **per_run: np.ndarray) -> ChunkResult:
+    """Simulate runs start..start+len(J)-1 of a resolved spec (J: their inertias, (n, 3, 3)); per_run
+    alpha= or delta_e= arrays (n,) replace the spec's value run by run.
 
     A pure function of its arguments: what a Dask worker runs (nothing but numbers travel)."""
-    res = run_inertias(spec, np.asarray(J, dtype=float), full=keep > 0, keep=keep, metrics=True)
+    res = run_inertias(spec, np.asarray(J, dtype=float), full=keep > 0, keep=keep, metrics=True, **per_run)
     metrics = res.metrics
     assert metrics is not None
     res.metrics = None  # the series travel without a second copy of the metrics

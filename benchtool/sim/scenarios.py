@@ -224,17 +224,20 @@ def run_inertias(
     progress: Callable[[int], None] | None = None,
     keep: int | None = None,
     metrics: bool = False,
+    alpha: np.ndarray | None = None,
+    delta_e: np.ndarray | None = None,
 ) -> SimResult:
     """Simulate the resolved spec's scenario for the given inertias: (3, 3) one run, (n, 3, 3) a batch of n
-    (a chunk of a larger batch: spec.runs is not used). keep and metrics as core.simulate."""
+    (a chunk of a larger batch: spec.runs is not used). keep and metrics as core.simulate. alpha or
+    delta_e (n,) replace the spec's with one value per run (several sweep points in one batch)."""
     params = _params(spec)
     n = 1 if J.ndim == 2 else len(J)
     batch = () if J.ndim == 2 else (n,)
     rule = make_rule(
         spec.rule,
         params,
-        alpha=spec.alpha,
-        delta_e=spec.delta_e,
+        alpha=spec.alpha if alpha is None else alpha,
+        delta_e=spec.delta_e if delta_e is None else delta_e,
         relative=spec.relative,
         batch_shape=batch,
         jacobian_coords=spec.jacobian_coords,

@@ -27,7 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from benchtool.sim.chunks import METRICS, QUANTILES, StreamingStats, chunk_runs, chunk_tasks, run_chunk
+from benchtool.sim.chunks import (
+    METRICS,
+    QUANTILES,
+    ChunkResult,
+    StreamingStats,
+    chunk_runs,
+    chunk_tasks,
+    run_chunk,
+)
 from benchtool.sim.scenarios import RunSpec
 
 #: Bumped when the metrics of a point change meaning: stored points of another version are recomputed.
@@ -215,29 +223,58 @@ def run_sweep(
                 progress(spec)
     tasks: list[tuple[Any, ...]] = []
     expected: dict[str, int] = {}
+    groups: dict[str, list[RunSpec]] = {}
     for spec in todo:
         size = chunk_size or chunk_runs(spec, memory_bytes, keep_series=0, workers=workers)
+        param = RULE_PARAMETER[spec.rule]
+        if param is not None and 2 * spec.runs <= size:  # several values of this rule fit in one chunk
+            key = json.dumps({**asdict(spec), param: None}, sort_keys=True)
+            groups.setdefault(key, []).append(spec)
+            continue
         chunks = list(chunk_tasks(spec, size))
         expected[point_id(spec)] = len(chunks)
-        tasks += [(spec, a, J, 0) for a, J, _ in chunks]
+        tasks += [([spec], a, J) for a, J, _ in chunks]
+    for group in groups.values():
+        # a run costs less in a larger batch (numpy's per-call cost is shared): pack the points of one
+        # rule into chunks, one value per run, but keep at least one chunk per worker
+        first = group[0]
+        size = chunk_size or chunk_runs(first, memory_bytes, keep_series=0, workers=workers)
+        per_chunk = max(1, min(size // first.runs, math.ceil(len(group) / max(1, workers))))
+        _, J, _ = next(chunk_tasks(first, first.runs))  # the same inertias at every point (one seed)
+        for i in range(0, len(group), per_chunk):
+            tasks.append((group[i : i + per_chunk], 0, J))
+        expected.update({point_id(s): 1 for s in group})
     by_id = {point_id(s): s for s in todo}
     pending: dict[str, list[Any]] = {pid: [] for pid in expected}
-    results = (_call_chunk(*t) for t in tasks) if map_fn is None else map_fn(_call_chunk, tasks)
-    for pid_chunk in results:
-        pid, chunk = pid_chunk
-        pending[pid].append(chunk)
-        if len(pending[pid]) == expected[pid]:
-            parts = sorted(pending.pop(pid), key=lambda c: c.start)
-            cols = {k: np.concatenate([c.metrics[k] for c in parts]) for k in METRICS}
-            save_point(out, by_id[pid], cols)
-            columns[pid] = cols
-            if progress is not None:
-                progress(by_id[pid])
+    results = (_call_task(*t) for t in tasks) if map_fn is None else map_fn(_call_task, tasks)
+    for finished in results:
+        for pid, chunk in finished:
+            pending[pid].append(chunk)
+            if len(pending[pid]) == expected[pid]:
+                parts = sorted(pending.pop(pid), key=lambda c: c.start)
+                cols = {k: np.concatenate([c.metrics[k] for c in parts]) for k in METRICS}
+                save_point(out, by_id[pid], cols)
+                columns[pid] = cols
+                if progress is not None:
+                    progress(by_id[pid])
     return columns, list(expected)
 
 
-def _call_chunk(spec: RunSpec, start: int, J: np.ndarray, keep: int) -> tuple[str, Any]:
-    return point_id(spec), run_chunk(spec, start, J, keep)
+def _call_task(specs: list[RunSpec], start: int, J: np.ndarray) -> list[tuple[str, Any]]:
+    """Runs start..start+len(J)-1 of each of the points `specs` (one rule, one value each), in one batch:
+    [(point_id, ChunkResult)]. Each point's numbers are those of a batch of its own (elementwise maths)."""
+    if len(specs) == 1:
+        return [(point_id(specs[0]), run_chunk(specs[0], start, J, 0))]
+    param = RULE_PARAMETER[specs[0].rule]
+    assert param is not None
+    n = len(J)
+    values = np.repeat([float(getattr(s, param)) for s in specs], n)
+    packed = run_chunk(specs[0], start, np.concatenate([J] * len(specs)), 0, **{param: values})
+    out = []
+    for i, s in enumerate(specs):
+        metrics = {k: v[i * n : (i + 1) * n] for k, v in packed.metrics.items()}
+        out.append((point_id(s), ChunkResult(start, start + n, metrics)))
+    return out
 
 
 # --- the table ------------------------------------------------------------------------------------------

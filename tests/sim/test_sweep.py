@@ -145,3 +145,14 @@ def test_report_shows_a_campaign_runs_prediction():
            "sidecar_parameters": {}, "predicted_updates": 89.5, "predicted_settling_time_s": 1.44}
     cells = render._campaign_rows({"campaign": [row]})[0]
     assert "predicted 90" in cells[3] and "predicted 1.44" in cells[4]
+
+
+def test_points_packed_into_one_batch_give_their_own_numbers(tmp_path):
+    """Several values of one rule in one batch (one value per run) change no run's numbers."""
+    base = RunSpec("stand-step", runs=5, duration_s=1.0).resolved()
+    pts = build_points(base, [RuleGrid("3.17", (0.2, 0.4)), RuleGrid("3.18", (0.05, 0.2))], [50.0])
+    packed, _ = run_sweep(pts, tmp_path / "packed")  # 5 runs a point: every rule's values in one chunk
+    alone, _ = run_sweep(pts, tmp_path / "alone", chunk_size=5)  # one point a chunk
+    for pid in alone:
+        for k, v in alone[pid].items():
+            np.testing.assert_array_equal(v, packed[pid][k])
