@@ -1,4 +1,5 @@
-"""`simulate --runs N` in memory-sized chunks (run on demand, not a test): three checks.
+"""`simulate --runs N` in memory-sized chunks (run on demand, not a test): three checks (3 runs first, so
+that the peak RSS of the children is its own).
 
 1. Working memory of a chunk: tracemalloc's peak of one chunk of n and of 2n runs (Table 3.2, rule 3.17,
    1 kHz); the difference over n is the bytes a run costs, against chunks.BYTES_PER_RUN.
@@ -119,6 +120,13 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     skip = set(args.skip.split(","))
     result: dict = {}
+    if "big" not in skip:  # first: ru_maxrss of the children is the largest child so far
+        r = big_run_rss(args.big_runs, args.big_duration, args.big_memory)
+        result["big"] = r
+        if not args.json:
+            print(f"{r['runs']} runs x {r['duration_s']} s at {r['rate_hz']:g} Hz in {r['chunks']['count']} "
+                  f"chunks: peak RSS {r['peak_rss_MB']} MB, budget {r['budget_MB']:.0f} MB "
+                  f"(under: {r['under_budget']}), {r['wall_s']} s")
     if "bytes" not in skip:
         from benchtool.sim.chunks import BYTES_PER_RUN
 
@@ -136,13 +144,6 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['per_run_updates_identical']}, settling {r['per_run_settling_identical']}; "
                   f"stats max rel diff {max(r['stats_max_rel_diff'].values()):.1e}; "
                   f"CPU {r['chunked_cpu_s']} s chunked, {r['one_batch_cpu_s']} s one batch (earlier engine)")
-    if "big" not in skip:
-        r = big_run_rss(args.big_runs, args.big_duration, args.big_memory)
-        result["big"] = r
-        if not args.json:
-            print(f"{r['runs']} runs x {r['duration_s']} s at {r['rate_hz']:g} Hz in {r['chunks']['count']} "
-                  f"chunks: peak RSS {r['peak_rss_MB']} MB, budget {r['budget_MB']:.0f} MB "
-                  f"(under: {r['under_budget']}), {r['wall_s']} s")
     if args.json:
         json.dump(result, sys.stdout, default=lambda o: o.item() if isinstance(o, np.generic) else str(o))
         print()
