@@ -1,4 +1,4 @@
-"""`benchtool export LOG --types A,B --format csv|parquet|json --out DIR [--json]`."""
+"""`benchtool export LOG --types A,B --format csv|parquet|feather|json --out DIR [--json]`."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ def main(argv: list[str] | None = None) -> int:
         "--types", default=None,
         help="comma-separated message types (ATTITUDE,RCOU; patterns like 'ATT*'); default all present",
     )
-    parser.add_argument("--format", default="csv", help="csv (default), parquet or json")
+    parser.add_argument("--format", default="csv",
+                        help="csv (default), parquet or feather (typed columns, the fastest), or json")
     parser.add_argument("--out", required=True, help="output folder (created)")
     parser.add_argument("--json", action="store_true", help="print one JSON object describing the export")
     args = parser.parse_args(argv)

@@ -1,34 +1,32 @@
-"""Export message types of a log to one file per type: `<TYPE>.csv`, `<TYPE>.parquet` or `<TYPE>.json`.
+"""Export message types of a log to one file per type: `<TYPE>.csv`, `.parquet`, `.feather` or `.json`.
 
 Columns are the reader's: `timestamp` (s), then the fields as pymavlink names them (arrays as `name[i]`),
-and for tlogs `srcSystem`, `srcComponent`. Floats are written exactly (the shortest text that reads back
-as the same double), so a CSV carries pymavlink's values to the last bit. CSV files stay plain; the units,
-the reader's counters and the provenance go into `export.json` beside them (and into the Parquet schema
-metadata, and the head of each JSON file).
+and for tlogs `srcSystem`, `srcComponent`. CSV values are Python's text of pymavlink's values (floats the
+shortest text that reads back as the same double: `benchtool.records.csvtext`), so a CSV carries them to
+the last bit and equals what mavlogdump prints. Parquet and Feather keep the typed columns (no text at all:
+the fast path into pandas or polars). CSV files stay plain; the units, the reader's counters and the
+provenance go into `export.json` beside them (and into the Parquet / Feather schema metadata, and the head
+of each JSON file).
 """
 
 from __future__ import annotations
 
-import csv
 import fnmatch
-import io
 import json
 import math
 import os
 import threading
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
 from benchtool.provenance import provenance
+from benchtool.records.csvtext import write_csv
 from benchtool.records.logdata import Columns, LogData, n_rows
 
-if TYPE_CHECKING:  # pandas is imported by the functions that use it: `import benchtool.records` stays light
-    pass
-
-Format = Literal["csv", "parquet", "json"]
-FORMATS: tuple[str, ...] = ("csv", "parquet", "json")
+Format = Literal["csv", "parquet", "feather", "json"]
+FORMATS: tuple[str, ...] = ("csv", "parquet", "feather", "json")
 MANIFEST = "export.json"
 
 
@@ -103,9 +101,9 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
         path = out / f"{_safe(msg_type)}.{fmt}"
         units = log.units.get(msg_type, {"timestamp": "s"})
         if fmt == "csv":
-            _write_csv(cols, path)
-        elif fmt == "parquet":
-            _write_parquet(cols, path, {"type": msg_type, "units": units, "provenance": block})
+            write_csv(cols, path)
+        elif fmt in ("parquet", "feather"):
+            _write_arrow(cols, path, {"type": msg_type, "units": units, "provenance": block}, fmt)
         else:
             _write_json(cols, path, {"type": msg_type, "units": units, "provenance": block})
         return path, n_rows(cols)
@@ -197,39 +195,22 @@ def _arrow_strings(values: np.ndarray):
     return pa.Array.from_buffers(pa.string(), len(encoded), [None, pa.py_buffer(offsets), pa.py_buffer(data)])
 
 
-def _write_csv(cols: Columns, path: Path) -> None:
-    """Plain CSV, floats as the shortest text that reads back as the same double, bytes as hex.
-
-    pyarrow's writer (when installed) is ~5x faster than pandas' and equally exact (shortest round-trip
-    digits); pandas is the fallback.
-    """
+def _write_arrow(cols: Columns, path: Path, meta: dict, fmt: str) -> None:
+    """Parquet or Feather (Arrow IPC): typed columns, no text formatting; the metadata in the schema."""
     try:
-        import pyarrow.csv as pacsv
-
-        table = _arrow_table(cols)
-    except (ImportError, TypeError, ValueError):  # no pyarrow, or a column it cannot type: pandas writes it
-        import pandas as pd
-
-        pd.DataFrame(cols).to_csv(path, index=False, lineterminator="\n")
-        return
-    header = io.StringIO()
-    csv.writer(header, lineterminator="\n").writerow(list(cols))  # arrow would quote every name
-    with open(path, "wb") as fh:
-        fh.write(header.getvalue().encode())
-        if table.num_rows:
-            options = pacsv.WriteOptions(include_header=False, quoting_style="needed")
-            pacsv.write_csv(table, fh, write_options=options)
-
-
-def _write_parquet(cols: Columns, path: Path, meta: dict) -> None:
-    try:
-        import pyarrow.parquet as pq
+        if fmt == "parquet":
+            import pyarrow.parquet as writer
+        else:
+            import pyarrow.feather as writer
     except ImportError:
-        raise ExportError("parquet export needs pyarrow (pip install 'benchtool[parquet]')") from None
+        raise ExportError(f"{fmt} export needs pyarrow (pip install 'benchtool[parquet]')") from None
     table = _arrow_table(cols)
     extra = {b"benchtool": json.dumps(meta, default=_plain).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra})
-    pq.write_table(table, path)
+    if fmt == "parquet":
+        writer.write_table(table, path)
+    else:
+        writer.write_feather(table, path)
 
 
 def _write_json(cols: Columns, path: Path, meta: dict) -> None:

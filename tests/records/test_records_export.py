@@ -24,9 +24,9 @@ def test_csv_of_every_real_type_reads_back_as_dfreader(real_bin, tmp_path):
     assert manifest["units"]["ATT"]["timestamp"] == "s" and manifest["stats"]["truncated"] == 1
 
 
-def test_tlog_csv_json_parquet_agree(all_types_tlog, tmp_path, capsys):
+def test_tlog_csv_json_parquet_feather_agree(all_types_tlog, tmp_path, capsys):
     types = "ATTITUDE,SERVO_OUTPUT_RAW,DEBUG_FLOAT_ARRAY,PARAM_VALUE"
-    for fmt in ("csv", "json", "parquet"):
+    for fmt in ("csv", "json", "parquet", "feather"):
         assert main([str(all_types_tlog), "--types", types, "--format", fmt, "--out", str(tmp_path / fmt),
                      "--json"]) == 0
         out = json.loads(capsys.readouterr().out)
@@ -37,7 +37,8 @@ def test_tlog_csv_json_parquet_agree(all_types_tlog, tmp_path, capsys):
         blob = json.loads((tmp_path / "json" / f"{mtype}.json").read_text())
         from_json = pd.DataFrame(blob["rows"], columns=blob["columns"])
         parquet = pd.read_parquet(tmp_path / "parquet" / f"{mtype}.parquet")
-        for frame in (csv, from_json, parquet):
+        feather = pd.read_feather(tmp_path / "feather" / f"{mtype}.feather")
+        for frame in (csv, from_json, parquet, feather):
             assert compare_rows(frame, ref[mtype]) == [], mtype
         assert blob["units"]["timestamp"] == "s" and blob["provenance"]["schema"] == "benchtool/export"
 

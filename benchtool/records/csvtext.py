@@ -1,0 +1,170 @@
+"""CSV text of numpy columns, every value written as Python's `str()` writes it: what pymavlink's
+mavlogdump prints (it prints `str(value)`), so a benchtool CSV and mavlogdump's agree as text, not only as
+numbers, and every float reads back as the same double.
+
+The fast path is column by column with pyarrow's compute kernels (they release the GIL):
+- integers: arrow's decimal text, which is Python's;
+- floats: arrow's shortest round-trip text. Its digits are Python's `repr` digits (both shortest, closest to
+  the double), and so is its layout for non-integral magnitudes in [1e-4, 1e10); integral values below
+  1e16 are written as the integer plus ".0" (Python's `100.0` where arrow writes `100`), NaN as `nan`, and
+  the few others (tiny, huge, -0.0, inf: arrow's exponents and thresholds differ from Python's) through
+  `float.__repr__` itself;
+- text: quoted by the `csv` module's rules (only where a delimiter, a quote or a line break needs it).
+The columns are then joined row-wise in one kernel and the rows' bytes written out as one buffer per chunk.
+Without pyarrow the same text is made with plain Python, chunk by chunk (slower, identical bytes).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+Columns = dict[str, np.ndarray]
+
+#: non-integral magnitudes in this window: arrow's float text is Python's repr (positional, same digits)
+_POSITIONAL_LOW, _POSITIONAL_HIGH = 1e-4, 1e10
+#: integral magnitudes below this: Python writes the integer and ".0" (above it, an exponent)
+_INTEGRAL_HIGH = 1e16
+_CHUNK_ROWS = 1 << 17  # rows formatted at a time: the text of a chunk stays a few tens of MB at most
+
+
+def header_line(names: list[str]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow(names)
+    return buf.getvalue()
+
+
+def write_csv(cols: Columns, path: str | Path) -> None:
+    """`cols` (equal-length numpy columns: ints, floats, or objects holding str) as a CSV file."""
+    names = list(cols)
+    try:
+        import pyarrow  # noqa: F401  (only to choose the path)
+    except ImportError:
+        fast = False
+    else:
+        fast = True
+    rows = len(next(iter(cols.values()))) if cols else 0
+    with open(path, "wb") as fh:
+        fh.write(header_line(names).encode())
+        for start in range(0, rows, _CHUNK_ROWS):
+            chunk = [np.asarray(cols[c][start : start + _CHUNK_ROWS]) for c in names]
+            fh.write(_rows_arrow(chunk) if fast else _rows_python(chunk))
+
+
+# --- the arrow path ------------------------------------------------------------------------------------
+
+def _rows_arrow(chunk: list[np.ndarray]):
+    """The CSV rows of equal-length columns, each row ended by a newline, as one arrow buffer."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    texts = [column_text(c) for c in chunk]
+    # the last field ends its line
+    texts[-1] = pc.binary_join_element_wise(texts[-1], _scalar(""), _scalar("\n"))
+    rows = pc.binary_join_element_wise(*texts, _scalar(",")) if len(texts) > 1 else texts[0]
+    if isinstance(rows, pa.ChunkedArray):
+        rows = rows.combine_chunks()
+    offsets = np.frombuffer(rows.buffers()[1], dtype=np.int32, count=len(rows) + 1, offset=rows.offset * 4)
+    return memoryview(rows.buffers()[2])[int(offsets[0]) : int(offsets[-1])]
+
+
+def column_text(values: np.ndarray):
+    """One column as an arrow string array of Python's `str()` of each value."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    kind = values.dtype.kind
+    if kind in "iub":
+        return pc.cast(_arrow_numbers(values.astype(np.uint8) if kind == "b" else values), pa.string())
+    if kind == "f":
+        return float_text(values)
+    return _arrow_str([_csv_field(v) for v in values.tolist()])
+
+
+def float_text(values: np.ndarray):
+    """Python's `repr` of every double in `values`, as an arrow string array (see the module's notes)."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    x = np.ascontiguousarray(values, dtype=np.float64)
+    text = pc.cast(_arrow_numbers(x), pa.string())
+    mag = np.abs(x)
+    with np.errstate(invalid="ignore"):
+        integral = (x == np.trunc(x)) & (mag < _INTEGRAL_HIGH) & ~((x == 0) & np.signbit(x))
+        positional = (mag >= _POSITIONAL_LOW) & (mag < _POSITIONAL_HIGH) & ~integral
+    nan = np.isnan(x)
+    if integral.any():
+        whole = pc.cast(_arrow_numbers(x[integral].astype(np.int64)), pa.string())
+        whole = pc.binary_join_element_wise(whole, _scalar(".0"), _scalar(""))
+        text = pc.replace_with_mask(text, _arrow_mask(integral), whole)
+    if nan.any():
+        text = pc.replace_with_mask(text, _arrow_mask(nan), _arrow_str(["nan"] * int(nan.sum())))
+    rest = ~(integral | positional | nan)
+    if rest.any():  # rare in logs: tiny or huge magnitudes, -0.0, inf
+        exact = _arrow_str(list(map(float.__repr__, x[rest].tolist())))
+        text = pc.replace_with_mask(text, _arrow_mask(rest), exact)
+    return text
+
+
+def _arrow_numbers(values: np.ndarray):
+    """A numeric numpy column as an arrow array over the same buffer (pa.array would import pandas)."""
+    import pyarrow as pa
+
+    flat = np.ascontiguousarray(values)
+    return pa.Array.from_buffers(pa.from_numpy_dtype(flat.dtype), flat.size, [None, pa.py_buffer(flat)])
+
+
+def _arrow_mask(mask: np.ndarray):
+    """A numpy bool array as an arrow boolean array (bits, least significant first)."""
+    import pyarrow as pa
+
+    bits = np.packbits(mask, bitorder="little")
+    return pa.Array.from_buffers(pa.bool_(), mask.size, [None, pa.py_buffer(bits)])
+
+
+def _scalar(text: str):
+    """An arrow string scalar (made from an array: a Python str argument would import pandas)."""
+    return _arrow_str([text])[0]
+
+
+def _arrow_str(items: list[str]):
+    """Python strings as an arrow string array (built from buffers: pa.array would import pandas)."""
+    import pyarrow as pa
+
+    encoded = [s.encode() for s in items]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int64)
+    np.cumsum([len(e) for e in encoded], out=offsets[1:])
+    buffers = [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))]
+    return pa.Array.from_buffers(pa.large_string(), len(encoded), buffers).cast(pa.string())
+
+
+# --- the plain Python path (no pyarrow) ----------------------------------------------------------------
+
+def _rows_python(chunk: list[np.ndarray]) -> bytes:
+    texts = [list(map(_formatter(c), c.tolist())) for c in chunk]
+    return "".join(line + "\n" for line in map(",".join, zip(*texts))).encode()
+
+
+def _formatter(values: np.ndarray) -> Callable[[object], str]:
+    kind = values.dtype.kind
+    if kind == "f":
+        return float.__repr__
+    if kind in "iu":
+        return int.__repr__
+    if kind == "b":
+        return lambda v: "1" if v else "0"
+    return _csv_field
+
+
+def _csv_field(value: object) -> str:
+    """One text field as the csv module writes it (QUOTE_MINIMAL): quoted only when it must be."""
+    text = value if isinstance(value, str) else str(value)
+    if any(ch in text for ch in ',"\r\n'):
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([text])  # the terminator decides what needs quotes
+        return buf.getvalue()[:-1]
+    return text
