@@ -1,12 +1,53 @@
-"""A board-time scheduler: one-shot and periodic events in a heap, with cancellation by token."""
+"""A board-time scheduler: one-shot and periodic events in a heap, with cancellation by token; and
+`wait_until`, which waits for an absolute wall-clock deadline (or input) more punctually than one sleep.
+
+Why the spin: a sleep of t seconds wakes t plus the kernel's timer slack plus however long the scheduler
+takes to run the woken process, which on a busy host is often a millisecond or more, so a 400 Hz stream
+paced by plain sleeps shows period errors of several ms. `wait_until` sleeps (in the selector, so input
+still wakes it) only to SPIN_S before the deadline, then polls the input without sleeping until the
+deadline: a late wake-up shorter than SPIN_S costs nothing, at the price of up to SPIN_S of CPU per wait.
+The deadline is absolute (board time start + k * period, mapped to the wall clock), so lateness never
+accumulates. benchmarks/bench_clock.py measures it against a plain sleep timer in the same run.
+"""
 
 from __future__ import annotations
 
 import heapq
 import itertools
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 Callback = Callable[[float], None]
+Ready = TypeVar("Ready", bound=Sequence)
+#: how long before a deadline the wait stops sleeping and polls instead (s)
+SPIN_S = 0.0005
+
+
+def wait_until(
+    deadline: float,
+    wait: Callable[[float], Ready],
+    *,
+    spin_s: float = SPIN_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> Ready | list:
+    """Wait until `clock()` reaches `deadline` or `wait` reports something ready, whichever comes first.
+
+    `wait(timeout)` is a selector's `select`: it blocks up to `timeout` seconds and returns what is ready
+    (empty when nothing). It is called once with `deadline - spin_s - now` when the deadline is further
+    than `spin_s` away, then with 0 (a poll) until the deadline. Returns the first non-empty result, or []
+    at the deadline. `spin_s=0` is a plain sleep to the deadline.
+    """
+    left = deadline - clock()
+    if left > spin_s:  # one sleep (a selector retries its own interruptions), to spin_s before the deadline
+        ready = wait(left - spin_s)
+        if ready:
+            return ready
+    while clock() < deadline:
+        ready = wait(0.0)
+        if ready:
+            return ready
+    return []
 
 
 class Scheduler:

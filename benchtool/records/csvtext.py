@@ -11,7 +11,8 @@ The fast path is column by column with pyarrow's compute kernels (they release t
   `float.__repr__` itself;
 - text: quoted by the `csv` module's rules (only where a delimiter, a quote or a line break needs it).
 The columns are then joined row-wise in one kernel and the rows' bytes written out as one buffer per chunk.
-Without pyarrow the same text is made with plain Python, chunk by chunk (slower, identical bytes).
+Without pyarrow, and for small tables (where importing it would cost more than it saves), the same text
+is made with plain Python, chunk by chunk (slower per value, identical bytes).
 """
 
 from __future__ import annotations
@@ -30,6 +31,9 @@ _POSITIONAL_LOW, _POSITIONAL_HIGH = 1e-4, 1e10
 #: integral magnitudes below this: Python writes the integer and ".0" (above it, an exponent)
 _INTEGRAL_HIGH = 1e16
 _CHUNK_ROWS = 1 << 17  # rows formatted at a time: the text of a chunk stays a few tens of MB at most
+#: smaller tables are written by the Python path: importing pyarrow's compute module (~0.1 s) would cost
+#: more than it saves, and a short export starts in well under a second
+ARROW_MIN_VALUES = 200_000
 
 
 def header_line(names: list[str]) -> str:
@@ -41,18 +45,21 @@ def header_line(names: list[str]) -> str:
 def write_csv(cols: Columns, path: str | Path) -> None:
     """`cols` (equal-length numpy columns: ints, floats, or objects holding str) as a CSV file."""
     names = list(cols)
-    try:
-        import pyarrow  # noqa: F401  (only to choose the path)
-    except ImportError:
-        fast = False
-    else:
-        fast = True
     rows = len(next(iter(cols.values()))) if cols else 0
+    fast = rows * len(names) >= ARROW_MIN_VALUES and _have_arrow()
     with open(path, "wb") as fh:
         fh.write(header_line(names).encode())
         for start in range(0, rows, _CHUNK_ROWS):
             chunk = [np.asarray(cols[c][start : start + _CHUNK_ROWS]) for c in names]
             fh.write(_rows_arrow(chunk) if fast else _rows_python(chunk))
+
+
+def _have_arrow() -> bool:
+    try:
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 # --- the arrow path ------------------------------------------------------------------------------------

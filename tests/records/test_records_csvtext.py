@@ -52,6 +52,7 @@ def test_float_text_is_python_repr():
 def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, monkeypatch):
     if arrow:
         pytest.importorskip("pyarrow")
+        monkeypatch.setattr(csvtext, "ARROW_MIN_VALUES", 0)  # a small table, written the big tables' way
     else:
         monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if pyarrow were not installed
     monkeypatch.setattr(csvtext, "_CHUNK_ROWS", 1000)  # several chunks
@@ -70,11 +71,20 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
     assert path.read_text() == "timestamp,u16,i64,text\n"
 
 
-def test_tlog_csv_fields_are_mavlogdumps_text(all_types_tlog, tmp_path):
+@pytest.fixture(scope="module")
+def tlog_ref(all_types_tlog):
+    return pymavlink_tlog(all_types_tlog)
+
+
+@pytest.mark.parametrize("min_values", [0, 10**9])  # the arrow path, the Python path
+def test_tlog_csv_fields_are_mavlogdumps_text(min_values, all_types_tlog, tlog_ref, tmp_path, monkeypatch):
     """mavlogdump prints str(value) of pymavlink's message fields: the CSV has the same text."""
+    if min_values == 0:
+        pytest.importorskip("pyarrow")
+    monkeypatch.setattr(csvtext, "ARROW_MIN_VALUES", min_values)
     types = ["ATTITUDE", "SERVO_OUTPUT_RAW", "DEBUG_FLOAT_ARRAY", "GPS_RAW_INT"]
     export(read_log(all_types_tlog, types=types, frames=False), types, "csv", tmp_path)
-    ref = pymavlink_tlog(all_types_tlog)
+    ref = tlog_ref
     for mtype in types:
         with open(tmp_path / f"{mtype}.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
