@@ -5,12 +5,13 @@ numbers, and every float reads back as the same double.
 The fast path is column by column with pyarrow's compute kernels (they release the GIL):
 - integers: arrow's decimal text, which is Python's;
 - floats: arrow's shortest round-trip text. Its digits are Python's `repr` digits (both shortest, closest to
-  the double), and so is its layout for non-integral magnitudes in [1e-4, 1e10); integral values below
-  1e16 are written as the integer plus ".0" (Python's `100.0` where arrow writes `100`), NaN as `nan`, and
-  the few others (tiny, huge, -0.0, inf: arrow's exponents and thresholds differ from Python's) through
-  `float.__repr__` itself;
+  the double), and so is its layout for non-integral magnitudes in [1e-4, 1e10): a column of only those
+  is left to arrow's CSV writer as numbers. In the others, integral values below 1e10 get Python's ".0"
+  (`100.0` where arrow writes `100`), NaN is `nan`, and the few others (tiny, huge, -0.0, inf: arrow's
+  exponents and thresholds differ from Python's) go through `float.__repr__` itself;
 - text: quoted by the `csv` module's rules (only where a delimiter, a quote or a line break needs it).
-The columns are then joined row-wise in one kernel and the rows' bytes written out as one buffer per chunk.
+Arrow's CSV writer then writes the rows (unquoted: every field is final text or a number); a chunk with a
+quoted field is joined row-wise with a compute kernel instead (arrow's writer would quote every text field).
 Without pyarrow, and for small tables (where importing it would cost more than it saves), the same text
 is made with plain Python, chunk by chunk (slower per value, identical bytes).
 """
@@ -28,8 +29,6 @@ Columns = dict[str, np.ndarray]
 
 #: non-integral magnitudes in this window: arrow's float text is Python's repr (positional, same digits)
 _POSITIONAL_LOW, _POSITIONAL_HIGH = 1e-4, 1e10
-#: integral magnitudes below this: Python writes the integer and ".0" (above it, an exponent)
-_INTEGRAL_HIGH = 1e16
 _CHUNK_ROWS = 1 << 17  # rows formatted at a time: the text of a chunk stays a few tens of MB at most
 #: smaller tables are written by the Python path: importing pyarrow's compute module (~0.1 s) would cost
 #: more than it saves, and a short export starts in well under a second
@@ -51,7 +50,10 @@ def write_csv(cols: Columns, path: str | Path) -> None:
         fh.write(header_line(names).encode())
         for start in range(0, rows, _CHUNK_ROWS):
             chunk = [np.asarray(cols[c][start : start + _CHUNK_ROWS]) for c in names]
-            fh.write(_rows_arrow(chunk) if fast else _rows_python(chunk))
+            if fast:
+                _write_arrow(chunk, fh)
+            else:
+                fh.write(_rows_python(chunk))
 
 
 def _have_arrow() -> bool:
@@ -64,12 +66,30 @@ def _have_arrow() -> bool:
 
 # --- the arrow path ------------------------------------------------------------------------------------
 
-def _rows_arrow(chunk: list[np.ndarray]):
-    """The CSV rows of equal-length columns, each row ended by a newline, as one arrow buffer."""
+def _write_arrow(chunk: list[np.ndarray], fh) -> None:
+    """The CSV rows of equal-length columns, each ended by a newline, written to `fh`.
+
+    Integers and floats whose arrow text is Python's go to arrow's CSV writer as numbers, the other float
+    columns as their corrected text (arrow's writer formats numbers as its cast to string does); when a
+    text field needs quotes (arrow's writer would quote every text field, or refuse), the rows are joined
+    with a compute kernel instead."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    cells = [column_cells(c) for c in chunk]
+    if any(quoted for _, quoted in cells):
+        fh.write(_joined_rows([a for a, _ in cells]))
+        return
+    table = pa.Table.from_arrays([a for a, _ in cells], names=[f"c{i}" for i in range(len(cells))])
+    options = pacsv.WriteOptions(include_header=False, quoting_style="none")
+    pacsv.write_csv(table, fh, write_options=options)
+
+
+def _joined_rows(cells: list):
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    texts = [column_text(c) for c in chunk]
+    texts = [c if pa.types.is_string(c.type) else pc.cast(c, pa.string()) for c in cells]
     # the last field ends its line
     texts[-1] = pc.binary_join_element_wise(texts[-1], _scalar(""), _scalar("\n"))
     rows = pc.binary_join_element_wise(*texts, _scalar(",")) if len(texts) > 1 else texts[0]
@@ -79,17 +99,31 @@ def _rows_arrow(chunk: list[np.ndarray]):
     return memoryview(rows.buffers()[2])[int(offsets[0]) : int(offsets[-1])]
 
 
-def column_text(values: np.ndarray):
-    """One column as an arrow string array of Python's `str()` of each value."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
+def column_cells(values: np.ndarray):
+    """One column as an arrow array whose CSV text is Python's `str()` of each value: numbers where
+    arrow's text is Python's, else strings; and whether any of its fields is quoted."""
     kind = values.dtype.kind
     if kind in "iub":
-        return pc.cast(_arrow_numbers(values.astype(np.uint8) if kind == "b" else values), pa.string())
+        return _arrow_numbers(values.astype(np.uint8) if kind == "b" else values), False
     if kind == "f":
-        return float_text(values)
-    return _arrow_str([_csv_field(v) for v in values.tolist()])
+        x = np.ascontiguousarray(values, dtype=np.float64)
+        integral, exact = _float_classes(x)
+        if not integral.any() and exact.all():
+            return _arrow_numbers(x), False
+        return float_text(x), False
+    fields = [_csv_field(v) for v in values.tolist()]
+    return _arrow_str(fields), any(f[:1] == '"' for f in fields)
+
+
+def _float_classes(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(integral below 1e10, not -0.0: arrow writes the digits without Python's ".0";
+    non-integral in [1e-4, 1e10): arrow's text is Python's)."""
+    mag = np.abs(x)
+    with np.errstate(invalid="ignore"):
+        whole = x == np.trunc(x)
+        integral = whole & (mag < _POSITIONAL_HIGH) & ~((x == 0) & np.signbit(x))
+        exact = (mag >= _POSITIONAL_LOW) & (mag < _POSITIONAL_HIGH) & ~whole
+    return integral, exact
 
 
 def float_text(values: np.ndarray):
@@ -99,21 +133,18 @@ def float_text(values: np.ndarray):
 
     x = np.ascontiguousarray(values, dtype=np.float64)
     text = pc.cast(_arrow_numbers(x), pa.string())
-    mag = np.abs(x)
-    with np.errstate(invalid="ignore"):
-        integral = (x == np.trunc(x)) & (mag < _INTEGRAL_HIGH) & ~((x == 0) & np.signbit(x))
-        positional = (mag >= _POSITIONAL_LOW) & (mag < _POSITIONAL_HIGH) & ~integral
+    integral, exact = _float_classes(x)
     nan = np.isnan(x)
-    if integral.any():
-        whole = pc.cast(_arrow_numbers(x[integral].astype(np.int64)), pa.string())
-        whole = pc.binary_join_element_wise(whole, _scalar(".0"), _scalar(""))
-        text = pc.replace_with_mask(text, _arrow_mask(integral), whole)
+    if integral.any():  # arrow's "100" is Python's "100.0"
+        mask = _arrow_mask(integral)
+        whole = pc.binary_join_element_wise(pc.filter(text, mask), _scalar(".0"), _scalar(""))
+        text = pc.replace_with_mask(text, mask, whole)
     if nan.any():
         text = pc.replace_with_mask(text, _arrow_mask(nan), _arrow_str(["nan"] * int(nan.sum())))
-    rest = ~(integral | positional | nan)
+    rest = ~(integral | exact | nan)
     if rest.any():  # rare in logs: tiny or huge magnitudes, -0.0, inf
-        exact = _arrow_str(list(map(float.__repr__, x[rest].tolist())))
-        text = pc.replace_with_mask(text, _arrow_mask(rest), exact)
+        python = _arrow_str(list(map(float.__repr__, x[rest].tolist())))
+        text = pc.replace_with_mask(text, _arrow_mask(rest), python)
     return text
 
 

@@ -385,8 +385,9 @@ def decode_group(data: np.ndarray, pk: dict[str, np.ndarray], lay: MessageLayout
     pos, hdr, plen = pk["pos"], pk["hdr"], pk["plen"]
     size = lay.size
     buf = gather_rows(data, pos + hdr, size)  # a copy, (count, size)
-    if bool((plen < size).any()):  # MAVLink 2 dropped trailing zeros: put them back
-        buf *= np.arange(size, dtype=np.int64)[None, :] < plen[:, None]
+    short = np.flatnonzero(plen < size)
+    if short.size:  # MAVLink 2 dropped trailing zeros: put them back (in those rows only)
+        buf[short] *= np.arange(size, dtype=np.int64)[None, :] < plen[short, None]
     rec = buf.view(lay.dtype).reshape(-1)
     stamps = np.ndarray((data.size - 7,), dtype=">u8", buffer=data, strides=(1,))  # every 8-byte window
     tusec = stamps[pos - 8]

@@ -7,7 +7,8 @@ one step together. Two ideas keep it cheap:
   (state XOR the two bytes as a little-endian word) alone, so one lookup in a 65536-entry table
   (`_T2`) consumes two bytes;
 - packets are sorted by length, longest first, so the packets still running at step j are a prefix of
-  the arrays and each step is a few slices, with no masks.
+  the arrays and each step is a few slices, with no masks; a length with many packets is done in blocks
+  of _BLOCK packets, whose transposed word matrix stays in the CPU's cache through all the steps.
 
 Words are read through uint16 views of the buffer, one for packets starting at even offsets and one for
 odd offsets, so nothing the size of the log is copied.
@@ -66,7 +67,9 @@ def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.n
     for n_len, i, count in zip(lengths.tolist(), first.tolist(), counts.tolist()):
         if count >= _GROUP_MIN:
             sel = by_length[i : i + count]
-            out[sel] = _run_group(buf, start[sel], n_len, extra[sel])
+            for b in range(0, count, _BLOCK):  # a block's word matrix stays in the CPU's cache
+                part = sel[b : b + _BLOCK]
+                out[part] = _run_group(buf, start[part], n_len, extra[part])
             rest[sel] = False
     # the rest (a few odd lengths: false starts, corrupt data): all lengths at once, longest first
     views = (buf[: buf.size - 1].view("<u2"), buf[1:].view("<u2"))
@@ -78,6 +81,7 @@ def x25_many(buf: np.ndarray, start: np.ndarray, length: np.ndarray, extra: np.n
 
 
 _GROUP_MIN = 256
+_BLOCK = 1 << 15  # packets per word matrix: ~1.5 MB for a 46-byte packet, 20-30 % faster than one matrix
 
 
 def _run_group(buf: np.ndarray, start: np.ndarray, n_len: int, extra: np.ndarray) -> np.ndarray:

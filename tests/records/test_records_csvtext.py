@@ -57,8 +57,10 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
         monkeypatch.setitem(sys.modules, "pyarrow", None)  # as if pyarrow were not installed
     monkeypatch.setattr(csvtext, "_CHUNK_ROWS", 1000)  # several chunks
     x = _awkward_doubles()[:3000]
+    clean = np.random.default_rng(4).uniform(-1000, 1000, x.size)  # arrow writes these as numbers
     cols = {
         "timestamp": x,
+        "clean": clean,
         "u16": np.arange(x.size, dtype=np.uint16),
         "i64": (np.arange(x.size, dtype=np.int64) - 1000) * 10**15,
         "text": np.array(["a,b", 'say "hi"', "plain", "two\nlines", "", "cr\r"] * 500, dtype=object),
@@ -68,7 +70,10 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
     assert path.read_bytes().decode() == _csv_module_text(cols)
     empty = {k: v[:0] for k, v in cols.items()}
     csvtext.write_csv(empty, path)
-    assert path.read_text() == "timestamp,u16,i64,text\n"
+    assert path.read_text() == "timestamp,clean,u16,i64,text\n"
+    no_quotes = {k: v for k, v in cols.items() if k != "text"}  # arrow's writer writes every row
+    csvtext.write_csv(no_quotes, path)
+    assert path.read_bytes().decode() == _csv_module_text(no_quotes)
 
 
 @pytest.fixture(scope="module")

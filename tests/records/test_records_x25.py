@@ -83,3 +83,17 @@ def test_x25_many_on_an_unpadded_even_buffer_reads_nothing_past_the_end():
     got = x25_many(buf, start, length, extra)
     for s, n, e, c in zip(start, length, extra, got):
         assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
+
+
+def test_a_group_larger_than_a_block_is_done_block_by_block(monkeypatch):
+    from benchtool.records import x25
+
+    monkeypatch.setattr(x25, "_BLOCK", 300)  # several blocks and a partial last one
+    rng = np.random.default_rng(10)
+    buf = rng.integers(0, 256, 20_001, dtype=np.uint8)
+    start = rng.integers(0, 19_900, 1000)
+    length = np.full(start.size, 41)
+    extra = rng.integers(0, 256, start.size)
+    got = x25_many(buf, start, length, extra)
+    for s, n, e, c in zip(start, length, extra, got):
+        assert c == x25crc(bytes(buf[s : s + n]) + bytes([e])).crc
