@@ -1,17 +1,18 @@
-"""Benchmark of the plant's clock (issue 15): `benchtool.plant.sched.wait_until` (absolute deadlines, sleep
-to SPIN_S before each, then poll) against a plain sleep timer, side by side in the same run:
+"""Benchmark of the plant's clock (issue 15): `benchtool.plant.sched.wait_until` with a spin (sleep to SPIN_S
+before each absolute deadline, then poll) against the plain sleep to it, side by side in the same run:
 
     python benchmarks/bench_clock.py [--duration 60] [--rate 400] [--burners 0,2] [--plant] [--json]
 
 For each number of CPU burners (`while True: pass` processes), these run at the same time, each in its own
 process, for `duration` s at `rate` Hz:
-- plain: the same loop as the plant's, deadlines t0 + k / rate, but `wait_until(..., spin_s=0)`: one
-  select() sleep to each deadline (what the plant did before);
-- spin: `wait_until` with the plant's SPIN_S (what the plant does now at --speed 1);
-- spin+fifo: the same under the real-time policy SCHED_FIFO, priority 10 (what `chrt -f 10 benchtool
-  plant ...` gives the plant; needs root or CAP_SYS_NICE, else reported unavailable);
+- plain: deadlines t0 + k / rate, `wait_until(..., spin_s=0)`: one select() sleep to each deadline (the
+  plant's PLANT_SPIN_S);
+- spin: `wait_until` with SPIN_S (0.5 ms);
+- plain+fifo, spin+fifo: the same two under the real-time policy SCHED_FIFO, priority 10 (what
+  `chrt -f 10 benchtool plant ...` gives the plant; needs root or CAP_SYS_NICE, else reported unavailable);
 - with --plant: the replay plant itself at --attitude-rate `rate`, ATTITUDE arrival gaps as its TCP client
-  sees them (benchmarks/bench_plant.py's real-time measurement, whose own bare-timer peer runs too).
+  sees them (benchmarks/bench_plant.py's real-time measurement, whose own bare-timer peer runs too);
+  `--plant fifo` runs the plant and that client under SCHED_FIFO (the burners never).
 Reported: p99 and median of the period error |t_k - t_(k-1) - 1/rate|, the share of periods longer than
 twice the period, the p99 lateness against the deadline, and the CPU each used (cores: CPU s / wall s, the
 price of the spin). The goal is a p99 period error below 1 ms. On a shared host every number moves with the
@@ -35,14 +36,14 @@ sys.path.insert(0, str(REPO))
 
 from benchtool.plant.sched import SPIN_S, wait_until  # noqa: E402
 
-KINDS = ("plain", "spin", "spin+fifo")
+KINDS = ("plain", "spin", "plain+fifo", "spin+fifo")
 
 
 def timer(kind: str, rate_hz: float, duration_s: float) -> dict:
     """One timer loop; its wake-up times against absolute deadlines."""
     sel = selectors.DefaultSelector() if sys.platform == "win32" else selectors.SelectSelector()
-    spin = 0.0 if kind == "plain" else SPIN_S
-    if kind == "spin+fifo":  # what `chrt -f 10 benchtool plant ...` gives the plant
+    spin = SPIN_S if kind.startswith("spin") else 0.0
+    if kind.endswith("+fifo"):  # what `chrt -f 10 benchtool plant ...` gives the plant
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
         except (AttributeError, PermissionError, OSError) as exc:
@@ -86,7 +87,7 @@ def quantile(sorted_values: list[float], q: float) -> float:
     return sorted_values[int(q * (len(sorted_values) - 1))]
 
 
-def one_run(burners: int, rate_hz: float, duration_s: float, plant: bool) -> list[dict]:
+def one_run(burners: int, rate_hz: float, duration_s: float, plant: str | None) -> list[dict]:
     burn = [sys.executable, "-c", "while True: pass"]
     hogs = [subprocess.Popen(burn, stdin=subprocess.DEVNULL) for _ in range(burners)]
     try:
@@ -98,9 +99,10 @@ def one_run(burners: int, rate_hz: float, duration_s: float, plant: bool) -> lis
         if plant:
             import bench_plant
 
-            rt = bench_plant.bench_realtime(duration_s, rate_hz)
+            rt = bench_plant.bench_realtime(duration_s, rate_hz, fifo=plant == "fifo")
             gaps_pct = 100.0 * rt["gaps_over_2_periods"] / max(rt["received"] - 1, 1)
-            rows.append({"kind": "plant (client's view)", "periods": rt["received"] - 1,
+            label = "plant+fifo (client's view)" if plant == "fifo" else "plant (client's view)"
+            rows.append({"kind": label, "periods": rt["received"] - 1,
                          "period_error_p99_ms": rt["period_error_p99_ms"],
                          "period_error_median_ms": rt["period_error_median_ms"],
                          "over_2_periods_pct": gaps_pct, "max_gap_ms": rt["max_gap_ms"],
@@ -123,7 +125,8 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=60.0, help="seconds per run (default 60)")
     ap.add_argument("--rate", type=float, default=400.0, help="Hz (default 400)")
     ap.add_argument("--burners", default="0,2", help="comma-separated numbers of CPU burners (default 0,2)")
-    ap.add_argument("--plant", action="store_true", help="also run the replay plant and its client meanwhile")
+    ap.add_argument("--plant", nargs="?", const="normal", choices=("normal", "fifo"), default=None,
+                    help="also run the replay plant and its client meanwhile (fifo: both under SCHED_FIFO)")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--timer", choices=KINDS, help=argparse.SUPPRESS)
     args = ap.parse_args()

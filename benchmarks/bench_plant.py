@@ -53,14 +53,18 @@ def _self_cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def bench_realtime(duration_s: float, rate_hz: float = 400.0) -> dict:
+def bench_realtime(duration_s: float, rate_hz: float = 400.0, fifo: bool = False) -> dict:
     """The client reads the TCP socket itself and parses with pymavlink's MAVLink parser, stamping each
-    ATTITUDE when its bytes arrive (mavutil's recv_match adds its own polling delays to what it sees)."""
+    ATTITUDE when its bytes arrive (mavutil's recv_match adds its own polling delays to what it sees).
+    `fifo`: the plant and this client under SCHED_FIFO priority 10 (as `chrt -f 10` would run them)."""
     # the peer, in the same run: a bare timer loop at the same rate in its own process, side by side
     peer = subprocess.Popen(
         [sys.executable, __file__, "--timer-only", repr(duration_s + 1.0)], stdout=subprocess.PIPE, text=True
     )
     with start_plant(speed=1.0, attitude_rate=rate_hz, record=False) as plant:
+        if fifo:
+            for pid in (plant.pid, 0):
+                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(10))
         host, port = plant.mavlink_url.split(":")[1:]
         sock = socket.create_connection((host, int(port)))
         parser = mavlink.MAVLink(None)
@@ -85,6 +89,8 @@ def bench_realtime(duration_s: float, rate_hz: float = 400.0) -> dict:
         wall = time.monotonic() - w0
         cpu1, me1 = _proc_cpu_s(plant.pid), _self_cpu_s()
         sock.close()
+        if fifo:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     peer_out, _ = peer.communicate(timeout=duration_s + 30)
     period = 1.0 / rate_hz
     gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]

@@ -1,13 +1,17 @@
 """A board-time scheduler: one-shot and periodic events in a heap, with cancellation by token; and
-`wait_until`, which waits for an absolute wall-clock deadline (or input) more punctually than one sleep.
+`wait_until`, which waits for an absolute wall-clock deadline (or input), optionally sleeping only to
+`spin_s` before it and polling the rest.
 
-Why the spin: a sleep of t seconds wakes t plus the kernel's timer slack plus however long the scheduler
-takes to run the woken process, which on a busy host is often a millisecond or more, so a 400 Hz stream
-paced by plain sleeps shows period errors of several ms. `wait_until` sleeps (in the selector, so input
-still wakes it) only to SPIN_S before the deadline, then polls the input without sleeping until the
-deadline: a late wake-up shorter than SPIN_S costs nothing, at the price of up to SPIN_S of CPU per wait.
-The deadline is absolute (board time start + k * period, mapped to the wall clock), so lateness never
-accumulates. benchmarks/bench_clock.py measures it against a plain sleep timer in the same run.
+A sleep wakes late by the kernel's timer slack plus however long the scheduler takes to run the woken
+process. The spin hides a late wake-up shorter than `spin_s`, at up to `spin_s` of CPU per wait.
+benchmarks/bench_clock.py measured both against each other in the same runs (400 Hz, a 2-core host shared
+with other work, load average ~8): with the normal policy neither met 1 ms, the spin no better than the
+plain sleep (p99 period error 3.4-4.3 ms without CPU burners, 11-14 ms with two) at ten times its CPU (0.1-0.2
+cores against 0.01); under SCHED_FIFO both did, the plain sleep at 0.06 ms p99 for 0.01-0.02 cores, the spin
+at 0.013-0.016 ms for 0.2. What a punctual clock needs on a busy host is the CPU when it is due, which only a
+real-time policy gives (`chrt -f 10 benchtool plant ...`). So the plant sleeps to its absolute deadlines
+(board time start + k * period, mapped to the wall clock: lateness never accumulates) without spinning
+(PLANT_SPIN_S), and the spin stays here, measured, for hosts where it would pay.
 """
 
 from __future__ import annotations
@@ -20,8 +24,10 @@ from typing import TypeVar
 
 Callback = Callable[[float], None]
 Ready = TypeVar("Ready", bound=Sequence)
-#: how long before a deadline the wait stops sleeping and polls instead (s)
+#: how long before a deadline the wait stops sleeping and polls instead (s), when asked to spin
 SPIN_S = 0.0005
+#: the plant's: no spin (it bought nothing without a real-time policy and ~45 us with one, for 0.2 cores)
+PLANT_SPIN_S = 0.0
 
 
 def wait_until(

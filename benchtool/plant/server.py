@@ -28,7 +28,7 @@ from benchtool.plant.faults import Fault
 from benchtool.plant.link import Pty, Transport, open_transport
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
-from benchtool.plant.sched import SPIN_S, Scheduler, wait_until
+from benchtool.plant.sched import PLANT_SPIN_S, Scheduler, wait_until
 from benchtool.plant.truth import load_truth
 from benchtool.protocols.scales import PROTOCOLS
 
@@ -369,9 +369,9 @@ class Plant:
             # nothing due: sleep until the next instant or until bytes arrive
             if nxt is None or not self._clock_running:  # board time stands still until a client comes
                 ready = self.sel.select(0.1)
-            else:  # to the instant's wall time, an absolute deadline (sleep, then spin at real time)
+            else:  # to the instant's wall time, an absolute deadline
                 due = min(self.wall0 + nxt / self.cfg.speed, time.monotonic() + 0.1)
-                ready = wait_until(due, self.sel.select, spin_s=SPIN_S if self.cfg.speed <= 1.0 else 0.0)
+                ready = wait_until(due, self.sel.select, spin_s=PLANT_SPIN_S)
             if ready:
                 self._bring_to_now()
             for key, mask in ready:
