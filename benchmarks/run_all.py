@@ -13,11 +13,13 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-#: (script, arguments): the targets of issues 2, 3 and 7
+#: (script, arguments): the targets of issues 2, 3, 7 and 15
 BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_batch_sim.py", ()),
     ("bench_plant.py", ()),
     ("bench_export.py", ()),
+    ("bench_decode.py", ()),
+    ("bench_clock.py", ("--plant",)),
 )
 
 
