@@ -200,8 +200,8 @@ def _write_arrow(cols: Columns, path: Path, meta: dict, fmt: str) -> None:
     try:
         if fmt == "parquet":
             import pyarrow.parquet as writer
-        else:
-            import pyarrow.feather as writer
+        else:  # Feather V2 is the Arrow IPC file format (pyarrow.feather itself would import pandas)
+            import pyarrow.ipc as writer
     except ImportError:
         raise ExportError(f"{fmt} export needs pyarrow (pip install 'benchtool[parquet]')") from None
     table = _arrow_table(cols)
@@ -209,8 +209,10 @@ def _write_arrow(cols: Columns, path: Path, meta: dict, fmt: str) -> None:
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra})
     if fmt == "parquet":
         writer.write_table(table, path)
-    else:
-        writer.write_feather(table, path)
+        return
+    options = writer.IpcWriteOptions(compression="lz4")  # as write_feather's default
+    with writer.new_file(str(path), table.schema, options=options) as out:
+        out.write_table(table, max_chunksize=1 << 16)
 
 
 def _write_json(cols: Columns, path: Path, meta: dict) -> None:

@@ -38,6 +38,11 @@ def test_tlog_csv_json_parquet_feather_agree(all_types_tlog, tmp_path, capsys):
         from_json = pd.DataFrame(blob["rows"], columns=blob["columns"])
         parquet = pd.read_parquet(tmp_path / "parquet" / f"{mtype}.parquet")
         feather = pd.read_feather(tmp_path / "feather" / f"{mtype}.feather")
+        import pyarrow.ipc
+
+        with pyarrow.ipc.open_file(tmp_path / "feather" / f"{mtype}.feather") as ipc:
+            meta = json.loads(ipc.schema.metadata[b"benchtool"])
+        assert meta["type"] == mtype and meta["units"]["timestamp"] == "s"
         for frame in (csv, from_json, parquet, feather):
             assert compare_rows(frame, ref[mtype]) == [], mtype
         assert blob["units"]["timestamp"] == "s" and blob["provenance"]["schema"] == "benchtool/export"
