@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -183,8 +184,19 @@ def _arrow_str(items: list[str]):
 # --- the plain Python path (no pyarrow) ----------------------------------------------------------------
 
 def _rows_python(chunk: list[np.ndarray]) -> bytes:
-    texts = [list(map(_formatter(c), c.tolist())) for c in chunk]
+    texts = [_small_int_text(c) if c.dtype.kind in "iub" and c.dtype.itemsize <= 2 else
+             list(map(_formatter(c), c.tolist())) for c in chunk]
     return "".join(line + "\n" for line in map(",".join, zip(*texts))).encode()
+
+
+def _small_int_text(values: np.ndarray) -> list[str]:
+    """Integers of 8 or 16 bits (and bools, as 0/1) by lookup in a table of their texts: ~4x `str()`."""
+    return _SMALL_INT_TEXT()[values.astype(np.int64) + 32768].tolist()
+
+
+@lru_cache(maxsize=1)
+def _SMALL_INT_TEXT() -> np.ndarray:  # noqa: N802  (a constant, made on first use: ~20 ms, ~6 MB)
+    return np.array([str(i) for i in range(-32768, 65536)], dtype=object)
 
 
 def _formatter(values: np.ndarray) -> Callable[[object], str]:

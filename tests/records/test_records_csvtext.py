@@ -61,7 +61,9 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
     cols = {
         "timestamp": x,
         "clean": clean,
-        "u16": np.arange(x.size, dtype=np.uint16),
+        "u16": np.arange(x.size, dtype=np.uint16) * np.uint16(23),
+        "i8": (np.arange(x.size) % 256 - 128).astype(np.int8),
+        "i16": (np.arange(x.size) * 37 % 65536 - 32768).astype(np.int16),
         "i64": (np.arange(x.size, dtype=np.int64) - 1000) * 10**15,
         "text": np.array(["a,b", 'say "hi"', "plain", "two\nlines", "", "cr\r"] * 500, dtype=object),
     }
@@ -70,7 +72,7 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
     assert path.read_bytes().decode() == _csv_module_text(cols)
     empty = {k: v[:0] for k, v in cols.items()}
     csvtext.write_csv(empty, path)
-    assert path.read_text() == "timestamp,clean,u16,i64,text\n"
+    assert path.read_text() == "timestamp,clean,u16,i8,i16,i64,text\n"
     no_quotes = {k: v for k, v in cols.items() if k != "text"}  # arrow's writer writes every row
     csvtext.write_csv(no_quotes, path)
     assert path.read_bytes().decode() == _csv_module_text(no_quotes)
