@@ -74,6 +74,7 @@ def test_file_equals_the_csv_module_writing_str_of_each_value(arrow, tmp_path, m
     csvtext.write_csv(empty, path)
     assert path.read_text() == "timestamp,clean,u16,i8,i16,i64,text\n"
     no_quotes = {k: v for k, v in cols.items() if k != "text"}  # arrow's writer writes every row
+    no_quotes["plain"] = np.array(["abc", "", "two words", "µs"] * 750, dtype=object)
     csvtext.write_csv(no_quotes, path)
     assert path.read_bytes().decode() == _csv_module_text(no_quotes)
 
