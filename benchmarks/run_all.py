@@ -13,7 +13,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 
-#: (script, arguments): the targets of issues 2, 3, 7 and 14
+#: (script, arguments): the targets of issues 2, 3, 7, 14, 15 and 16
 BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_batch_sim.py", ()),
     ("bench_sim_speed.py", ()),
@@ -21,6 +21,8 @@ BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_plant.py", ()),
     ("bench_export.py", ()),
     ("bench_report.py", ()),
+    ("bench_decode.py", ()),
+    ("bench_clock.py", ("--plant",)),
 )
 
 

@@ -1,12 +1,59 @@
-"""A board-time scheduler: one-shot and periodic events in a heap, with cancellation by token."""
+"""A board-time scheduler: one-shot and periodic events in a heap, with cancellation by token; and
+`wait_until`, which waits for an absolute wall-clock deadline (or input), optionally sleeping only to
+`spin_s` before it and polling the rest.
+
+A sleep wakes late by the kernel's timer slack plus however long the scheduler takes to run the woken
+process. The spin hides a late wake-up shorter than `spin_s`, at up to `spin_s` of CPU per wait.
+benchmarks/bench_clock.py measured both against each other in the same runs (400 Hz, a 2-core host shared
+with other work, load average ~8): with the normal policy neither met 1 ms, the spin no better than the
+plain sleep (p99 period error 3.4-4.3 ms without CPU burners, 11-14 ms with two) at ten times its CPU (0.1-0.2
+cores against 0.01); under SCHED_FIFO both did, the plain sleep at 0.06 ms p99 for 0.01-0.02 cores, the spin
+at 0.013-0.016 ms for 0.2. What a punctual clock needs on a busy host is the CPU when it is due, which only a
+real-time policy gives (`chrt -f 10 benchtool plant ...`). So the plant sleeps to its absolute deadlines
+(board time start + k * period, mapped to the wall clock: lateness never accumulates) without spinning
+(PLANT_SPIN_S), and the spin stays here, measured, for hosts where it would pay.
+"""
 
 from __future__ import annotations
 
 import heapq
 import itertools
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
 Callback = Callable[[float], None]
+Ready = TypeVar("Ready", bound=Sequence)
+#: how long before a deadline the wait stops sleeping and polls instead (s), when asked to spin
+SPIN_S = 0.0005
+#: the plant's: no spin (it bought nothing without a real-time policy and ~45 us with one, for 0.2 cores)
+PLANT_SPIN_S = 0.0
+
+
+def wait_until(
+    deadline: float,
+    wait: Callable[[float], Ready],
+    *,
+    spin_s: float = SPIN_S,
+    clock: Callable[[], float] = time.monotonic,
+) -> Ready | list:
+    """Wait until `clock()` reaches `deadline` or `wait` reports something ready, whichever comes first.
+
+    `wait(timeout)` is a selector's `select`: it blocks up to `timeout` seconds and returns what is ready
+    (empty when nothing). It is called once with `deadline - spin_s - now` when the deadline is further
+    than `spin_s` away, then with 0 (a poll) until the deadline. Returns the first non-empty result, or []
+    at the deadline. `spin_s=0` is a plain sleep to the deadline.
+    """
+    left = deadline - clock()
+    if left > spin_s:  # one sleep (a selector retries its own interruptions), to spin_s before the deadline
+        ready = wait(left - spin_s)
+        if ready:
+            return ready
+    while clock() < deadline:
+        ready = wait(0.0)
+        if ready:
+            return ready
+    return []
 
 
 class Scheduler:
