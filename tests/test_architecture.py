@@ -249,6 +249,8 @@ ALLOWED_LONG_FUNCTIONS = {
     "cli/calibrate.py:_run_in": "the same orchestration (the session's failsafe and watch added); same",
     "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
                                                        "by stage",
+    "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
+                                   "shares its decomposition)",
     "report/analyse.py:analyse_log": "every analysis of one log; to shrink with an honest LogData (#17)",
     "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",

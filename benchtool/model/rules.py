@@ -17,7 +17,7 @@ here, as in the controller), w the body rate (rad/s).
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -118,6 +118,31 @@ class _Rule:
         self.updates = self.updates + m
         self._store(qn, w, out, m)
 
+    def commit_rows(
+        self, rows: NDArray[np.intp] | slice, q: ArrayLike, w: ArrayLike, out: ControlOutput
+    ) -> None:
+        """commit for the runs `rows` of a 1-D batch only: q, w and out hold those runs alone.
+
+        The same state as commit(q_all, w_all, out_all, mask) with mask true at `rows`, stored in place; the
+        simulator uses it to run the control law only on the runs that update (a few % at 1 kHz).
+        """
+        qn = normalize_error(q)
+        w = np.asarray(w, dtype=float)
+        D = np.asarray(out.D, dtype=float)
+        Dw = np.einsum("...ij,...j->...i", D, w)
+        self.q_k[rows] = qn
+        self.w_k[rows] = w
+        self.D_k[rows] = D
+        self.Dw_k[rows] = Dw
+        self.wDw_k[rows] = _dot(w, Dw)
+        self.T_k[rows] = np.asarray(out.T, dtype=float)
+        self.has[rows] = True
+        self.updates[rows] += 1
+        self._store_rows(rows, qn, w, out)
+
+    def _store_rows(self, rows: NDArray[np.intp] | slice, q: Array, w: Array, out: ControlOutput) -> None:
+        return None
+
     def _damping_terms(self, w: Array) -> Array:
         """(w - w_k)' D_k w_k"""
         return _dot(w - self.w_k, self.Dw_k)
@@ -125,6 +150,11 @@ class _Rule:
 
 class Periodic(_Rule):
     name = "periodic"
+
+    def decide(self, q: ArrayLike, w: ArrayLike) -> bool | NDArray[np.bool_]:
+        # every sample updates: what _Rule.decide returns, without normalising q first
+        shape = np.broadcast_shapes(np.shape(q)[:-1], self.batch_shape)
+        return True if shape == () else np.ones(shape, dtype=bool)
 
     def _fires(self, q: Array, w: Array) -> Array:
         return np.ones(np.broadcast_shapes(q.shape[:-1], self.batch_shape), dtype=bool)
@@ -196,6 +226,11 @@ class Linearised(_Rule):
         self.G_k[mask] = jacobian_T(qm, self.params, self.coords)
         self.jacobian_evaluations += int(np.count_nonzero(mask))
 
+    def _store_rows(self, rows: NDArray[np.intp] | slice, q: Array, w: Array, out: ControlOutput) -> None:
+        self.c_k[rows] = self._coords(q)
+        self.G_k[rows] = jacobian_T(q, self.params, self.coords)
+        self.jacobian_evaluations += len(q)
+
     def _fires(self, q: Array, w: Array) -> Array:
         dT = np.einsum("...ij,...j->...i", self.G_k, self._coords(q) - self.c_k)
         return -_dot(w, dT) - self._damping_terms(w) > self.alpha * self.wDw_k
@@ -227,8 +262,8 @@ def make_rule(
     name: str,
     params: ControllerParams,
     *,
-    alpha: float = 0.1,
-    delta_e: float = 0.1,
+    alpha: Any = 0.1,
+    delta_e: Any = 0.1,
     relative: bool = False,
     batch_shape: tuple[int, ...] = (),
     jacobian_coords: str = "decomposition",
@@ -238,22 +273,35 @@ def make_rule(
     alpha is used by (3.8) and (3.17) and must lie in [0, 1[ (0 only makes sense for (3.8), figure 3.2);
     delta_e > 0 by (3.18); relative=True turns "3.18" into "3.18-relative". jacobian_coords picks the
     coordinates of (3.17)'s linearisation: "decomposition" (qx, qy, qz, qp, qw) (Appendix A) or "quaternion".
+    In a batch, alpha and delta_e may also be arrays of batch_shape: one value per run (a sweep simulates
+    several parameter values in one batch; each run's numbers are those of a batch of its value alone).
     """
     if name not in RULES:
         raise ValueError(f"rule: unknown rule {name!r} (choose from {', '.join(RULES)})")
     if not isinstance(params, ControllerParams):
         raise ValueError("params: must be a ControllerParams")
-    if not (isinstance(alpha, int | float) and 0.0 <= alpha < 1.0):
-        raise ValueError(f"alpha: must lie in [0, 1[, got {alpha!r}")
-    if not (isinstance(delta_e, int | float) and delta_e > 0.0 and np.isfinite(delta_e)):
-        raise ValueError(f"delta_e: must be > 0, got {delta_e!r}")
     shape = tuple(int(n) for n in batch_shape)
+    alpha = _parameter("alpha", alpha, shape, lambda a: 0.0 <= a < 1.0, "must lie in [0, 1[")
+    delta_e = _parameter("delta_e", delta_e, shape, lambda d: d > 0.0 and np.isfinite(d), "must be > 0")
     if name == "periodic":
         return Periodic(params, shape)
     if name == "3.8":
-        return Direct(params, float(alpha), shape)
+        return Direct(params, alpha, shape)
     if name == "3.12":
         return Guaranteed(params, shape)
     if name == "3.17":
-        return Linearised(params, float(alpha), shape, jacobian_coords)
-    return Heuristic(params, float(delta_e), relative or name == "3.18-relative", shape)
+        return Linearised(params, alpha, shape, jacobian_coords)
+    return Heuristic(params, delta_e, relative or name == "3.18-relative", shape)
+
+
+def _parameter(name: str, value: Any, shape: tuple[int, ...], ok: Any, problem: str) -> Any:
+    """A float, or (per run) a float array of the batch's shape, every value checked."""
+    if isinstance(value, np.ndarray) and shape:
+        if value.shape != shape or not np.issubdtype(value.dtype, np.number):
+            raise ValueError(f"{name}: per-run values must be numbers of the batch's shape {shape}")
+        if not all(ok(float(v)) for v in np.unique(value)):
+            raise ValueError(f"{name}: {problem}, got {value!r}")
+        return value.astype(float)
+    if not (isinstance(value, int | float) and not isinstance(value, bool) and ok(value)):
+        raise ValueError(f"{name}: {problem}, got {value!r}")
+    return float(value)
