@@ -20,6 +20,7 @@ examples:
   benchtool plant --mavlink-pty --scale-pty --scale-protocol mt-sics
   benchtool plant --speed 20 --fault heartbeat-stop@5 --record run.jsonl
   benchtool plant --describe --json                # the plant's true parameters
+  benchtool plant --firmware sitl --scale-pty --speed 5   # real ArduCopter SITL on the stand physics
 """
 
 
@@ -35,9 +36,21 @@ def _parser():
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument(
         "--mavlink",
-        default="tcpin:127.0.0.1:5760",
+        default=None,
         help="MAVLink endpoint: tcpin:HOST:PORT (port 0 = a free one), udpin:HOST:PORT or "
-        "udpout:HOST:PORT (default %(default)s)",
+        "udpout:HOST:PORT (default tcpin:127.0.0.1:5760; with --firmware sitl a free 5760 + 10 N)",
+    )
+    p.add_argument(
+        "--firmware",
+        metavar="sitl[:PATH]",
+        help="run real ArduCopter firmware (ArduPilot SITL) on the plant's physics instead of the "
+        "simulated board: PATH, else $BENCHTOOL_SITL, else arducopter on the PATH (docs/sitl.md)",
+    )
+    p.add_argument(
+        "--firmware-dir",
+        metavar="DIR",
+        help="the firmware's working folder (eeprom, logs/*.BIN, scripts/), kept; default a temporary "
+        "one removed at exit",
     )
     p.add_argument("--mavlink-pty", action="store_true", help="serve MAVLink on a pseudo-terminal instead")
     p.add_argument("--speed", type=float, default=1.0, help="board time runs N times faster than wall time")
@@ -96,6 +109,8 @@ def config_from_args(args):
     from benchtool.plant.faults import parse_fault
     from benchtool.plant.server import SCALE_PROTOCOLS, PlantConfig
 
+    if args.mavlink is None and not args.mavlink_pty:
+        args.mavlink = "tcpin:127.0.0.1:5760"
     if not args.speed > 0 or args.speed > 1000:
         raise UsageError(f"--speed must be in ]0, 1000], got {args.speed:g}")
     if not 1 <= args.attitude_rate <= 400:
@@ -166,6 +181,10 @@ def _run(args) -> int:
     from benchtool.plant.server import Plant, describe_config, install_signals
     from benchtool.provenance import provenance
 
+    if args.firmware is not None and not args.describe:
+        from benchtool.cli.plant_sitl import run_sitl
+
+        return run_sitl(args)
     cfg = config_from_args(args)
     if args.describe:
         truth = describe_config(cfg)

@@ -40,7 +40,8 @@ Design notes:
 - `heartbeat_age_s` is measured on board time (the board keeps talking but stopped heartbeating) and
   `heartbeat_age_wall_s` on the host's monotonic clock (the link went silent, so board time froze too);
   a watchdog should look at both.
-- The host sends a GCS HEARTBEAT at 1 Hz of wall time so the board sees a ground station.
+- The host sends a GCS HEARTBEAT at 1 Hz of wall time or of board time, whichever is sooner, so the board
+  sees a ground station (ArduPilot's GCS failsafe counts board time, which SITL may run faster).
 - Sends are serialised by a lock; the receive thread never sends except its heartbeat.
 - Every message received can be recorded in a .tlog (pymavlink's own logfile format: 8-byte big-endian
   wall-clock microseconds, then the raw MAVLink frame).
@@ -248,6 +249,14 @@ class MavlinkBoard(BoardLink, BoardParams):
                     self.set_servo(ch, pwm)
                 except Exception as exc:
                     problems.append(f"servo {ch}: {exc}")
+        # then end the test outright: a pulse outside 800-2200 us stops ArduCopter's motor test at once,
+        # every output to minimum. Needed on ArduCopter: it tests one motor at a time and writes only the
+        # motor of the latest command, so a burst of per-motor stops can leave the running one where it was
+        try:
+            self.command_long(mav.MAV_CMD_DO_MOTOR_TEST, motors[0], mav.MOTOR_TEST_THROTTLE_PWM, 0, 0, 1,
+                              mav.MOTOR_TEST_ORDER_BOARD, wait_ack=False)
+        except Exception as exc:
+            problems.append(f"motor test stop: {exc}")
         try:
             self.rc_release()
         except Exception as exc:

@@ -128,6 +128,7 @@ class BoardLink:
         self._intervals: dict[int, tuple[float, int]] = {}  # message id -> (interval_us, receipt count)
         self._board_time_s = 0.0
         self._hb_board_s: float | None = None
+        self._clock_seen = False  # a stamped message (time_boot_ms, time_usec) has arrived
         self._hb_wall: float | None = None
         self._armed = False
         self._running = False
@@ -226,11 +227,16 @@ class BoardLink:
     # -- receive thread -------------------------------------------------------------------------------
     def _rx_loop(self) -> None:
         last_hb_sent = 0.0
+        last_hb_board = -math.inf
         mav = self._mavlink
         while self._running:
             now = time.monotonic()
-            if now - last_hb_sent >= 1.0:
+            # 1 Hz of wall time or of board time, whichever comes first: ArduPilot's GCS failsafe counts
+            # board time (FS_GCS_TIMEOUT), and a simulated board may run it faster than the wall clock
+            board = self._board_time_s
+            if now - last_hb_sent >= 1.0 or board - last_hb_board >= 1.0 or board < last_hb_board:
                 last_hb_sent = now
+                last_hb_board = board
                 try:
                     with self._send_lock:
                         self._conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
@@ -260,6 +266,12 @@ class BoardLink:
             self._counts[mtype] = self._counts.get(mtype, 0) + 1
             t = _msg_board_time(msg)
             if t is not None:
+                if not self._clock_seen:
+                    # a heartbeat that came before any stamped message was sent at about this board time
+                    # (a board that has been up for minutes: its first HEARTBEAT is not at time 0)
+                    self._clock_seen = True
+                    if self._hb_board_s is not None:
+                        self._hb_board_s = t
                 if t + 5.0 < self._board_time_s:  # the board rebooted: follow its clock
                     self._board_time_s = t
                 else:

@@ -1,0 +1,42 @@
+"""The SITL tests: real ArduCopter firmware, skipped with the reason when its binary is absent.
+
+The binary: $BENCHTOOL_SITL, else ../shared/ardupilot-sitl/arducopter beside the checkout
+($BENCHTOOL_SHARED moves ../shared).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def sitl_binary_path() -> Path:
+    env = os.environ.get("BENCHTOOL_SITL")
+    if env:
+        return Path(env)
+    shared = Path(os.environ.get("BENCHTOOL_SHARED", REPO.parent / "shared"))
+    return shared / "ardupilot-sitl" / "arducopter"
+
+
+@pytest.fixture(scope="session")
+def sitl_binary() -> Path:
+    path = sitl_binary_path()
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        pytest.skip(f"ArduCopter SITL binary not found at {path} (set BENCHTOOL_SITL)")
+    return path
+
+
+def wait_for(cond, what: str, timeout_s: float = 60.0, poll_s: float = 0.02):
+    """Poll cond() until truthy (a generous wall bound: board time, not wall time, is what is checked)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(poll_s)
+    pytest.fail(f"timed out waiting for {what}")

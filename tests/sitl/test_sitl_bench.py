@@ -1,0 +1,167 @@
+"""benchtool against real ArduCopter firmware (SITL on the plant's physics), unchanged tools.
+
+The truth is what the firmware outputs: the servo frames the JSON backend receives (ServoLog / the
+record's "outputs" lines), stamped in board (lockstep) time, so a busy machine slows the firmware, the
+physics and the tools alike and the checks stay fair.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from benchtool.plant.launcher import start_plant
+from benchtool.plant.server import PlantConfig
+from benchtool.plant.sitl.plant import SitlOptions, sitl_plant
+
+from .conftest import wait_for
+
+pytestmark = pytest.mark.sitl
+
+STOP_WITHIN_BOARD_S = 0.5
+PWM_MIN = 1000
+
+
+def benchtool(*argv: str, **kw) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "benchtool", *argv], capture_output=True, text=True,
+                          timeout=240, **kw)
+
+
+def outputs(record: Path) -> list[tuple[float, list[int]]]:
+    out = []
+    for line in record.read_text().splitlines():
+        d = json.loads(line)
+        if d["kind"] == "outputs":
+            out.append((d["t_s"], d["pwm_us"]))
+    return out
+
+
+def test_calibrate_and_fit_against_arducopter(sitl_binary, tmp_path):
+    """ArduCopter's own MAV_CMD_DO_MOTOR_TEST drives the stand motor; fit recovers the plant's c_T."""
+    with start_plant("--firmware", f"sitl:{sitl_binary}", speed=10.0, scale_protocol="mt-sics") as plant:
+        assert plant.ready["firmware"]["kind"] == "sitl"
+        assert plant.mavlink_url.startswith("tcp:127.0.0.1:")
+        truth = plant.describe()
+        cal = benchtool("calibrate", "--board", plant.mavlink_url, "--scale", plant.scale_port,
+                        "--scale-protocol", "mt-sics", "--motor", "1", "--pwm", "1200:1500:100",
+                        "--dwell", "1s", "--limit", "thrust_N<=12", "--yes", "--json", "--out", str(tmp_path))
+        assert cal.returncode == 0, cal.stderr
+        changes = outputs(plant.record_path)
+    fit = benchtool("fit", str(tmp_path), "--window", "auto", "--battery-bins", "1", "--out", str(tmp_path),
+                    "--json")
+    assert fit.returncode == 0, fit.stderr
+    result = json.loads((tmp_path / "calibration.json").read_text())
+    # a full pack under a light load: c_T between its 12.6 V and 12.0 V values, times motor 1's gain
+    by_volt = {row["voltage_V"]: row["c_T_N_per_us"] for row in truth["c_T_vs_voltage"]}
+    gain = truth["motor_gain"][0]
+    assert gain * by_volt[12.0] * 0.98 <= result["c_T_N_per_us"] <= gain * by_volt[12.6] * 1.02
+    # the firmware drove output 1 (test order A of quad X) through the sweep, and nothing else
+    driven = {pwm[0] for _, pwm in changes}
+    assert {1200, 1300, 1400, 1500} <= driven
+    assert all(pwm[1:4] == [PWM_MIN] * 3 for _, pwm in changes if pwm[0] > PWM_MIN)
+
+
+@pytest.fixture(scope="module")
+def slow_sitl(sitl_binary, tmp_path_factory):
+    """One firmware at speed 1 for the safety paths (the tools react in wall time; board time is judged)."""
+    folder = tmp_path_factory.mktemp("sitl-safety")
+    cfg = PlantConfig(speed=1.0, scale_pty=True, scale_protocol="mt-sics", record=str(folder / "rec.jsonl"))
+    with sitl_plant(cfg, SitlOptions(binary=str(sitl_binary), workdir=str(folder / "fw"))) as plant:
+        yield plant
+
+
+def _start_calibrate(plant, out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "benchtool", "calibrate", "--board", f"tcp:127.0.0.1:{plant.mavlink_port}",
+         "--scale", plant.scale_link.path, "--scale-protocol", "mt-sics", "--motor", "1",
+         "--pwm", "1300:1400:100", "--dwell", "20s", "--yes", "--out", str(out), *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _motor_running(plant, proc: subprocess.Popen) -> float | None:
+    if proc.poll() is not None:
+        pytest.fail(f"calibrate ended before its motor ran: {proc.stderr.read()}")
+    last = plant.backend.servo.last
+    return plant.physics.t_s if last is not None and last[0] > PWM_MIN else None
+
+
+def _stopped_after(plant, t0: float) -> float:
+    """Board time from t0 until the firmware's outputs 1-4 were all at minimum (inf: never)."""
+    for t, pwm in list(plant.backend.servo.changes):
+        if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
+            return t - t0
+    return float("inf")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_stops_the_motor_on_the_firmware(slow_sitl, tmp_path, sig):
+    plant = slow_sitl
+    proc = _start_calibrate(plant, tmp_path)
+    try:
+        wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
+        t_signal = plant.physics.t_s
+        proc.send_signal(sig)
+        proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    assert _stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, proc.stderr.read()
+
+
+def test_a_lost_host_stops_the_motor(slow_sitl, tmp_path):
+    """The host hangs (no GCS heartbeat, no command: the tool SIGSTOPped): ArduCopter's own motor-test
+    timeout (calibrate --motor-timeout 0.5s, re-sent while the host runs) stops the motor."""
+    plant = slow_sitl
+    proc = _start_calibrate(plant, tmp_path, "--motor-timeout", "0.5s")
+    try:
+        wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
+        proc.send_signal(signal.SIGSTOP)
+        t_lost = plant.physics.t_s
+        wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    assert _stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S
+
+
+def test_a_crossed_limit_stops_the_motor(slow_sitl, tmp_path):
+    plant = slow_sitl
+    proc = _start_calibrate(plant, tmp_path, "--limit", "thrust_N<=1.5")  # 1300 us gives about 2 N
+    try:
+        proc.wait(120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    rows = list(csv.DictReader(line for line in (tmp_path / "raw.csv").open() if not line.startswith("#")))
+    crossed = [float(r["t_s"]) for r in rows if r["phase"] != "tare" and float(r["thrust_N"]) > 1.5]
+    assert crossed, "no sample above the limit"
+    assert _stopped_after(plant, crossed[0]) <= STOP_WITHIN_BOARD_S
+
+
+def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
+    """ArduCopter ignores param 6: motor 2 is test order B, which on quad X is output 4 (not output 2)."""
+    from pymavlink import mavutil
+
+    plant = slow_sitl
+    conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{plant.mavlink_port}", source_system=255)
+    try:
+        assert conn.wait_heartbeat(timeout=30) is not None
+        t0 = plant.physics.t_s
+        conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST, 0, 2,
+                                   mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM, 1250, 0.3, 1,
+                                   mavutil.mavlink.MOTOR_TEST_ORDER_BOARD, 0)
+        wait_for(lambda: any(t >= t0 and pwm[3] == 1250 for t, pwm in plant.backend.servo.changes),
+                 "output 4 at 1250 us", 30)
+        assert not any(t >= t0 and pwm[1] != PWM_MIN for t, pwm in plant.backend.servo.changes)
+        wait_for(lambda: _stopped_after(plant, plant.physics.t_s - 0.01) == 0 or plant.backend.servo.last[3]
+                 == PWM_MIN, "the test's timeout", 30)
+    finally:
+        conn.close()
