@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 from benchtool.analysis.triggers import event_rows, servo_columns
-from benchtool.protocols.board_contract import EVENT_INDEX
+from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_LOG_LABELS, EVENT_LOG_NAME
 
 AXES = ("roll", "pitch", "yaw")
 
@@ -136,6 +136,13 @@ class _Clock:
         return mapped - self.shift
 
 
+def _dataflash_events(df: pd.DataFrame | None) -> pd.DataFrame | None:
+    """The DataFlash event record (board contract EVENT_LOG_LABELS), named as the event message's data[i]."""
+    if df is None or not set(EVENT_LOG_LABELS) <= set(df.columns):
+        return None
+    return df.rename(columns={label: f"data[{i}]" for i, label in enumerate(EVENT_LOG_LABELS)})
+
+
 def run_from_log(log: Any, path: str = "") -> Run:
     """The Run of a LogData (records.read_log or report.logread)."""
     path = path or str(getattr(log, "path", ""))
@@ -204,10 +211,12 @@ def run_from_log(log: Any, path: str = "") -> Run:
         reference = pd.DataFrame({"t_s": t, **des})
         reference_source = "DataFlash ATT DesRoll/DesPitch/DesYaw"
 
-    ev = event_rows(_get(log, "DEBUG_FLOAT_ARRAY"))
+    ev, ev_type = event_rows(_get(log, "DEBUG_FLOAT_ARRAY")), "DEBUG_FLOAT_ARRAY"
+    if ev is None:  # a board's own DataFlash log: the script's event record, the same fields
+        ev, ev_type = event_rows(_dataflash_events(_get(log, EVENT_LOG_NAME))), EVENT_LOG_NAME
     if ev is not None:
         ev = ev.copy()
-        ev["t_s"] = clock.times("DEBUG_FLOAT_ARRAY", ev)
+        ev["t_s"] = clock.times(ev_type, ev)
         events = ev
         tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
         if all(c in ev.columns for c in tau_cols.values()):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -93,6 +94,23 @@ class TlogRecorder:
 
     def close(self) -> None:
         self.switch(None)
+
+
+def _tcp_graceful_end(conn: Any) -> None:
+    """A TCP link: FIN after what was sent, and our unread input drained, before close(). Closing a socket
+    with unread input resets the connection, and the board's stack then drops what it had not read yet:
+    the last commands, which on the failure paths are the motor stops (seen with ArduPilot SITL)."""
+    sock = getattr(conn, "port", None)
+    if not isinstance(sock, socket.socket) or sock.type != socket.SOCK_STREAM:
+        return
+    try:
+        sock.shutdown(socket.SHUT_WR)
+        sock.setblocking(False)
+        for _ in range(64):
+            if not sock.recv(65536):
+                break
+    except OSError:  # nothing more to read (EAGAIN), or the link is already gone
+        pass
 
 
 class BoardLink:
@@ -189,6 +207,7 @@ class BoardLink:
         if self._conn is not None:
             try:
                 self._conn.logfile = None
+                _tcp_graceful_end(self._conn)
                 self._conn.close()
             except Exception:  # closing a dead link must not mask the real error
                 pass

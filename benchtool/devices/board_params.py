@@ -155,14 +155,17 @@ class BoardParams:
         return self.set_params({name: value}, timeout_s, retries, types=types)[name]
 
     def fetch_all_params(self, timeout_s: float = 10.0) -> dict[str, float]:
-        """PARAM_REQUEST_LIST, then re-request the missing indices one by one."""
+        """PARAM_REQUEST_LIST, then re-request the missing indices one by one. `timeout_s` is how long the
+        list may make no progress: ArduPilot paces the list by the link's bandwidth (its 1400 parameters
+        take about 10 s at real time over USB, minutes over a telemetry radio), so a fixed deadline would
+        refuse a healthy board."""
         self._require()
         with self._cond:
             self._param_index.clear()
             self._param_count = -1
         self._send("param_request_list", self.target_system, self.target_component)
-        deadline = time.monotonic() + timeout_s
-        last_progress, last_n = time.monotonic(), -1
+        start = time.monotonic()
+        last_progress, last_n, last_new = start, -1, start
         while True:
             with self._cond:
                 self._cond.wait(0.1)
@@ -170,8 +173,11 @@ class BoardParams:
             if count >= 0 and len(have) >= count:
                 break
             now = time.monotonic()
-            if now > deadline:
-                raise ParamError(f"parameter list incomplete: {len(have)} of {count} after {timeout_s:g} s")
+            if len(have) != last_n:
+                last_new = now
+            if now - last_new > timeout_s:
+                raise ParamError(f"parameter list incomplete: {len(have)} of {count} after "
+                                 f"{now - start:.3g} s ({timeout_s:g} s without a new one)")
             if len(have) != last_n:
                 last_n, last_progress = len(have), now
             elif now - last_progress > 0.5 and count > 0:

@@ -40,3 +40,24 @@ def wait_for(cond, what: str, timeout_s: float = 60.0, poll_s: float = 0.02):
             return value
         time.sleep(poll_s)
     pytest.fail(f"timed out waiting for {what}")
+
+
+@pytest.fixture(scope="module")
+def sitl_dir():
+    """A folder of the module's own (not pytest's tmp_path: its cleanup keeps only the three latest
+    sessions of the user, and parallel pytest runs on this machine would delete a firmware's folder
+    under it mid-test)."""
+    import shutil
+    import tempfile
+
+    path = Path(tempfile.mkdtemp(prefix="benchtool-sitl-test-"))
+    yield path
+    if not os.environ.get("BENCHTOOL_SITL_KEEP"):  # set it to keep the firmware folders and records
+        shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture
+def work(sitl_dir, request) -> Path:
+    path = sitl_dir / request.node.name.replace("/", "_").replace("[", "_").replace("]", "")
+    path.mkdir()
+    return path

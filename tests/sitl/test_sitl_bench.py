@@ -12,6 +12,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -42,7 +43,7 @@ def outputs(record: Path) -> list[tuple[float, list[int]]]:
     return out
 
 
-def test_calibrate_and_fit_against_arducopter(sitl_binary, tmp_path):
+def test_calibrate_and_fit_against_arducopter(sitl_binary, work):
     """ArduCopter's own MAV_CMD_DO_MOTOR_TEST drives the stand motor; fit recovers the plant's c_T."""
     with start_plant("--firmware", f"sitl:{sitl_binary}", speed=10.0, scale_protocol="mt-sics") as plant:
         assert plant.ready["firmware"]["kind"] == "sitl"
@@ -50,13 +51,13 @@ def test_calibrate_and_fit_against_arducopter(sitl_binary, tmp_path):
         truth = plant.describe()
         cal = benchtool("calibrate", "--board", plant.mavlink_url, "--scale", plant.scale_port,
                         "--scale-protocol", "mt-sics", "--motor", "1", "--pwm", "1200:1500:100",
-                        "--dwell", "1s", "--limit", "thrust_N<=12", "--yes", "--json", "--out", str(tmp_path))
+                        "--dwell", "1s", "--limit", "thrust_N<=12", "--yes", "--json", "--out", str(work))
         assert cal.returncode == 0, cal.stderr
         changes = outputs(plant.record_path)
-    fit = benchtool("fit", str(tmp_path), "--window", "auto", "--battery-bins", "1", "--out", str(tmp_path),
+    fit = benchtool("fit", str(work), "--window", "auto", "--battery-bins", "1", "--out", str(work),
                     "--json")
     assert fit.returncode == 0, fit.stderr
-    result = json.loads((tmp_path / "calibration.json").read_text())
+    result = json.loads((work / "calibration.json").read_text())
     # a full pack under a light load: c_T between its 12.6 V and 12.0 V values, times motor 1's gain
     by_volt = {row["voltage_V"]: row["c_T_N_per_us"] for row in truth["c_T_vs_voltage"]}
     gain = truth["motor_gain"][0]
@@ -68,9 +69,10 @@ def test_calibrate_and_fit_against_arducopter(sitl_binary, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def slow_sitl(sitl_binary, tmp_path_factory):
+def slow_sitl(sitl_binary, sitl_dir):
     """One firmware at speed 1 for the safety paths (the tools react in wall time; board time is judged)."""
-    folder = tmp_path_factory.mktemp("sitl-safety")
+    folder = sitl_dir / "sitl-safety"
+    folder.mkdir()
     cfg = PlantConfig(speed=1.0, scale_pty=True, scale_protocol="mt-sics", record=str(folder / "rec.jsonl"))
     with sitl_plant(cfg, SitlOptions(binary=str(sitl_binary), workdir=str(folder / "fw"))) as plant:
         yield plant
@@ -100,9 +102,9 @@ def _stopped_after(plant, t0: float) -> float:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_a_signal_stops_the_motor_on_the_firmware(slow_sitl, tmp_path, sig):
+def test_a_signal_stops_the_motor_on_the_firmware(slow_sitl, work, sig):
     plant = slow_sitl
-    proc = _start_calibrate(plant, tmp_path)
+    proc = _start_calibrate(plant, work)
     try:
         wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
         t_signal = plant.physics.t_s
@@ -115,11 +117,11 @@ def test_a_signal_stops_the_motor_on_the_firmware(slow_sitl, tmp_path, sig):
     assert _stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, proc.stderr.read()
 
 
-def test_a_lost_host_stops_the_motor(slow_sitl, tmp_path):
+def test_a_lost_host_stops_the_motor(slow_sitl, work):
     """The host hangs (no GCS heartbeat, no command: the tool SIGSTOPped): ArduCopter's own motor-test
     timeout (calibrate --motor-timeout 0.5s, re-sent while the host runs) stops the motor."""
     plant = slow_sitl
-    proc = _start_calibrate(plant, tmp_path, "--motor-timeout", "0.5s")
+    proc = _start_calibrate(plant, work, "--motor-timeout", "0.5s")
     try:
         wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
         proc.send_signal(signal.SIGSTOP)
@@ -131,16 +133,16 @@ def test_a_lost_host_stops_the_motor(slow_sitl, tmp_path):
     assert _stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S
 
 
-def test_a_crossed_limit_stops_the_motor(slow_sitl, tmp_path):
+def test_a_crossed_limit_stops_the_motor(slow_sitl, work):
     plant = slow_sitl
-    proc = _start_calibrate(plant, tmp_path, "--limit", "thrust_N<=1.5")  # 1300 us gives about 2 N
+    proc = _start_calibrate(plant, work, "--limit", "thrust_N<=1.5")  # 1300 us gives about 2 N
     try:
         proc.wait(120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode != 0
-    rows = list(csv.DictReader(line for line in (tmp_path / "raw.csv").open() if not line.startswith("#")))
+    rows = list(csv.DictReader(line for line in (work / "raw.csv").open() if not line.startswith("#")))
     crossed = [float(r["t_s"]) for r in rows if r["phase"] != "tare" and float(r["thrust_N"]) > 1.5]
     assert crossed, "no sample above the limit"
     assert _stopped_after(plant, crossed[0]) <= STOP_WITHIN_BOARD_S
@@ -165,3 +167,25 @@ def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
                  == PWM_MIN, "the test's timeout", 30)
     finally:
         conn.close()
+
+
+def test_a_silent_board_is_stopped_by_the_tool(slow_sitl, work):
+    """The board falls silent (the firmware frozen: no heartbeat, board time stands still); the tool's
+    watchdog stops the motor, and the firmware acts on it as soon as it runs again."""
+    plant = slow_sitl
+    proc = _start_calibrate(plant, work)
+    fw = plant.firmware.proc
+    try:
+        wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
+        fw.send_signal(signal.SIGSTOP)
+        time.sleep(0.05)
+        t_lost = plant.physics.t_s  # board time stands still while the firmware is stopped
+        wait_for(lambda: proc.poll() is not None or None, "calibrate to give up on the board", 30)
+    finally:
+        fw.send_signal(signal.SIGCONT)
+        if proc.poll() is None:
+            proc.kill()
+    err = proc.stderr.read()
+    assert proc.returncode != 0 and "heartbeat" in err, err
+    wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
+    assert _stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S

@@ -1,0 +1,221 @@
+"""The Lua controller in ArduPilot's own Lua VM: install over real MAVFTP, a step run, the reports of the
+host's tlog and of the board's own DataFlash log agree on the trigger count; the script's stops."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+
+from benchtool.plant.launcher import start_plant
+from benchtool.plant.server import PlantConfig
+from benchtool.plant.sitl.firmware import instance_ports
+from benchtool.plant.sitl.plant import SitlOptions, sitl_plant
+
+from .conftest import wait_for
+
+pytestmark = pytest.mark.sitl
+
+PWM_MIN = 1000
+STOP_WITHIN_BOARD_S = 0.5
+
+
+def benchtool(*argv: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "benchtool", *argv], capture_output=True, text=True,
+                          timeout=240)
+
+
+def set_param(url: str, name: str, value: float) -> None:
+    """What a user types in a ground station (`param set ETC_ENABLE 1`): a deliberate switch."""
+    conn = mavutil.mavlink_connection(url, source_system=255)
+    try:
+        assert conn.wait_heartbeat(timeout=30) is not None
+        conn.mav.param_set_send(1, 1, name.encode(), value, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+        msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=30,
+                              condition=f'PARAM_VALUE.param_id=="{name}"')
+        assert msg is not None and msg.param_value == value
+    finally:
+        conn.close()
+
+
+def install(url: str) -> None:
+    res = benchtool("firmware", "install", "--board", url, "--json")
+    assert res.returncode == 0, res.stderr
+    set_param(url, "ETC_ENABLE", 1.0)
+
+
+def updates(report_dir: Path) -> dict:
+    runs = json.loads((report_dir / "metrics.json").read_text())["runs"]
+    assert len(runs) == 1
+    return runs[0]["triggers"]
+
+
+def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work):
+    fw_dir = work / "fw"
+    with start_plant("--firmware", f"sitl:{sitl_binary}", "--firmware-dir", str(fw_dir), speed=10.0) as plant:
+        install(plant.mavlink_url)
+        step = benchtool("step", "--board", plant.mavlink_url, "--campaign", "table5_2", "--runs", "3.18-0.1",
+                         "--out", str(work / "logs"), "--arm", "--yes", "--json")
+        assert step.returncode == 0, step.stderr
+        changes = [json.loads(line) for line in plant.record_path.read_text().splitlines()]
+    # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
+    driven = [c["pwm_us"] for c in changes if c["kind"] == "outputs"]
+    assert any(abs(p[2] - p[3]) > 40 for p in driven)
+    tlog = next((work / "logs").rglob("3.18-0.1.tlog"))
+    bins = sorted((fw_dir / "logs").glob("*.BIN"))
+    assert bins, "the firmware wrote no DataFlash log"
+    for name, log in (("tlog", tlog), ("bin", bins[-1])):
+        res = benchtool("report", str(log), "--window-from", "log", "--out", str(work / name), "--json")
+        assert res.returncode == 0, res.stderr
+    from_tlog, from_bin = updates(work / "tlog"), updates(work / "bin")
+    assert from_tlog["source"] == from_bin["source"] == "event-messages"
+    assert from_tlog["baseline_samples"] == from_bin["baseline_samples"] == 250
+    assert 0 < from_tlog["updates"] < 250  # (3.18) triggers at a fraction of the samples
+    assert from_tlog["updates"] == from_bin["updates"]
+
+
+@pytest.fixture(scope="module")
+def lua_sitl(sitl_binary, sitl_dir):
+    """A firmware at speed 1 with the script installed and enabled (the tools react in wall time)."""
+    folder = sitl_dir / "sitl-lua"
+    folder.mkdir()
+    cfg = PlantConfig(speed=1.0, record=str(folder / "rec.jsonl"))
+    with sitl_plant(cfg, SitlOptions(binary=str(sitl_binary), workdir=str(folder / "fw"))) as plant:
+        install(f"tcp:127.0.0.1:{plant.mavlink_port}")
+        yield plant
+
+
+def _start_step(plant, out: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "benchtool", "step", "--board", f"tcp:127.0.0.1:{plant.mavlink_port}",
+         "--campaign", "table5_2", "--runs", "3.18-0.1", "--out", str(out), "--arm", "--yes"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _driving(plant, proc: subprocess.Popen) -> bool:
+    if proc.poll() is not None:
+        pytest.fail(f"step ended before the controller drove the motors: {proc.stderr.read()}")
+    last = plant.backend.servo.last
+    return last is not None and abs(last[2] - last[3]) > 20
+
+
+def _stopped_after(plant, t0: float) -> float:
+    for t, pwm in list(plant.backend.servo.changes):
+        if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
+            return t - t0
+    return float("inf")
+
+
+def test_ctrl_c_during_a_step_run_stops_the_motors(lua_sitl, work):
+    plant = lua_sitl
+    proc = _start_step(plant, work)
+    try:
+        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
+        t_signal = plant.physics.t_s
+        proc.send_signal(signal.SIGINT)
+        proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert _stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S
+
+
+def test_a_hung_host_during_a_step_run_stops_the_motors(lua_sitl, work):
+    """No heartbeat from the host: the script stops its overrides and ArduCopter's GCS failsafe disarms."""
+    plant = lua_sitl
+    proc = _start_step(plant, work)
+    try:
+        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
+        proc.send_signal(signal.SIGSTOP)
+        t_lost = plant.physics.t_s
+        wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    from benchtool.firmware.script import HOST_TIMEOUT_MS
+
+    # the host's last heartbeat was at most 1 s of board time before it hung
+    assert _stopped_after(plant, t_lost) <= HOST_TIMEOUT_MS / 1000 + STOP_WITHIN_BOARD_S
+
+
+#: a test build of the script: it raises an error outside its own pcall (so the script dies, as on an
+#: unforeseen fault) once board time reaches SCR_USER1 ms
+_INJECT = '''local function update()
+  local t_err = param:get("SCR_USER1")
+  if t_err and t_err > 0 and millis():tofloat() >= t_err then error("benchtool test: injected error") end
+'''
+
+
+@pytest.fixture(scope="module")
+def failing_lua_sitl(sitl_binary, sitl_dir):
+    from benchtool.firmware.script import SCRIPT_NAME, render_script
+
+    folder = sitl_dir / "sitl-lua-error"
+    script = render_script()
+    assert script.count("local function update()\n") == 1
+    (folder / "fw" / "scripts").mkdir(parents=True)
+    (folder / "fw" / "scripts" / SCRIPT_NAME).write_text(script.replace("local function update()\n", _INJECT))
+    # speed 5: the stop is the firmware's own (the override timeout), no tool has to react in wall time
+    cfg = PlantConfig(speed=5.0, record=str(folder / "rec.jsonl"))
+    with sitl_plant(cfg, SitlOptions(binary=str(sitl_binary), workdir=str(folder / "fw"))) as plant:
+        url = f"tcp:127.0.0.1:{plant.mavlink_port}"
+        wait_for(lambda: _has_param(url, "ETC_ENABLE"), "the script's parameters", 60, 0.5)
+        set_param(url, "ETC_ENABLE", 1.0)
+        yield plant
+
+
+def _has_param(url: str, name: str) -> bool:
+    conn = mavutil.mavlink_connection(url, source_system=255)
+    try:
+        conn.wait_heartbeat(timeout=10)
+        conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+        return conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2,
+                               condition=f'PARAM_VALUE.param_id=="{name}"') is not None
+    finally:
+        conn.close()
+
+
+def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
+    """The script dies mid-run: its overrides time out (two samples) and ArduPilot's own outputs return."""
+    plant = failing_lua_sitl
+    proc = _start_step(plant, work)
+    try:
+        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
+        # a second link (SERIAL2): SITL's TCP serial port takes one client at a time, and step holds SERIAL0
+        side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
+        conn = mavutil.mavlink_connection(side, source_system=250)
+        try:
+            conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                       mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0)
+            msg = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=30)
+            assert msg is not None
+            offset_s = plant.physics.t_s - msg.time_boot_ms / 1000.0  # physics time - firmware time
+            err_ms = msg.time_boot_ms + 1000
+            conn.mav.param_set_send(1, 1, b"SCR_USER1", err_ms, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
+            # wait for the echo: closing a TCP socket with unread data resets it, and the firmware drops
+            # what it had not read yet
+            assert conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=30,
+                                   condition='PARAM_VALUE.param_id=="SCR_USER1"') is not None
+        finally:
+            conn.close()
+        t_err = err_ms / 1000.0 + offset_s
+        wait_for(lambda: _stopped_after(plant, t_err - 0.1) < float("inf"), "the outputs at minimum", 30)
+        assert _driving(plant, proc) is False or plant.physics.t_s > t_err
+    finally:
+        proc.kill()
+        proc.wait(30)
+    assert _stopped_after(plant, t_err - 0.1) <= STOP_WITHIN_BOARD_S + 0.1
+    # and it was the error, not an earlier stop: the motors were still driven just before it
+    assert any(t_err - 0.3 <= t < t_err - 0.05 and abs(p[2] - p[3]) > 20
+               for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
+
+
+def _last_before(plant, t: float) -> bool:
+    """The outputs in force at board time t were the controller's (outputs 3 and 4 apart)."""
+    before = [p for tc, p in plant.backend.servo.changes if tc <= t]
+    return bool(before) and abs(before[-1][2] - before[-1][3]) > 0
