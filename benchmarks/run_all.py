@@ -18,6 +18,7 @@ BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_batch_sim.py", ()),
     ("bench_plant.py", ()),
     ("bench_export.py", ()),
+    ("bench_sitl.py", ()),  # skipped (exit 2) without the SITL binary
 )
 
 

@@ -149,7 +149,9 @@ def render_board_contract() -> str:
     ]
     for i, (name, units) in enumerate(bc.EVENT_FIELDS):
         out.append(f"| {i} | `{name}` | {units} |")
-    out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING]
+    from benchtool.plant.sitl.contract_notes import ON_ARDUPILOT
+
+    out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING, ON_ARDUPILOT]
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -91,7 +91,7 @@ def test_bench_params_are_documented_line_by_line():
     names = [p.name for p in bp.bench_params()]
     assert len(names) == len(set(names))
     assert {"ARMING_CHECK", "SCR_ENABLE", "FS_GCS_ENABLE", "FRAME_CLASS", "LOG_DISARMED"} <= set(names)
-    parm = bp.format_param_file(bp.bench_params(physics_hz=800))
+    parm = bp.format_param_file(bp.bench_params(frame_hz=800))
     assert "SIM_RATE_HZ 800\n" in parm and "ARMING_CHECK 0\n" in parm
 
 
@@ -135,3 +135,15 @@ def test_plant_firmware_usage_errors(capsys, argv, needle):
     assert main(["plant", *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0], err
+
+
+def test_frames_faster_than_the_physics_step_still_advance_the_firmware_clock():
+    be = backend()  # physics at 1 kHz
+    for n in range(1, 1201):
+        last = be.handle(encode_servo_packet(1200, n, [1000] * 4))
+    assert json.loads(last)["timestamp"] == pytest.approx(1.0)
+    assert abs(be.physics.t_s - 1.0) <= 0.001
+    be2 = backend()
+    for n in range(1, 501):  # SITL at 500 Hz: two physics steps a frame
+        be2.handle(encode_servo_packet(500, n, [1000] * 4))
+    assert be2.physics.steps == 1000

@@ -49,7 +49,7 @@ def _rc_ranges() -> list[BenchParam]:
 
 def bench_params(
     *,
-    physics_hz: float = 1000.0,
+    frame_hz: float = 500.0,
     attitude_rate_hz: float = 50.0,
     battery_capacity_mAh: float = 2200.0,
     battery_voltage_V: float = 12.4,
@@ -100,11 +100,11 @@ def bench_params(
         BenchParam("BATT_MONITOR", 4, "analog voltage and current: SITL simulates the pack it reads"),
         BenchParam("BATT_CAPACITY", round(battery_capacity_mAh), "the airframe's pack capacity, mAh"),
         BenchParam("SIM_BATT_VOLTAGE", round(battery_voltage_V, 3),
-                   "the simulated pack's voltage at start: the physics' terminal voltage (kept in step while "
-                   "running, see docs/sitl.md)"),
-        BenchParam("SIM_RATE_HZ", round(physics_hz), "physics frames per second: one JSON exchange per "
-                   "step of "
-                   "benchtool's physics"),
+                   "the simulated pack's voltage: the physics' terminal voltage at start (SITL's battery "
+                   "monitor reads its own pack, constant: docs/board-contract.md, On ArduPilot)"),
+        BenchParam("SIM_RATE_HZ", round(frame_hz), "JSON exchanges per board second, each advancing "
+                   "benchtool's physics by its fixed 1 ms steps: above ArduCopter's 400 Hz loop, and half "
+                   "the lockstep round trips of 1000 Hz (on a busy host the round trip sets the speed)"),
         BenchParam("SYSID_THISMAV", sysid, "MAVLink system id"),
     ]
 

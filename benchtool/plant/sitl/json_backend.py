@@ -126,11 +126,10 @@ class JsonBackend:
         self.bad_packets = 0
         self.last_count: int | None = None
         self.frame_rate = 0
+        #: the firmware's clock: the sum of its frame periods (the physics follows to within one fixed step,
+        #: whatever the ratio of SIM_RATE_HZ to the physics rate)
+        self.t_s = physics.t_s
         self._reply = state_json(0.0, physics.roll, physics.rate)
-
-    @property
-    def t_s(self) -> float:
-        return self.physics.t_s
 
     def handle(self, data: bytes) -> bytes | None:
         """The reply to one datagram (None for a datagram that is no servo packet)."""
@@ -149,19 +148,20 @@ class JsonBackend:
         self.frame_rate = pkt.frame_rate
         ph = self.physics
         pwm = pkt.pwm
-        if self.servo.update(ph.t_s, pwm) and self.rec is not None:
-            self.rec.write("outputs", ph.t_s, pwm_us=list(pwm[:RECORDED_OUTPUTS]), reason="firmware")
+        if self.servo.update(self.t_s, pwm) and self.rec is not None:
+            self.rec.write("outputs", self.t_s, pwm_us=list(pwm[:RECORDED_OUTPUTS]), reason="firmware")
         for i in range(MOTORS):
             ph.set_pwm(i, float(pwm[i]) if pwm[i] > 0 else 1000.0)  # 0: output not driven
         rate_hz = pkt.frame_rate if pkt.frame_rate > 0 else 1.0 / ph.dt_s
-        ph.advance_to(ph.t_s + 1.0 / rate_hz)
+        self.t_s += 1.0 / rate_hz
+        ph.advance_to(self.t_s)
         if self.scale is not None:
             self._poll_scale()
-        self._reply = state_json(ph.t_s, ph.roll, ph.rate)
+        self._reply = state_json(self.t_s, ph.roll, ph.rate)
         return self._reply
 
     def _poll_scale(self) -> None:
-        t = self.physics.t_s
+        t = self.t_s
         while self._next_poll <= t:
             out = self.scale.poll(self._next_poll)
             if out and self.scale_send is not None:

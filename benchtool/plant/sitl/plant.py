@@ -16,6 +16,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import os
+import select
 import selectors
 import shutil
 import signal
@@ -43,6 +44,12 @@ from benchtool.plant.sitl.firmware import (
 from benchtool.plant.sitl.json_backend import JsonBackend
 
 LISTEN_TIMEOUT_S = 30.0
+#: the hot loop looks at its other inputs (scale pty, wake-up) every this many physics frames
+AUX_EVERY = 8
+#: SITL's physics frames per board second (SIM_RATE_HZ); benchtool's physics keeps its own fixed step
+#: (--physics-hz, 1 kHz) and takes as many steps per frame as fit. 500 Hz: above ArduCopter's 400 Hz
+#: loop, and on this 2-core host under load 5x real time where 1000 Hz gave 3.6x (benchmarks/bench_sitl.py)
+FRAME_HZ = 500.0
 #: board time the firmware boots for before the plant says it is ready: its sensors calibrated, the AHRS
 #: on EKF3 and the EKF's tilt aligned (at about 5.5 s here). A powered board on a bench has booted before
 #: the tools connect; and ArduCopter sends no HEARTBEAT for its first 2 s, which a tool's heartbeat
@@ -60,6 +67,7 @@ class SitlOptions:
     binary: str | None = None  # PATH of --firmware sitl:PATH (else $BENCHTOOL_SITL, else the PATH)
     instance: int | None = None  # -I N; None = a free one
     workdir: str | None = None  # kept when given; a temporary folder removed at exit otherwise
+    frame_hz: float = FRAME_HZ  # SIM_RATE_HZ: JSON exchanges per board second (the physics steps at 1 kHz)
 
 
 class SitlPlant:
@@ -106,7 +114,7 @@ class SitlPlant:
 
     def _params(self):
         ph, bat = self.physics, self.truth.airframe["battery"]
-        return bench_params(physics_hz=self.cfg.physics_hz, attitude_rate_hz=self.cfg.attitude_rate_hz,
+        return bench_params(frame_hz=self.opts.frame_hz, attitude_rate_hz=self.cfg.attitude_rate_hz,
                             battery_capacity_mAh=bat["capacity_mAh"], battery_voltage_V=ph.voltage_V,
                             sysid=self.cfg.sysid)
 
@@ -238,13 +246,40 @@ class SitlPlant:
             self._wake_w.send(b"x")
 
     def run(self) -> dict[str, Any]:
-        """Serve the physics until request_stop() or the firmware ends; then shut down in order."""
-        assert self.firmware is not None
+        """Serve the physics until request_stop() or the firmware ends; then shut down in order.
+
+        The lockstep's hot path is one datagram in, one out: poll() on the physics socket alone, and the
+        other inputs (the scale's pty, the wake-up) looked at every AUX_EVERY frames or when the firmware
+        pauses. A selector round per frame cost as much as the physics step."""
+        assert self.firmware is not None and self.sock is not None
+        sock, handle = self.sock, self.backend.handle
+        poller = select.poll()
+        poller.register(sock.fileno(), select.POLLIN)
+        frames = 0
+        next_check = time.monotonic()
         while not self._stop:
-            self.pump(0.2)
-            if not self.firmware.alive():
-                self.exit_reason = "firmware-exited"
-                break
+            if not poller.poll(50):
+                self.pump(0.0)
+            else:
+                try:
+                    data, addr = sock.recvfrom(256)
+                except OSError:  # nothing after all (EAGAIN), or an ICMP error of a gone firmware
+                    data = b""
+                if data:
+                    reply = handle(data)
+                    if reply is not None:
+                        with contextlib.suppress(OSError):
+                            sock.sendto(reply, addr)
+                    frames += 1
+                    if frames % AUX_EVERY:
+                        continue
+                self.pump(0.0)
+            now = time.monotonic()
+            if now >= next_check:
+                next_check = now + 0.2
+                if not self.firmware.alive():
+                    self.exit_reason = "firmware-exited"
+                    break
         return self.shutdown()
 
     def shutdown(self) -> dict[str, Any]:
