@@ -23,10 +23,26 @@ from benchtool.cli.common import (
 )
 from benchtool.model.params import VARIANTS
 
+EPILOG = """\
+examples:
+  benchtool firmware script --out firmware/ [--variant thesis] [--json]
+  benchtool firmware install --board /dev/ttyACM0 --dry-run     # the steps; nothing is touched
+  benchtool firmware install --board /dev/ttyACM0 [--scripts-dir /APM/scripts] [--json]
+  options of install: --board, --variant, --scripts-dir, --dry-run, --baud, --signing-key,
+  --heartbeat-timeout, --reboot-timeout, --json ('benchtool firmware install --help').
+  Exit 2: the board cannot take the script (no scripting, ArduCopter older than 4.4, armed, no SD card) or
+  the upload failed (nothing is left enabled); exit 1: the board did not come back after its reboot or shows
+  no ETC_ parameters. See docs/firmware.md.
+"""
+
 
 def _parser():
     p = make_parser("firmware", "benchtool's on-board controller for stock ArduCopter (4.4+, Lua scripting): "
                                 "write the script, or install it on a board over MAVFTP.")
+    import argparse
+
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.epilog = EPILOG
     sub = p.add_subparsers(dest="action", metavar="{script,install}")
     sub.required = True
     s = sub.add_parser("script", help="write the Lua script and a .parm file of the ETC_ defaults")
@@ -43,6 +59,10 @@ def _parser():
                    help="the board's scripts folder over MAVFTP (default: /APM/scripts on an SD card, "
                         "/scripts on SITL, found by listing the board)")
     i.add_argument("--dry-run", action="store_true", help="list the steps; touch nothing")
+    i.add_argument("--baud", type=int, default=115200, help="board serial baud rate (default 115200; a "
+                                                             "telemetry radio: 57600)")
+    i.add_argument("--signing-key", metavar="KEY",
+                   help="MAVLink 2 signing: 64 hex digits, or a passphrase (its SHA-256, as MAVProxy)")
     i.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for a heartbeat (default 5)")
     i.add_argument("--reboot-timeout", type=float, default=90.0, metavar="S",
@@ -126,6 +146,16 @@ def _install(args) -> int:
 
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
     check_number("--reboot-timeout", args.reboot_timeout, gt=0, unit=" s")
+    if args.baud <= 0:
+        raise UsageError(f"--baud must be a positive baud rate, got {args.baud}")
+    key = None
+    if args.signing_key is not None:
+        from benchtool.protocols.signing import signing_key_bytes
+
+        try:
+            key = signing_key_bytes(args.signing_key)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     b = _bundle(args.variant)
     if args.dry_run:
         plan = install_plan(b["name"], b["bytes"], b["heap_b"], args.scripts_dir)
@@ -147,10 +177,16 @@ def _install(args) -> int:
         if not args.json:
             print(line, file=sys.stderr)
 
+    from benchtool.devices.board import MavlinkBoard
+
+    def open_board() -> MavlinkBoard:  # a new link each time: the first, and after the reboot
+        return MavlinkBoard(args.board, baud=args.baud, signing_key=key)
+
     try:
         res = run_install(args.board, b["text"], script_name=b["name"], heap_b=b["heap_b"],
-                          scripts_dir=args.scripts_dir, heartbeat_timeout_s=args.heartbeat_timeout,
-                          back_timeout_s=args.reboot_timeout, echo=echo)
+                          open_board=open_board, scripts_dir=args.scripts_dir,
+                          heartbeat_timeout_s=args.heartbeat_timeout, back_timeout_s=args.reboot_timeout,
+                          echo=echo)
     except InstallRefused as exc:
         raise UsageError(str(exc)) from None
     except InstallFailed as exc:
@@ -163,6 +199,8 @@ def _install(args) -> int:
     missing = f" ({len(gaps)} missing: {', '.join(gaps[:5])})" if gaps else ""
     print(f"installed {res.path} on {fw.get('text', 'the board')}; {res.etc_params} ETC_ parameters "
           f"present{missing}")
+    for text in [t for t in res.statustext if t.startswith(("Lua", "ETC", "Scripting"))][:5]:
+        print(f"  the board: {text}")
     print("next:")
     for line in res.next_steps:
         print(f"  - {line}")

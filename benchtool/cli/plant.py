@@ -21,6 +21,7 @@ examples:
   benchtool plant --speed 20 --fault heartbeat-stop@5 --record run.jsonl
   benchtool plant --describe --json                # the plant's true parameters
   benchtool plant --firmware sitl --scale-pty --speed 5   # real ArduCopter SITL on the stand physics
+  benchtool plant --stock-firmware                 # a stock ArduCopter: benchtool firmware install, then step
 """
 
 
@@ -99,6 +100,13 @@ def _parser():
                    help="the ArduCopter version the board reports (default %(default)s)")
     p.add_argument("--sd-capacity", type=int, metavar="BYTES",
                    help="the SD card's size: MAVFTP writes past it fail (no space), as on a full card")
+    p.add_argument(
+        "--onboard",
+        choices=("python", "lua"),
+        default="python",
+        help="the board's controller: the Python model (default) or the shipped on-board Lua script, run in "
+        "a Lua 5.3 VM with emulated ArduPilot bindings (needs the 'lua' extra; docs/onboard-lua.md)",
+    )
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
@@ -170,6 +178,7 @@ def config_from_args(args):
         physics_hz=args.physics_hz,
         wait_client=args.wait_client,
         firmware=_firmware_options(args),
+        onboard=args.onboard,
     )
 
 

@@ -38,6 +38,7 @@ from benchtool.devices.board_firmware import FirmwareInfo, read_firmware
 from benchtool.devices.board_ftp import BoardFtp, FtpFailed, ardupilot_crc32
 from benchtool.devices.board_params import BoardError, ParamError
 from benchtool.protocols import board_contract as bc
+from benchtool.protocols.mavftp import ERR_FILE_EXISTS, ERR_FILE_NOT_FOUND
 
 __all__ = ["InstallFailed", "InstallRefused", "InstallResult", "InstallStep", "install_plan", "run_install"]
 
@@ -162,15 +163,20 @@ def run_install(
         with BoardFtp(board) as ftp:
             _upload(ftp, data, res, scripts_dir, echo)
             _enable(board, ftp, res, heap_b, echo)
-        t_ack = _reboot(board, res, watch, echo)
+        _reboot(board, res, watch, echo)
     finally:
         board.close()
-    board = _reconnect(make, res, t_ack, heartbeat_timeout_s, back_timeout_s, echo)
+    board = _reconnect(make, res, heartbeat_timeout_s, back_timeout_s, echo)
     try:
         watch = _Watch()
         board.add_listener(watch)
-        _verify(board, res, params_timeout_s, echo)
-        res.statustext = watch.texts
+        try:
+            _verify(board, res, params_timeout_s, echo)
+        except InstallFailed as exc:  # what the board said about its scripts is the best clue
+            said = [t for t in watch.texts if t.startswith(("Lua", "ETC", "Scripting"))][-2:]
+            raise InstallFailed(f"{exc}; the board said: {' / '.join(said)}" if said else str(exc)) from None
+        finally:
+            res.statustext = watch.texts
     finally:
         board.close()
     return res
@@ -182,8 +188,13 @@ def _preflight(board: MavlinkBoard, res: InstallResult, echo: Callable[[str], No
     res.steps_done.append("connect")
     info = read_firmware(board)
     if info is None:
+        frame = bytes(getattr(board.latest("HEARTBEAT"), "_msgbuf", b""))
+        signed = len(frame) > 2 and frame[0] == 0xFD and frame[2] & 0x01  # MAVLink 2's "signed" flag
+        if signed and board.signing_key is None:
+            raise InstallRefused("the board signs its MAVLink messages and ignores unsigned ones: give its "
+                                 "--signing-key")
         raise InstallRefused("the board did not report its firmware version (no AUTOPILOT_VERSION): not "
-                             "ArduPilot, or too old")
+                             "ArduPilot, too old, or it ignores this link's commands")
     res.firmware = info.to_json()
     echo(f"firmware: {info}")
     _check_firmware(info)
@@ -229,7 +240,8 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         if ftp.mkdir(folder):
             echo(f"created {folder}")
     except FtpFailed as exc:
-        raise InstallRefused(f"cannot reach the board's scripts folder over MAVFTP: {exc}") from None
+        raise InstallRefused(f"cannot reach the board's files over MAVFTP ({exc}): no SD card, or MAVFTP "
+                             "turned off (BRD_OPTIONS)") from None
     res.scripts_dir = folder
     res.steps_done.append("locate")
     tmp, final = f"{folder}/{_tmp_name(res.script)}", f"{folder}/{res.script}"
@@ -237,9 +249,9 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         ftp.put(data, tmp)
         _check_copy(ftp, tmp, data, res.crc32)
     except FtpFailed as exc:
-        _remove_quietly(ftp, tmp)
-        raise InstallRefused(f"upload failed: {exc}; the partial file was removed, SCR_ENABLE unchanged") \
-            from None
+        gone = "the partial file was removed" if _remove_quietly(ftp, tmp) else \
+            f"{tmp} could not be removed (not a .lua: ArduPilot does not load it)"
+        raise InstallRefused(f"upload failed: {exc}; {gone}, SCR_ENABLE unchanged") from None
     echo(f"uploaded {len(data)} bytes to {tmp} (CRC32 {res.crc32:08x} checked)")
     res.steps_done.append("upload")
     try:
@@ -252,9 +264,9 @@ def _upload(ftp: BoardFtp, data: bytes, res: InstallResult, scripts_dir: str | N
         _check_copy(ftp, final, data, res.crc32)
     except FtpFailed as exc:
         _remove_quietly(ftp, tmp)
-        _remove_quietly(ftp, final)
-        raise InstallRefused(f"upload failed placing {final}: {exc}; removed it, SCR_ENABLE unchanged") \
-            from None
+        gone = "removed it" if _remove_quietly(ftp, final) or not _exists(ftp, final) else \
+            f"COULD NOT REMOVE {final}: delete it from the SD card before enabling scripting"
+        raise InstallRefused(f"upload failed placing {final}: {exc}; {gone}, SCR_ENABLE unchanged") from None
     res.path = final
     echo(f"installed {final}")
     res.steps_done.append("place")
@@ -264,7 +276,7 @@ def _check_copy(ftp: BoardFtp, path: str, data: bytes, crc: int) -> None:
     try:
         got = ftp.crc32(path)
     except FtpFailed as exc:
-        if exc.code is not None and exc.code in (8, 10):  # it exists / not found: not a CRC refusal
+        if exc.code in (ERR_FILE_EXISTS, ERR_FILE_NOT_FOUND):  # not a refusal of CRC itself
             raise
         if ftp.read(path, len(data) + 1) != data:  # no CRC on this board: read it back instead
             raise FtpFailed(f"{path}: what the board holds differs from what was sent") from None
@@ -273,9 +285,22 @@ def _check_copy(ftp: BoardFtp, path: str, data: bytes, crc: int) -> None:
         raise FtpFailed(f"{path}: CRC32 {got:08x} on the board, {crc:08x} sent")
 
 
-def _remove_quietly(ftp: BoardFtp, path: str) -> None:
-    with contextlib.suppress(FtpFailed):
-        ftp.remove(path)
+def _remove_quietly(ftp: BoardFtp, path: str) -> bool:
+    """Remove a remote file if it is there; False only if it may still be there (the board refused, or
+    did not answer)."""
+    try:
+        ftp.remove(path)  # False: there was none, which is as good
+        return True
+    except FtpFailed:
+        return False
+
+
+def _exists(ftp: BoardFtp, path: str) -> bool:
+    folder, _, name = path.rpartition("/")
+    try:
+        return any(e.name == name for e in ftp.listdir(folder or "/"))
+    except FtpFailed:
+        return True  # cannot tell: assume the worst
 
 
 def _enable(board: MavlinkBoard, ftp: BoardFtp, res: InstallResult, heap_b: int,
@@ -292,17 +317,21 @@ def _enable(board: MavlinkBoard, ftp: BoardFtp, res: InstallResult, heap_b: int,
         res.params_set = board.set_params(want, timeout_s=3.0) if want else {}
     except ParamError as exc:
         restore = {k: res.params_before[k] for k in want if k in res.params_before}
-        with contextlib.suppress(BoardError):
+        try:
             board.set_params(restore, timeout_s=3.0)
-        _remove_quietly(ftp, res.path)
-        raise InstallRefused(f"the board would not take {exc.name or 'a parameter'} ({exc}); put "
-                             f"{', '.join(restore) or 'nothing'} back and removed {res.path}") from None
+            put_back = f"put {', '.join(restore)} back" if restore else "changed nothing"
+        except BoardError:
+            put_back = f"COULD NOT put {', '.join(restore)} back ({res.params_before}): set them by hand"
+        removed = f"removed {res.path}" if _remove_quietly(ftp, res.path) else \
+            f"COULD NOT REMOVE {res.path}: delete it before enabling scripting"
+        raise InstallRefused(f"the board would not take {exc.name or 'a parameter'} ({exc}); {put_back}, "
+                             f"{removed}") from None
     echo("parameters: " + (", ".join(f"{k}={v:g}" for k, v in res.params_set.items()) or "already set"))
     res.steps_done.append("enable")
 
 
-def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callable[[str], None]) -> float:
-    """Command the reboot and wait until the board has gone; returns the board time at the ACK."""
+def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callable[[str], None]) -> None:
+    """Command the reboot and wait until the board has gone."""
     mav = board.mavlink
     t_ack = board.board_time_s
     err_before = board.link_error
@@ -318,13 +347,13 @@ def _reboot(board: MavlinkBoard, res: InstallResult, watch: _Watch, echo: Callab
         if board.link_error is not err_before or board.heartbeat_age_wall_s > _GONE_AFTER_SILENCE_S \
                 or restarted:
             res.steps_done.append("reboot")
-            return t_ack
+            return
         time.sleep(0.05)
     raise InstallFailed("the board acknowledged the reboot but kept running for 20 s: power-cycle it; the "
                         "script is installed and SCR_ENABLE is 1")
 
 
-def _reconnect(make: Callable[[], MavlinkBoard], res: InstallResult, t_ack: float, heartbeat_timeout_s: float,
+def _reconnect(make: Callable[[], MavlinkBoard], res: InstallResult, heartbeat_timeout_s: float,
                back_timeout_s: float, echo: Callable[[str], None]) -> MavlinkBoard:
     t0 = time.monotonic()
     last = ""
@@ -349,7 +378,8 @@ def _verify(board: MavlinkBoard, res: InstallResult, params_timeout_s: float,
     info = read_firmware(board)
     if info is not None:
         res.firmware = info.to_json()
-    names = [p.name for p in bc.ETC_PARAMS]
+    enable = getattr(bc, "ENABLE_PARAM", None)  # the script's own switch, first in its table
+    names = ([enable.name] if enable is not None else []) + [p.name for p in bc.ETC_PARAMS]
     deadline = time.monotonic() + params_timeout_s
     while True:
         try:
@@ -374,11 +404,11 @@ def _verify(board: MavlinkBoard, res: InstallResult, params_timeout_s: float,
     res.etc_missing = [n for n in names if n not in got]
     echo(f"ETC_ parameters: {len(got)} of {len(names)}")
     res.steps_done.append("verify")
-    enable = "ETC_ENABLE" in bc.PARAMS_BY_NAME
     res.next_steps = [
         "propellers OFF for every first run; the stand clamped",
-        "ETC_ENABLE is 0: nothing is overridden until you set it to 1 (and the board is armed)"
-        if enable else "the controller overrides the motors only while armed",
+        f"ETC_ENABLE is {got.get('ETC_ENABLE', 0):g}: nothing is overridden until it is 1 and the board is "
+        "armed"
+        if enable is not None else "the controller overrides the motors only while armed",
         f"dry run: benchtool step --board {res.url} --campaign table5_2 --dry-run",
         "the stop: disarm (or ETC_ENABLE 0): ArduPilot's own outputs return within two samples",
         "after a run: benchtool report counts triggers from the tlog and from the board's .bin (message ETC)",
