@@ -73,7 +73,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         res = benchtool("report", str(log), "--window-from", "log", "--out", str(work / name), "--json")
         assert res.returncode == 0, res.stderr
     from_tlog, from_bin = updates(work / "tlog"), updates(work / "bin")
-    assert from_tlog["source"] == from_bin["source"] == "event-messages"
+    assert (from_tlog["source"], from_bin["source"]) == ("event-messages", "dataflash-etc")
     assert from_tlog["baseline_samples"] == from_bin["baseline_samples"] == 250
     assert 0 < from_tlog["updates"] < 250  # (3.18) triggers at a fraction of the samples
     assert from_tlog["updates"] == from_bin["updates"]
