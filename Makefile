@@ -1,4 +1,5 @@
 # Two commands on a fresh machine: `make demo` and `make test`.
+# `make demo FIRMWARE=sitl` (or sitl:PATH) runs the demo against real ArduCopter SITL (docs/sitl.md).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -19,7 +20,7 @@ test: install
 	$(BIN)/python -m pytest -q
 
 demo: install
-	$(BIN)/benchtool demo
+	$(BIN)/benchtool demo $(if $(FIRMWARE),--firmware $(FIRMWARE))
 
 lint: install
 	$(BIN)/ruff check benchtool tests benchmarks

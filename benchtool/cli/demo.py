@@ -17,6 +17,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="a shortened demo (fewer steps and runs), as CI runs")
     parser.add_argument("--speed", type=float, default=None,
                         help="plant speed-up over real time (default 20)")
+    parser.add_argument("--firmware", metavar="sitl[:PATH]",
+                        help="run it against real ArduCopter firmware (SITL) on the plant's physics, "
+                             "with the Lua controller installed on it (docs/sitl.md)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands the demo would run")
     parser.add_argument("--json", action="store_true", help="one JSON summary on stdout")
     args = parser.parse_args(argv)
@@ -29,16 +32,22 @@ def main(argv: list[str] | None = None) -> int:
         if not args.dry_run:
             ensure_out_dir(args.out)
         if args.dry_run:
-            plan = demo_plan(args.quick)
+            plan = demo_plan(args.quick, firmware=args.firmware)
             subst = {"board": "tcp:127.0.0.1:5760", "scale": "/dev/pts/N", "out": str(args.out)}
             if args.json:
                 print_json({"steps": [{"name": s.name, "argv": s.command(**subst)} for s in plan]})
             else:
                 for s in plan:
-                    print(f"benchtool {' '.join(s.command(**subst))}")
+                    prefix = "" if s.param_set is not None else "benchtool "
+                    print(f"{prefix}{' '.join(s.command(**subst))}")
             return 0
         echo = (lambda s: print(s, file=sys.stderr)) if args.json else print
-        result = run_demo(args.out, quick=args.quick, speed=args.speed or DEMO_SPEED, echo=echo)
+        if args.firmware is not None:
+            from benchtool.cli.plant_sitl import parse_firmware_spec
+
+            parse_firmware_spec(args.firmware)  # a bad spec is a usage error before anything starts
+        result = run_demo(args.out, quick=args.quick, speed=args.speed or DEMO_SPEED, echo=echo,
+                          firmware=args.firmware)
         if args.json:
             print_json({"ok": result.ok, "out": str(result.out_dir), "report_html": result.report_html,
                         "plant_pid": result.plant_pid,
@@ -46,7 +55,8 @@ def main(argv: list[str] | None = None) -> int:
         if not result.ok:
             raise RunFailed(f"the demo stopped early; see {result.out_dir / 'demo.json'}")
         if not args.json:
-            print("\nWhat the bench measured (on the replay plant):")
+            where = "ArduCopter SITL on the plant's physics" if args.firmware else "the replay plant"
+            print(f"\nWhat the bench measured (on {where}):")
             for line in summary_lines(result):
                 print(f"  {line}")
             print(f"\nThe report is at {result.report_html}")

@@ -28,6 +28,8 @@ class DemoStep:
     argv: tuple[str, ...]
     needs_plant: bool = False
     produces: str = ""  # what a user should look at afterwards (relative to the demo's output folder)
+    #: not a benchtool command but a parameter a user sets by hand in a ground station (name, value)
+    param_set: tuple[str, float] | None = None
 
     def command(self, **subst: str) -> list[str]:
         return [a.format(**subst) for a in self.argv]
@@ -42,8 +44,31 @@ class DemoResult:
     ok: bool = True
 
 
-def demo_plan(quick: bool = False, repo_root: Path | None = None) -> list[DemoStep]:
-    """The demo's steps. `quick` is CI's shortened demo: fewer PWM steps and campaign runs."""
+def demo_plan(quick: bool = False, repo_root: Path | None = None,
+              firmware: str | None = None) -> list[DemoStep]:
+    """The demo's steps. `quick` is CI's shortened demo: fewer PWM steps and campaign runs. `firmware`
+    ("sitl[:PATH]"): against real ArduCopter SITL, with benchtool's Lua controller installed on it."""
+    plan = _plan(quick, repo_root)
+    if firmware is None:
+        return plan
+    # the controller goes onto the stock firmware after the fit (ArduCopter's own motor test calibrates),
+    # and is enabled by hand as on a real board; ArduCopter's ATTITUDE_TARGET is its own target, not the
+    # reference, so the report counts triggers from the first sample (docs/sitl.md)
+    out: list[DemoStep] = []
+    for step in plan:
+        if step.name == "report":
+            step = DemoStep(step.name, (*step.argv[:-1], "--window-from", "log", step.argv[-1]),
+                            produces=step.produces)
+        out.append(step)
+        if step.name == "fit":
+            out.append(DemoStep("firmware install", ("firmware", "install", "--board", "{board}", "--json"),
+                                needs_plant=True, produces="(the board's scripts/)"))
+            out.append(DemoStep("enable", ("param", "set", "ETC_ENABLE", "1"), needs_plant=True,
+                                param_set=("ETC_ENABLE", 1.0)))
+    return out
+
+
+def _plan(quick: bool, repo_root: Path | None) -> list[DemoStep]:
     root = repo_root or Path(__file__).resolve().parents[2]
     parts = root / "calibrations" / "thesis-quad.toml"
     pwm = "1100:1700:100" if quick else "1100:1800:50"
@@ -100,23 +125,31 @@ def run_demo(
     speed: float = DEMO_SPEED,
     echo: Callable[[str], None] = print,
     plan: Sequence[DemoStep] | None = None,
+    firmware: str | None = None,
 ) -> DemoResult:
-    """Start the plant, run every step of the plan, stop the plant. Stops at the first failing step."""
+    """Start the plant (`firmware`: real ArduCopter SITL on the plant's physics), run every step of the plan,
+    stop the plant. Stops at the first failing step."""
     from benchtool.plant.launcher import start_plant  # the demo is the one procedure that owns a plant
 
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
-    steps = list(plan if plan is not None else demo_plan(quick))
+    steps = list(plan if plan is not None else demo_plan(quick, firmware=firmware))
     result = DemoResult(out_dir=out_dir, report_html=None)
-    with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--record",
+    fw_args = ("--firmware", firmware, "--firmware-dir", str(out_dir / "firmware")) if firmware else ()
+    with start_plant(*fw_args, "--scale-pty", "--scale-protocol", "mt-sics", "--record",
                      str(out_dir / "plant-record.jsonl"), speed=speed) as plant:
         result.plant_pid = plant.pid
         subst = {"board": plant.mavlink_url, "scale": plant.scale_port or "", "out": str(out_dir)}
         for step in steps:
             argv = step.command(**subst)
-            echo(f"$ benchtool {' '.join(argv)}")
             t0 = time.monotonic()
-            proc = subprocess.run([sys.executable, "-m", "benchtool", *argv], capture_output=True, text=True)
+            if step.param_set is not None:
+                echo(f"$ {' '.join(argv)}   # by hand, in a ground station (MAVProxy, Mission Planner)")
+                proc = _set_param(plant.mavlink_url, *step.param_set)
+            else:
+                echo(f"$ benchtool {' '.join(argv)}")
+                proc = subprocess.run([sys.executable, "-m", "benchtool", *argv], capture_output=True,
+                                      text=True)
             entry: dict[str, object] = {
                 "step": step.name, "argv": argv, "returncode": proc.returncode,
                 "seconds": round(time.monotonic() - t0, 2),
@@ -136,6 +169,22 @@ def run_demo(
     (out_dir / "demo.json").write_text(json.dumps({"ok": result.ok, "plant_pid": result.plant_pid,
                                                       "steps": result.steps}, indent=2))
     return result
+
+
+def _set_param(url: str, name: str, value: float) -> subprocess.CompletedProcess:
+    """What a user does in a ground station, done for the demo: one parameter set and read back."""
+    from benchtool.devices.board import MavlinkBoard
+    from benchtool.devices.board_params import BoardError
+
+    board = MavlinkBoard(url)
+    try:
+        board.connect(heartbeat_timeout_s=10)
+        got = board.set_param(name, value)
+        return subprocess.CompletedProcess([name, str(value)], 0, f"{name} = {got:g}\n", "")
+    except BoardError as exc:
+        return subprocess.CompletedProcess([name, str(value)], 1, "", f"{name}: {exc}")
+    finally:
+        board.close()
 
 
 def summary_lines(result: DemoResult) -> list[str]:

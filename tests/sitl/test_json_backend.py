@@ -147,3 +147,16 @@ def test_frames_faster_than_the_physics_step_still_advance_the_firmware_clock():
     for n in range(1, 501):  # SITL at 500 Hz: two physics steps a frame
         be2.handle(encode_servo_packet(500, n, [1000] * 4))
     assert be2.physics.steps == 1000
+
+
+def test_the_demo_plan_on_sitl_installs_and_enables_the_controller():
+    from benchtool.procedures.demo import demo_plan
+
+    plain = [s.name for s in demo_plan(quick=True)]
+    plan = demo_plan(quick=True, firmware="sitl")
+    names = [s.name for s in plan]
+    assert names[: names.index("fit") + 1] == plain[: plain.index("fit") + 1]
+    assert names[names.index("fit") + 1: names.index("fit") + 3] == ["firmware install", "enable"]
+    assert plan[names.index("enable")].param_set == ("ETC_ENABLE", 1.0)
+    assert "--window-from" in plan[names.index("report")].argv
+    assert [n for n in names if n not in ("firmware install", "enable")] == plain
