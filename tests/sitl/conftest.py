@@ -61,3 +61,31 @@ def work(sitl_dir, request) -> Path:
     path = sitl_dir / request.node.name.replace("/", "_").replace("[", "_").replace("]", "")
     path.mkdir()
     return path
+
+
+PWM_MIN = 1000
+
+
+def stopped_after(plant, t0: float) -> float:
+    """Board time from t0 until the firmware's outputs 1-4 were all at minimum, from the servo frames the
+    physics received (inf: not yet)."""
+    for t, pwm in list(plant.backend.servo.changes):
+        if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
+            return t - t0
+    return float("inf")
+
+
+def hang_host(plant, proc, running) -> float:
+    """Once running() holds, freeze the host tool (SIGSTOP: no heartbeat, no command) and return the board
+    time the firmware took to bring its outputs to minimum by itself."""
+    import signal
+
+    try:
+        wait_for(running, "the motors to run")
+        proc.send_signal(signal.SIGSTOP)
+        t_lost = plant.physics.t_s
+        wait_for(lambda: stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
+    finally:
+        proc.kill()
+        proc.wait(30)
+    return stopped_after(plant, t_lost)

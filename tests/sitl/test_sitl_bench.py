@@ -21,7 +21,7 @@ from benchtool.plant.launcher import start_plant
 from benchtool.plant.server import PlantConfig
 from benchtool.plant.sitl.plant import SitlOptions, sitl_plant
 
-from .conftest import wait_for
+from .conftest import hang_host, stopped_after, wait_for
 
 pytestmark = pytest.mark.sitl
 
@@ -93,12 +93,6 @@ def _motor_running(plant, proc: subprocess.Popen) -> float | None:
     return plant.physics.t_s if last is not None and last[0] > PWM_MIN else None
 
 
-def _stopped_after(plant, t0: float) -> float:
-    """Board time from t0 until the firmware's outputs 1-4 were all at minimum (inf: never)."""
-    for t, pwm in list(plant.backend.servo.changes):
-        if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
-            return t - t0
-    return float("inf")
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
@@ -114,7 +108,7 @@ def test_a_signal_stops_the_motor_on_the_firmware(slow_sitl, work, sig):
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode != 0
-    assert _stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, proc.stderr.read()
+    assert stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, proc.stderr.read()
 
 
 def test_a_lost_host_stops_the_motor(slow_sitl, work):
@@ -122,15 +116,7 @@ def test_a_lost_host_stops_the_motor(slow_sitl, work):
     timeout (calibrate --motor-timeout 0.5s, re-sent while the host runs) stops the motor."""
     plant = slow_sitl
     proc = _start_calibrate(plant, work, "--motor-timeout", "0.5s")
-    try:
-        wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
-        proc.send_signal(signal.SIGSTOP)
-        t_lost = plant.physics.t_s
-        wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
-    finally:
-        proc.kill()
-        proc.wait(30)
-    assert _stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S
+    assert hang_host(plant, proc, lambda: _motor_running(plant, proc)) <= STOP_WITHIN_BOARD_S
 
 
 def test_a_crossed_limit_stops_the_motor(slow_sitl, work):
@@ -145,7 +131,7 @@ def test_a_crossed_limit_stops_the_motor(slow_sitl, work):
     rows = list(csv.DictReader(line for line in (work / "raw.csv").open() if not line.startswith("#")))
     crossed = [float(r["t_s"]) for r in rows if r["phase"] != "tare" and float(r["thrust_N"]) > 1.5]
     assert crossed, "no sample above the limit"
-    assert _stopped_after(plant, crossed[0]) <= STOP_WITHIN_BOARD_S
+    assert stopped_after(plant, crossed[0]) <= STOP_WITHIN_BOARD_S
 
 
 def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
@@ -163,8 +149,7 @@ def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
         wait_for(lambda: any(t >= t0 and pwm[3] == 1250 for t, pwm in plant.backend.servo.changes),
                  "output 4 at 1250 us", 30)
         assert not any(t >= t0 and pwm[1] != PWM_MIN for t, pwm in plant.backend.servo.changes)
-        wait_for(lambda: _stopped_after(plant, plant.physics.t_s - 0.01) == 0 or plant.backend.servo.last[3]
-                 == PWM_MIN, "the test's timeout", 30)
+        wait_for(lambda: plant.backend.servo.last[3] == PWM_MIN, "the test's timeout", 30)
     finally:
         conn.close()
 
@@ -186,6 +171,7 @@ def test_a_silent_board_is_stopped_by_the_tool(slow_sitl, work):
         if proc.poll() is None:
             proc.kill()
     err = proc.stderr.read()
-    assert proc.returncode != 0 and "heartbeat" in err, err
-    wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
-    assert _stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S
+    # the heartbeat watchdog, or the scale's (its stream runs on the frozen board time too): a stop either way
+    assert proc.returncode != 0 and ("heartbeat" in err or "scale silent" in err), err
+    wait_for(lambda: stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
+    assert stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S

@@ -17,7 +17,7 @@ from benchtool.plant.server import PlantConfig
 from benchtool.plant.sitl.firmware import instance_ports
 from benchtool.plant.sitl.plant import SitlOptions, sitl_plant
 
-from .conftest import wait_for
+from .conftest import hang_host, stopped_after, wait_for
 
 pytestmark = pytest.mark.sitl
 
@@ -104,11 +104,6 @@ def _driving(plant, proc: subprocess.Popen) -> bool:
     return last is not None and abs(last[2] - last[3]) > 20
 
 
-def _stopped_after(plant, t0: float) -> float:
-    for t, pwm in list(plant.backend.servo.changes):
-        if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
-            return t - t0
-    return float("inf")
 
 
 def test_ctrl_c_during_a_step_run_stops_the_motors(lua_sitl, work):
@@ -122,25 +117,18 @@ def test_ctrl_c_during_a_step_run_stops_the_motors(lua_sitl, work):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert _stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S
+    assert stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S
 
 
 def test_a_hung_host_during_a_step_run_stops_the_motors(lua_sitl, work):
     """No heartbeat from the host: the script stops its overrides and ArduCopter's GCS failsafe disarms."""
     plant = lua_sitl
     proc = _start_step(plant, work)
-    try:
-        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
-        proc.send_signal(signal.SIGSTOP)
-        t_lost = plant.physics.t_s
-        wait_for(lambda: _stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
-    finally:
-        proc.kill()
-        proc.wait(30)
+    delay = hang_host(plant, proc, lambda: _driving(plant, proc))
     from benchtool.firmware.script import HOST_TIMEOUT_MS
 
     # the host's last heartbeat was at most 1 s of board time before it hung
-    assert _stopped_after(plant, t_lost) <= HOST_TIMEOUT_MS / 1000 + STOP_WITHIN_BOARD_S
+    assert delay <= HOST_TIMEOUT_MS / 1000 + STOP_WITHIN_BOARD_S
 
 
 #: a test build of the script: it raises an error outside its own pcall (so the script dies, as on an
@@ -190,11 +178,15 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
         conn = mavutil.mavlink_connection(side, source_system=250)
         try:
-            conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
-                                       mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0)
-            msg = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=30)
-            assert msg is not None
-            offset_s = plant.physics.t_s - msg.time_boot_ms / 1000.0  # physics time - firmware time
+            # physics time - firmware time: the least of a few readings (a reply read late only adds)
+            offsets = []
+            for _ in range(3):
+                conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_REQUEST_MESSAGE, 0,
+                                           mavutil.mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 0, 0, 0, 0, 0, 0)
+                msg = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=30)
+                assert msg is not None
+                offsets.append(plant.backend.t_s - msg.time_boot_ms / 1000.0)
+            offset_s = min(offsets)
             err_ms = msg.time_boot_ms + 1000
             conn.mav.param_set_send(1, 1, b"SCR_USER1", err_ms, mavutil.mavlink.MAV_PARAM_TYPE_REAL32)
             # wait for the echo: closing a TCP socket with unread data resets it, and the firmware drops
@@ -204,12 +196,11 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         finally:
             conn.close()
         t_err = err_ms / 1000.0 + offset_s
-        wait_for(lambda: _stopped_after(plant, t_err - 0.1) < float("inf"), "the outputs at minimum", 30)
-        assert _driving(plant, proc) is False or plant.physics.t_s > t_err
+        wait_for(lambda: stopped_after(plant, t_err - 0.05) < float("inf"), "the outputs at minimum", 30)
     finally:
         proc.kill()
         proc.wait(30)
-    assert _stopped_after(plant, t_err - 0.1) <= STOP_WITHIN_BOARD_S + 0.1
+    assert stopped_after(plant, t_err - 0.05) <= STOP_WITHIN_BOARD_S
     # and it was the error, not an earlier stop: the motors were still driven just before it
     assert any(t_err - 0.3 <= t < t_err - 0.05 and abs(p[2] - p[3]) > 20
                for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
