@@ -52,8 +52,8 @@ def demo_plan(quick: bool = False, repo_root: Path | None = None,
     if firmware is None:
         return plan
     # the controller goes onto the stock firmware after the fit (ArduCopter's own motor test calibrates),
-    # and is enabled by hand as on a real board; ArduCopter's ATTITUDE_TARGET is its own target, not the
-    # reference, so the report counts triggers from the first sample (docs/sitl.md)
+    # and is enabled by hand as on a real board; the report counts triggers from the first sample, the
+    # window the board's own .bin allows too (docs/sitl.md)
     out: list[DemoStep] = []
     for step in plan:
         if step.name == "report":

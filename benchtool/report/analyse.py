@@ -20,7 +20,7 @@ from benchtool.analysis.step_metrics import StepMetrics, metrics_for_steps, segm
 from benchtool.analysis.triggers import TriggerCounts, count_triggers
 from benchtool.protocols.board_contract import RULE_NAMES, RuleCode
 from benchtool.report.logread import load_log
-from benchtool.report.sidecars import load_sidecar, sidecar_summary
+from benchtool.report.sidecars import load_sidecar, reference_from_sidecar, sidecar_summary
 
 #: Segmentation thresholds (degrees): a step moves the reference by at least MIN_STEP_DEG between holds
 #: within HOLD_TOL_DEG of their value for at least MIN_HOLD_S.
@@ -169,6 +169,38 @@ def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | No
     return m.t0_s - STEP_TIME_TOL_S, note
 
 
+#: the board contract's echo of the reference: ATTITUDE_TARGET with type_mask 7 (body rates ignored)
+ECHO_TYPE_MASK = 7
+
+
+def _reference_from_sidecar(run: Any, log: Any, side: dict[str, Any] | None) -> None:
+    """A tlog whose ATTITUDE_TARGET is not the contract's echo (stock ArduCopter sends its own attitude
+    controller's target, type_mask 0) takes the reference from the step runner's sidecar: what was sent,
+    from the board time of each step's first send. Nothing changes for the contract's boards."""
+    if not run.reference_source.startswith("ATTITUDE_TARGET") or run.attitude is None:
+        return
+    tgt, att = log.get("ATTITUDE_TARGET"), log.get("ATTITUDE")
+    if tgt is None or "type_mask" not in tgt.columns or (tgt["type_mask"] == ECHO_TYPE_MASK).any():
+        return
+    if att is None or "time_boot_ms" not in att.columns or len(att) != len(run.attitude):
+        return
+    board_s = att["time_boot_ms"].to_numpy(float) / 1000.0
+    shift = float(np.median(board_s - run.attitude["t_s"].to_numpy(float)))
+    steps = reference_from_sidecar(side, shift)
+    if not steps:
+        return
+    t = np.arange(steps[0][0], steps[-1][1], 0.02)
+    ref = np.zeros((len(t), 3))
+    for t0, t1, *angles in steps:
+        ref[(t >= t0) & (t < t1)] = angles
+    import pandas as pd
+
+    run.reference = pd.DataFrame({"t_s": t, **{f"{a}_rad": ref[:, i] for i, a in enumerate(("roll", "pitch",
+                                                                                            "yaw"))}})
+    run.reference_source = ("the step runner's sidecar (the references sent, from each first send): the "
+                            "board's ATTITUDE_TARGET is its own target, not an echo")
+
+
 def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step") -> RunAnalysis:
     """Everything the report shows for one log (no files written)."""
     path = Path(path)
@@ -186,6 +218,7 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
         warnings.append(warn)
     side_sum = sidecar_summary(side)
     run = run_from_log(log, str(path))
+    _reference_from_sidecar(run, log, side)
     axis = step_axis(run, math.radians(MIN_STEP_DEG))
 
     steps: list[StepMetrics] = []

@@ -59,3 +59,24 @@ def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
         else [],
     }
     return {k: v for k, v in out.items() if v not in (None, {}, [])}
+
+
+def reference_from_sidecar(data: dict[str, Any] | None,
+                           board_to_run_s: float) -> list[tuple[float, float, float, float, float]]:
+    """The references the step runner sent, as (start, end, roll, pitch, yaw) on the run's time axis (s, rad):
+    each step from the board time of its first send (`board_start_s`) to `board_end_s`, shifted by
+    `board_to_run_s` (run time = board time - shift). Empty when the sidecar has no such steps."""
+    import math
+
+    steps = _dict(_dict(data).get("reference")).get("steps") if data else None
+    out: list[tuple[float, float, float, float, float]] = []
+    for s in steps if isinstance(steps, list) else []:
+        try:
+            t0, t1 = float(s["board_start_s"]), float(s["board_end_s"])
+            angles = [math.radians(float(s.get(k, 0.0))) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
+        except (KeyError, TypeError, ValueError):
+            return []
+        if not (math.isfinite(t0) and math.isfinite(t1) and t1 > t0):
+            return []
+        out.append((t0 - board_to_run_s, t1 - board_to_run_s, *angles))
+    return out

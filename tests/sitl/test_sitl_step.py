@@ -77,6 +77,12 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     assert from_tlog["baseline_samples"] == from_bin["baseline_samples"] == 250
     assert 0 < from_tlog["updates"] < 250  # (3.18) triggers at a fraction of the samples
     assert from_tlog["updates"] == from_bin["updates"]
+    # ArduCopter's ATTITUDE_TARGET is its own target: the reference comes from the runner's sidecar, and
+    # the stand followed it (a 90 deg step that rises)
+    run = json.loads((work / "tlog" / "metrics.json").read_text())["runs"][0]
+    assert "sidecar" in run["reference_source"]
+    big = [s for s in run["steps"] if abs(s["ref_end_deg"] - s["ref_start_deg"]) > 80]
+    assert big and big[0]["rise_time_s"] is not None and big[0]["rise_time_s"] < 2.0
 
 
 @pytest.fixture(scope="module")

@@ -59,8 +59,10 @@ tools do about it. The firmware is the truth; where the plant differs, it says s
   works for ATTITUDE_QUATERNION, ATTITUDE_TARGET and SERVO_OUTPUT_RAW, and is DENIED for DEBUG_FLOAT_ARRAY
   ("No ap_message for mavlink id (350)"): the script sends its event message itself, one per sample.
 - ATTITUDE_TARGET is ArduCopter's own attitude-controller target (type_mask 0, thrust 0 at idle), not an
-  echo of the reference the script tracks. A report of a SITL tlog therefore finds no reference steps
-  (the trigger counts are unaffected; `report --window-from log` counts from the first sample).
+  echo of the reference the script tracks: `benchtool report` then takes a tlog's reference from the step
+  runner's sidecar (each step from its first send). The board's .bin has neither (ATT.DesRoll is
+  ArduCopter's own target too): its report has trigger counts, no step metrics; `--window-from log` opens
+  the trigger window at the first sample in both.
 - A board time stamp arrives only with stamped messages; the first HEARTBEAT of a connection to a board
   that has been up for minutes comes before any, so the host dates it by the first stamp it sees.
 
