@@ -115,8 +115,10 @@ def test_a_lost_host_stops_the_motor(slow_sitl, work):
     """The host hangs (no GCS heartbeat, no command: the tool SIGSTOPped): ArduCopter's own motor-test
     timeout (calibrate --motor-timeout 0.5s, re-sent while the host runs) stops the motor."""
     plant = slow_sitl
-    proc = _start_calibrate(plant, work, "--motor-timeout", "0.5s")
-    assert hang_host(plant, proc, lambda: _motor_running(plant, proc)) <= STOP_WITHIN_BOARD_S
+    proc = _start_calibrate(plant, work, "--motor-timeout", "0.5s")  # the least calibrate takes
+    # the test's own timeout after the last keep-alive (at or before the hang), checked in the firmware's
+    # 400 Hz loop: 0.5 s + one loop
+    assert hang_host(plant, proc, lambda: _motor_running(plant, proc)) <= 0.5 + 0.0025 + 0.002
 
 
 def test_a_crossed_limit_stops_the_motor(slow_sitl, work):
@@ -156,9 +158,11 @@ def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
 
 def test_a_silent_board_is_stopped_by_the_tool(slow_sitl, work):
     """The board falls silent (the firmware frozen: no heartbeat, board time stands still); the tool's
-    watchdog stops the motor, and the firmware acts on it as soon as it runs again."""
+    watchdog stops the motor, and the firmware acts on it as soon as it runs again; if the host has closed
+    its link by then, the stops may be lost with it (the firmware's socket is reset before it reads them),
+    and the motor test's own timeout (0.5 s, the least calibrate takes) stops the motor instead."""
     plant = slow_sitl
-    proc = _start_calibrate(plant, work)
+    proc = _start_calibrate(plant, work, "--motor-timeout", "0.5s")
     fw = plant.firmware.proc
     try:
         wait_for(lambda: _motor_running(plant, proc), "the motor test to run")
@@ -174,4 +178,4 @@ def test_a_silent_board_is_stopped_by_the_tool(slow_sitl, work):
     # the heartbeat watchdog, or the scale's (its stream runs on the frozen board time too): a stop either way
     assert proc.returncode != 0 and ("heartbeat" in err or "scale silent" in err), err
     wait_for(lambda: stopped_after(plant, t_lost) < float("inf"), "the outputs to reach minimum", 30)
-    assert stopped_after(plant, t_lost) <= STOP_WITHIN_BOARD_S
+    assert stopped_after(plant, t_lost) <= 0.5 + 0.0025 + 0.002  # either way, within a firmware loop

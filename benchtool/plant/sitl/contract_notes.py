@@ -72,6 +72,8 @@ tools do about it. The firmware is the truth; where the plant differs, it says s
   has connected to SERIAL0, and listens on every interface (0.0.0.0), not on loopback only.
 - Closing a TCP connection with unread input resets it, and the firmware then drops what it had not read
   yet, the host's last motor stops included: the host ends a TCP link with FIN and drains its input first.
+  A board that was silent (frozen) when the host gave up can still lose them (it sends first on waking, our
+  closed socket answers with a reset): then the motor test's own timeout is the stop.
 - A reboot (`firmware install`) re-executes the firmware: time_boot_ms starts again at 0.
 
 **Battery.** SITL's battery monitor reads its own simulated pack (SIM_BATT_VOLTAGE, and a current of 0
