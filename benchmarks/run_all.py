@@ -23,6 +23,7 @@ BENCHMARKS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("bench_report.py", ()),
     ("bench_decode.py", ()),
     ("bench_clock.py", ("--plant",)),
+    ("bench_sitl.py", ()),  # skipped (exit 2) without the SITL binary
 )
 
 

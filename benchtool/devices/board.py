@@ -257,6 +257,14 @@ class MavlinkBoard(BoardLink, BoardParams):
                     self.set_servo(ch, pwm)
                 except Exception as exc:
                     problems.append(f"servo {ch}: {exc}")
+        # then end the test outright: a pulse outside 800-2200 us stops ArduCopter's motor test at once,
+        # every output to minimum. Needed on ArduCopter: it tests one motor at a time and writes only the
+        # motor of the latest command, so a burst of per-motor stops can leave the running one where it was
+        try:
+            self.command_long(mav.MAV_CMD_DO_MOTOR_TEST, motors[0], mav.MOTOR_TEST_THROTTLE_PWM, 0, 0, 1,
+                              mav.MOTOR_TEST_ORDER_BOARD, wait_ack=False)
+        except Exception as exc:
+            problems.append(f"motor test stop: {exc}")
         try:
             self.rc_release()
         except Exception as exc:

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -104,6 +105,23 @@ class TlogRecorder:
         self.switch(None)
 
 
+def _tcp_graceful_end(conn: Any) -> None:
+    """A TCP link: FIN after what was sent, and our unread input drained, before close(). Closing a socket
+    with unread input resets the connection, and the board's stack then drops what it had not read yet:
+    the last commands, which on the failure paths are the motor stops (seen with ArduPilot SITL)."""
+    sock = getattr(conn, "port", None)
+    if not isinstance(sock, socket.socket) or sock.type != socket.SOCK_STREAM:
+        return
+    try:
+        sock.shutdown(socket.SHUT_WR)
+        sock.setblocking(False)
+        for _ in range(64):
+            if not sock.recv(65536):
+                break
+    except OSError:  # nothing more to read (EAGAIN), or the link is already gone
+        pass
+
+
 class BoardLink:
     """Connection, receive thread and received state; `MavlinkBoard` adds parameters and commands."""
 
@@ -141,6 +159,7 @@ class BoardLink:
         self._intervals: dict[int, tuple[float, int]] = {}  # message id -> (interval_us, receipt count)
         self._board_time_s = 0.0
         self._hb_board_s: float | None = None
+        self._clock_seen = False  # a stamped message (time_boot_ms, time_usec) has arrived
         self._hb_wall: float | None = None
         self._armed = False
         self._running = False
@@ -201,6 +220,7 @@ class BoardLink:
         if self._conn is not None:
             try:
                 self._conn.logfile = None
+                _tcp_graceful_end(self._conn)
                 self._conn.close()
             except Exception:  # closing a dead link must not mask the real error
                 pass
@@ -281,6 +301,12 @@ class BoardLink:
             self._counts[mtype] = self._counts.get(mtype, 0) + 1
             t = _msg_board_time(msg)
             if t is not None:
+                if not self._clock_seen:
+                    # a heartbeat that came before any stamped message was sent at about this board time
+                    # (a board that has been up for minutes: its first HEARTBEAT is not at time 0)
+                    self._clock_seen = True
+                    if self._hb_board_s is not None:
+                        self._hb_board_s = t
                 if t + 5.0 < self._board_time_s:  # the board rebooted: follow its clock
                     self._board_time_s = t
                 else:

@@ -181,7 +181,9 @@ def render_board_contract() -> str:
     for (name, _), label, fmt, unit in zip(bc.EVENT_FIELDS, bc.EVENT_LOG_LABELS, bc.EVENT_LOG_FORMAT,
                                            bc.EVENT_LOG_UNITS):
         out.append(f"| `{label}` | `{name}` | {fmt} | {unit} |")
-    out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING]
+    from benchtool.plant.sitl.contract_notes import ON_ARDUPILOT
+
+    out += ["", _COMMANDS, _REFERENCES, _CONTROLLER, _SIGNING, ON_ARDUPILOT]
     return "\n".join(out).rstrip() + "\n"
 
 
