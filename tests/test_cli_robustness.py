@@ -171,6 +171,8 @@ USAGE_CASES = [
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--heartbeat-timeout", "nan"], 2,
      "--heartbeat-timeout"),
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--out", "{empty}"], 2, "not a folder"),
+    (["step", "--dry-run", "--campaign", "table5_2", "--gcs-failsafe-timeout", "0.5"], 2,
+     "--gcs-failsafe-timeout"),
     (["step", "--dry-run", "--campaign", "table5_2", "--runs", ",,"], 2, "--runs"),
     (["step", "--campaign", "table5_2", "--board", "tcp:127.0.0.1:1", "--out", "/proc/benchtool-x"], 2,
      "cannot create --out"),

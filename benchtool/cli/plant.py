@@ -41,18 +41,7 @@ def _parser():
         help="MAVLink endpoint: tcpin:HOST:PORT (port 0 = a free one), udpin:HOST:PORT or "
         "udpout:HOST:PORT (default tcpin:127.0.0.1:5760; with --firmware sitl a free 5760 + 10 N)",
     )
-    p.add_argument(
-        "--firmware",
-        metavar="sitl[:PATH]",
-        help="run real ArduCopter firmware (ArduPilot SITL) on the plant's physics instead of the "
-        "simulated board: PATH, else $BENCHTOOL_SITL, else arducopter on the PATH (docs/sitl.md)",
-    )
-    p.add_argument(
-        "--firmware-dir",
-        metavar="DIR",
-        help="the firmware's working folder (eeprom, logs/*.BIN, scripts/), kept; default a temporary "
-        "one removed at exit",
-    )
+    _add_firmware_args(p)
     p.add_argument("--mavlink-pty", action="store_true", help="serve MAVLink on a pseudo-terminal instead")
     p.add_argument("--speed", type=float, default=1.0, help="board time runs N times faster than wall time")
     p.add_argument(
@@ -110,6 +99,22 @@ def _parser():
     p.add_argument("--describe", action="store_true", help="print the plant's true parameters and exit")
     p.add_argument("--json", action="store_true", help="one JSON line on stdout (the ready object)")
     return p
+
+
+def _add_firmware_args(p) -> None:
+    """--firmware and --firmware-dir: real ArduCopter SITL on the plant's physics (docs/sitl.md)."""
+    p.add_argument(
+        "--firmware",
+        metavar="sitl[:PATH]",
+        help="run real ArduCopter firmware (ArduPilot SITL) on the plant's physics instead of the "
+        "simulated board: PATH, else $BENCHTOOL_SITL, else arducopter on the PATH (docs/sitl.md)",
+    )
+    p.add_argument(
+        "--firmware-dir",
+        metavar="DIR",
+        help="the firmware's working folder (eeprom, logs/*.BIN, scripts/), kept; default a temporary "
+        "one removed at exit",
+    )
 
 
 def signing_key_bytes(text: str) -> bytes:
@@ -218,7 +223,7 @@ def _run(args) -> int:
     if args.firmware is not None and not args.describe:
         from benchtool.cli.plant_sitl import run_sitl
 
-        return run_sitl(args)
+        return run_sitl(args, config_from_args)
     cfg = config_from_args(args)
     if args.describe:
         truth = describe_config(cfg)

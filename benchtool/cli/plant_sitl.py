@@ -45,8 +45,9 @@ def _instance_from_mavlink(url: str | None) -> int | None:
         raise UsageError(str(exc)) from None
 
 
-def run_sitl(args) -> int:
-    from benchtool.cli.plant import config_from_args
+def run_sitl(args, config_from_args) -> int:
+    """`benchtool plant --firmware sitl`. `config_from_args` is the plant verb's own argument check, passed
+    in so that this module and cli/plant.py do not import each other."""
     from benchtool.plant.sitl.plant import SitlOptions, SitlPlant, install_signals
 
     binary = parse_firmware_spec(args.firmware)

@@ -61,6 +61,11 @@ def _parser():
     p.add_argument("--allow-other-gcs", action="store_true",
                    help="start even while another ground station is on the link (recorded in the sidecars); "
                         "by default the preflight refuses, naming it")
+    p.add_argument("--gcs-failsafe-timeout", type=float, default=1.0, metavar="S",
+                   help="the FS_GCS_TIMEOUT the preflight sets, in seconds of board time (1-10, default 1): "
+                        "the board disarms this long after this host's last heartbeat. Raise it only for a "
+                        "simulated board running faster than real time on a busy machine (SITL at --speed 10: "
+                        "1 s of board time is 0.1 s of this host's time); the lost-host bound grows with it")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for the first heartbeat (default 5)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")
@@ -111,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
 def _validate(args) -> bytes | None:
     """Every check of the options that the real run makes (the dry run makes the same); the signing key."""
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
+    check_number("--gcs-failsafe-timeout", args.gcs_failsafe_timeout, ge=1, le=10, unit=" s")
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out} exists and is not a folder")
     if args.signing_key is None:
@@ -179,7 +185,8 @@ def _run(plan, only, args, key: bytes | None) -> int:
         summary = run_campaign(args.board, plan, args.out, arm=args.arm, resume=args.resume, notes=args.notes,
                                only=only, reference_via=args.reference_via, progress=progress, echo=echo,
                                heartbeat_timeout_s=args.heartbeat_timeout, signing_key=key,
-                               allow_other_gcs=args.allow_other_gcs)
+                               allow_other_gcs=args.allow_other_gcs,
+                               gcs_failsafe_timeout_s=args.gcs_failsafe_timeout)
     except CampaignExists as exc:
         raise UsageError(str(exc)) from None
     except BoardError as exc:

@@ -125,9 +125,11 @@ class BoardSession(Generic[BoardT]):
                                  "--allow-other-gcs)")
         return self.other_gcs
 
-    def enable_gcs_failsafe(self, timeout_s: float = 2.0) -> dict[str, Any]:
-        """FS_GCS_ENABLE / FS_GCS_TIMEOUT read, set and read back (PreflightError if the board lacks them,
-        takes other values, or watches another system id than this host's heartbeat comes from)."""
+    def enable_gcs_failsafe(self, timeout_s: float = 2.0,
+                            failsafe_timeout_s: float = FS_GCS_TIMEOUT_S) -> dict[str, Any]:
+        """FS_GCS_ENABLE / FS_GCS_TIMEOUT (= `failsafe_timeout_s`, board time) read, set and read back
+        (PreflightError if the board lacks them, takes other values, or watches another system id than this
+        host's heartbeat comes from)."""
         board = self.board
         names = ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "SYSID_MYGCS")
         try:
@@ -138,7 +140,7 @@ class BoardSession(Generic[BoardT]):
             raise PreflightError(f"the board's SYSID_MYGCS is {before['SYSID_MYGCS']:g} but this host sends "
                                  f"as system {board.source_system}: its ground-station failsafe would never "
                                  "see this host's heartbeat")
-        want = {"FS_GCS_ENABLE": float(FS_GCS_ENABLE), "FS_GCS_TIMEOUT": FS_GCS_TIMEOUT_S}
+        want = {"FS_GCS_ENABLE": float(FS_GCS_ENABLE), "FS_GCS_TIMEOUT": float(failsafe_timeout_s)}
         self.failsafe = {"before": {n: before[n] for n in want}, "set": want}
         try:
             board.set_params(want, timeout_s=timeout_s)

@@ -29,7 +29,7 @@ from typing import Any
 
 from benchtool.devices.board import BoardError, CommandRejected, MavlinkBoard
 from benchtool.devices.ports import Clock, MotorBoard, Telemetry
-from benchtool.procedures.bench_session import BoardSession
+from benchtool.procedures.bench_session import FS_GCS_TIMEOUT_S, BoardSession
 from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
 from benchtool.procedures.step_board import (
@@ -299,6 +299,7 @@ def run_campaign(
     signing_key: bytes | None = None,
     heartbeat_timeout_s: float = 5.0,
     allow_other_gcs: bool = False,
+    gcs_failsafe_timeout_s: float = FS_GCS_TIMEOUT_S,
 ) -> dict[str, Any]:
     """Run a campaign (a built-in name, a path, a loaded Campaign or a Plan) against the board at `board_url`.
 
@@ -337,7 +338,7 @@ def run_campaign(
         folder.mkdir(parents=True, exist_ok=True)
         _run_all(board_url, plan, todo, folder, via, summary, arm=arm, notes=notes, progress=progress,
                  echo=echo, signing_key=signing_key, heartbeat_timeout_s=heartbeat_timeout_s,
-                 allow_other_gcs=allow_other_gcs)
+                 allow_other_gcs=allow_other_gcs, gcs_failsafe_timeout_s=gcs_failsafe_timeout_s)
     summary["runs"].sort(key=lambda e: e["index"])
     for outcome in ("completed", "skipped", "aborted", "failed"):
         summary[outcome] = sum(1 for e in summary["runs"] if e["outcome"] == outcome)
@@ -378,7 +379,8 @@ def _run_entry(run: PlannedRun, outcome: str, cause: str | None, folder: Path) -
 
 def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, via: str,
              summary: dict[str, Any], *, arm: bool, notes: str, progress: bool, echo: Callable[[str], None],
-             signing_key: bytes | None, heartbeat_timeout_s: float, allow_other_gcs: bool) -> None:
+             signing_key: bytes | None, heartbeat_timeout_s: float, allow_other_gcs: bool,
+             gcs_failsafe_timeout_s: float = FS_GCS_TIMEOUT_S) -> None:
     camp = plan.campaign
     first = folder / f"{todo[0].id}.tlog"
     _archive_attempt(folder, todo[0].id)
@@ -394,7 +396,8 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
             others = session.require_sole_controller(allow=allow_other_gcs)
             board_checks = preflight_board(board, camp, echo)
             board_checks["other_ground_stations"] = others
-            board_checks["gcs_failsafe"] = session.enable_gcs_failsafe()
+            board_checks["gcs_failsafe"] = session.enable_gcs_failsafe(
+                failsafe_timeout_s=gcs_failsafe_timeout_s)
             send = ReferenceSender(board, via)
             send.echo = attach_echo_watch(board)
             if via == "rc":

@@ -59,8 +59,11 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     fw_dir = work / "fw"
     with start_plant("--firmware", f"sitl:{sitl_binary}", "--firmware-dir", str(fw_dir), speed=10.0) as plant:
         install(plant.mavlink_url)
+        # at speed 10 the default 1 s failsafe is 0.1 s of this host's time: a busy CI machine (the firmware,
+        # its physics, this host and pytest on two cores) can stall the host's heartbeat that long, and the
+        # firmware then disarms as it should (seen once); 4 s of board time is 0.4 s of host time
         step = benchtool("step", "--board", plant.mavlink_url, "--campaign", "table5_2", "--runs", "3.18-0.1",
-                         "--out", str(work / "logs"), "--arm", "--yes", "--json")
+                         "--out", str(work / "logs"), "--arm", "--yes", "--json", "--gcs-failsafe-timeout", "4")
         assert step.returncode == 0, step.stderr
         changes = [json.loads(line) for line in plant.record_path.read_text().splitlines()]
     # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
