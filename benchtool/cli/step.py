@@ -64,8 +64,8 @@ def _parser():
     p.add_argument("--gcs-failsafe-timeout", type=float, default=1.0, metavar="S",
                    help="the FS_GCS_TIMEOUT the preflight sets, in seconds of board time (1-10, default 1): "
                         "the board disarms this long after this host's last heartbeat. Raise it only for a "
-                        "simulated board running faster than real time on a busy machine (SITL at --speed 10: "
-                        "1 s of board time is 0.1 s of this host's time); the lost-host bound grows with it")
+                        "simulated board running faster than real time on a busy machine (SITL at --speed "
+                        "10: 1 s of board time is 0.1 s of this host's time); the lost-host bound grows too")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, metavar="S",
                    help="seconds to wait for the first heartbeat (default 5)")
     p.add_argument("--json", action="store_true", help="one JSON object on stdout")

@@ -83,6 +83,7 @@ class BoardSession(Generic[BoardT]):
         self.streams_restored: dict[str, str] = {}  # how each was put back (close)
         self.stop_problems: list[str] = []
         self.failsafe: dict[str, Any] = {}  # what enable_gcs_failsafe found, set, and how close restored it
+        self.onboard_switch: dict[str, Any] = {}  # the same for the on-board script's ETC_ENABLE
         self.other_gcs: dict[str, Any] = {}  # what require_sole_controller saw
         self._connected_wall = math.nan
         self._old_sigterm: Any = None
@@ -153,6 +154,33 @@ class BoardSession(Generic[BoardT]):
                 raise PreflightError(f"parameter {n}: set {v:g}, board reads back {read_back[n]:g}")
         return self.failsafe
 
+    def enable_onboard_controller(self, name: str, timeout_s: float = 2.0) -> dict[str, Any]:
+        """The on-board script's switch (`name`, ETC_ENABLE) read, set to 1 and read back; `close` puts the
+        value found back on every exit path it survives, so that a board flown later is not left with a
+        script that drives the motors whenever it is armed. PreflightError if it cannot be set."""
+        board = self.board
+        try:
+            before = board.get_params((name,), timeout_s=timeout_s)[name]
+            self.onboard_switch = {"name": name, "before": before, "set": 1.0}
+            board.set_params({name: 1.0}, timeout_s=timeout_s)
+            got = board.get_params((name,), timeout_s=timeout_s)[name]
+        except BoardError as exc:
+            raise PreflightError(f"cannot turn the on-board script on ({name} 1): {exc}") from exc
+        self.onboard_switch["read_back"] = got
+        if got != 1.0:
+            raise PreflightError(f"parameter {name}: set 1, board reads back {got:g}")
+        return self.onboard_switch
+
+    def _restore_onboard_switch(self) -> None:
+        sw = self.onboard_switch
+        if not sw or sw.get("before") == 1.0:
+            return
+        try:
+            self.board.set_params({sw["name"]: sw["before"]}, timeout_s=1.0, rounds=2)
+            sw["restored"] = "ok"
+        except Exception as exc:  # close() must not raise
+            sw["restored"] = f"failed: {type(exc).__name__}: {exc}"
+
     def guard_board(self, guard: SafetyGuard, *, allow_other_gcs: bool = False) -> None:
         """Conditions on `guard` from what the board says from now on: a motor command refused or unanswered
         ("MAV_CMD_DO_MOTOR_TEST: DENIED"), the board's own failsafe ("board failsafe: GCS Failsafe -
@@ -211,6 +239,7 @@ class BoardSession(Generic[BoardT]):
                     self.stop_problems.append(f"stop_motors: {type(exc).__name__}: {exc}")
             if self.streams_before:
                 self.streams_restored = restore_rates(self.board, self.streams_before)
+            self._restore_onboard_switch()  # after the stop: 0 hands the outputs back to ArduPilot
             self._restore_failsafe()
         finally:
             self.board.close()

@@ -20,6 +20,7 @@ from benchtool.procedures.bench_session import PreflightError
 from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
+    ENABLE_PARAM,
     ETC_PARAMS,
     EVENT_MESSAGE,
     EVENT_NAME,
@@ -53,6 +54,8 @@ def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[s
     out["params_offered"] = len(offered)
     out["mot_pwm_min_us"] = board.pwm_min()  # read now: the stop path must not wait for a round trip
     out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
+    # stock ArduPilot running benchtool's on-board script: its switch, which the session turns on and back
+    out["onboard_switch"] = ENABLE_PARAM.name if ENABLE_PARAM.name in offered else None
 
     out["streams"] = request_streams(board)
     rates = measure_rates(board, ("ATTITUDE", EVENT_MESSAGE), window_s=1.0, stall_s=limits.link_timeout_s * 2)

@@ -398,6 +398,9 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
             board_checks["other_ground_stations"] = others
             board_checks["gcs_failsafe"] = session.enable_gcs_failsafe(
                 failsafe_timeout_s=gcs_failsafe_timeout_s)
+            switch = board_checks.get("onboard_switch")  # stock ArduPilot with benchtool's script: it drives
+            if switch:
+                board_checks["onboard_enable"] = session.enable_onboard_controller(switch)
             send = ReferenceSender(board, via)
             send.echo = attach_echo_watch(board)
             if via == "rc":

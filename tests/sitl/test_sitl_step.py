@@ -43,10 +43,24 @@ def set_param(url: str, name: str, value: float) -> None:
         conn.close()
 
 
-def install(url: str) -> None:
+def read_param(url: str, name: str) -> float:
+    conn = mavutil.mavlink_connection(url, source_system=255)
+    try:
+        assert conn.wait_heartbeat(timeout=30) is not None
+        conn.mav.param_request_read_send(1, 1, name.encode(), -1)
+        msg = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=30,
+                              condition=f'PARAM_VALUE.param_id=="{name}"')
+        assert msg is not None
+        return msg.param_value
+    finally:
+        conn.close()
+
+
+def install(url: str, *, enable: bool = True) -> None:
     res = benchtool("firmware", "install", "--board", url, "--json")
     assert res.returncode == 0, res.stderr
-    set_param(url, "ETC_ENABLE", 1.0)
+    if enable:
+        set_param(url, "ETC_ENABLE", 1.0)
 
 
 def updates(report_dir: Path) -> dict:
@@ -58,13 +72,15 @@ def updates(report_dir: Path) -> dict:
 def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work):
     fw_dir = work / "fw"
     with start_plant("--firmware", f"sitl:{sitl_binary}", "--firmware-dir", str(fw_dir), speed=10.0) as plant:
-        install(plant.mavlink_url)
+        install(plant.mavlink_url, enable=False)  # the step's preflight turns the script on, and back off
         # at speed 10 the default 1 s failsafe is 0.1 s of this host's time: a busy CI machine (the firmware,
         # its physics, this host and pytest on two cores) can stall the host's heartbeat that long, and the
         # firmware then disarms as it should (seen once); 4 s of board time is 0.4 s of host time
         step = benchtool("step", "--board", plant.mavlink_url, "--campaign", "table5_2", "--runs", "3.18-0.1",
-                         "--out", str(work / "logs"), "--arm", "--yes", "--json", "--gcs-failsafe-timeout", "4")
+                         "--out", str(work / "logs"), "--arm", "--yes", "--json",
+                         "--gcs-failsafe-timeout", "4")
         assert step.returncode == 0, step.stderr
+        assert read_param(plant.mavlink_url, "ETC_ENABLE") == 0.0  # put back as found: a board flown later
         changes = [json.loads(line) for line in plant.record_path.read_text().splitlines()]
     # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
     driven = [c["pwm_us"] for c in changes if c["kind"] == "outputs"]
