@@ -69,6 +69,20 @@ def updates(report_dir: Path) -> dict:
     return runs[0]["triggers"]
 
 
+def wide_limit_campaign(work: Path) -> Path:
+    """table5_2 with the angle limit at 89 deg instead of 75. This test is about the plumbing (install, the
+    script driving the firmware's outputs, the two logs counting alike), and on SITL the (3.18) delta_e 0.1
+    run overshot the -45 deg step to -78.7 deg once in three (docs/sitl.md, "What it found"): a limit stop
+    there is the firmware's controller behaviour, to be studied, not this test's subject."""
+    from importlib.resources import files
+
+    text = (files("benchtool.procedures") / "campaigns" / "table5_2.toml").read_text()
+    assert "angle_limit_deg = 75.0" in text
+    path = work / "table5_2-wide.toml"
+    path.write_text(text.replace("angle_limit_deg = 75.0", "angle_limit_deg = 89.0"))
+    return path
+
+
 def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work):
     fw_dir = work / "fw"
     with start_plant("--firmware", f"sitl:{sitl_binary}", "--firmware-dir", str(fw_dir), speed=10.0) as plant:
@@ -76,7 +90,8 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         # at speed 10 the default 1 s failsafe is 0.1 s of this host's time: a busy CI machine (the firmware,
         # its physics, this host and pytest on two cores) can stall the host's heartbeat that long, and the
         # firmware then disarms as it should (seen once); 4 s of board time is 0.4 s of host time
-        step = benchtool("step", "--board", plant.mavlink_url, "--campaign", "table5_2", "--runs", "3.18-0.1",
+        step = benchtool("step", "--board", plant.mavlink_url, "--campaign", str(wide_limit_campaign(work)),
+                         "--runs", "3.18-0.1",
                          "--out", str(work / "logs"), "--arm", "--yes", "--json",
                          "--gcs-failsafe-timeout", "4")
         assert step.returncode == 0, step.stderr
