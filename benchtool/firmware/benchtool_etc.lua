@@ -7,7 +7,8 @@
 --   attitude from ahrs:get_quaternion(), rate from ahrs:get_gyro(); the reference from SET_ATTITUDE_TARGET
 --   (mavlink:register_rx_msgid) or RC channels 1/2 (roll/pitch sticks, +-500 us = +-ANGLE_MAX), the last one
 --   received wins; the error quaternion; the triggering rule ETC_RULE; the saturating controller (ETC_VARIANT:
---   0 corrected, 1 the thesis's printed forms) recomputed only when the rule fires, held otherwise; the mixer
+--   0 corrected, 1 the thesis's printed forms) recomputed only when the rule fires (or the
+--   reference has moved, REF_STEP_COS), held otherwise; the mixer
 --   (2.10)-(2.11) in the linear window [ETC_U_MIN, ETC_U_MAX] us above MOT_PWM_MIN; servo outputs 1-4 (the
 --   thesis's motors 1-4) through SRV_Channels:set_output_pwm_chan_timeout with a timeout of two samples, so
 --   that ArduPilot's own outputs return by themselves if the script stops.
@@ -283,11 +284,20 @@ local function rule_fires(R, q, w)
   return e2 > de2
 end
 
-local function rule_decide(R, q, w)
+-- force: the reference moved (REF_STEP_COS), an update whatever the rule says
+local function rule_decide(R, q, w, force)
   q = normalize_error(q)
   -- evaluated even before the first update, as the Python rule does (its value is then ignored)
   local fires = rule_fires(R, q, w)
-  return (not R.has) or fires
+  return (not R.has) or (force == true) or fires
+end
+
+-- the reference moved by more than REFERENCE_STEP_DEG since the one of the last update (ref_k): the
+-- rule's stored state is about the old error, and (3.8)/(3.17) cannot fire on a stand at rest whose gyro
+-- bias points the favourable way (board_contract.REFERENCE_STEP_DEG)
+local function reference_moved(ref, ref_k)
+  if ref_k == nil then return false end
+  return abs(ref[1] * ref_k[1] + ref[2] * ref_k[2] + ref[3] * ref_k[3] + ref[4] * ref_k[4]) < REF_STEP_COS
 end
 
 local function rule_commit(R, q, w, out)
@@ -520,7 +530,7 @@ local function engage(v, yaw)
   read_stock_params()
   state.engaged, state.mode = true, vehicle:get_mode()
   state.rule = new_rule(state.rule_code, state.P, v.ALPHA, v.DELTA_E)
-  state.tau, state.pwm = { 0.0, 0.0, 0.0 }, nil
+  state.tau, state.pwm, state.ref_k = { 0.0, 0.0, 0.0 }, nil, nil
   if state.ref_source ~= "attitude-target" then state.ref_q = from_euler(0.0, 0.0, yaw) end
   state.yaw0 = yaw
   state.rc_last = nil
@@ -588,9 +598,10 @@ local function sample()
   local q = error_quaternion(qb, state.ref_q)
   local R = state.rule
   state.samples = state.samples + 1
-  local updated = rule_decide(R, q, w)
+  local updated = rule_decide(R, q, w, reference_moved(state.ref_q, state.ref_k))
   local out = nil
   if updated then
+    state.ref_k = state.ref_q
     out = control(q, w, state.P)
     rule_commit(R, q, w, out)
     state.tau = out.tau
@@ -636,8 +647,8 @@ end
 benchtool_etc = {
   control = control, artificial_torque = artificial_torque, potential_energy = potential_energy,
   t_star = t_star, jacobian_T = jacobian_T, decompose = decompose, normalize_error = normalize_error,
-  new_rule = new_rule, rule_decide = rule_decide, rule_commit = rule_commit, mix = mix,
-  from_euler = from_euler, error_quaternion = error_quaternion, state = state, update = update,
+  new_rule = new_rule, rule_decide = rule_decide, reference_moved = reference_moved, rule_commit = rule_commit,
+  mix = mix,  from_euler = from_euler, error_quaternion = error_quaternion, state = state, update = update,
 }
 
 local function init()

@@ -7,6 +7,7 @@ held torque to PWM in the linear window. The math is benchtool.model's, the same
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from benchtool.protocols import board_contract as bc
 
 RULE_BY_CODE: dict[int, str] = {int(code): name for name, code in bc.RULE_NAMES.items()}
 _N_DATA = 58  # DEBUG_FLOAT_ARRAY.data length
+_REF_STEP_COS = math.cos(math.radians(bc.REFERENCE_STEP_DEG) / 2.0)
 
 
 @dataclass
@@ -36,6 +38,7 @@ class Onboard:
         self.tau = np.zeros(3)
         self._ref_key: tuple[float, float, float] | None = None
         self._q_d = None
+        self._ref_k: np.ndarray | None = None  # the reference of the last update
         # the PWM depends on the held torque and a few parameters only: recomputed at updates (and when
         # one of those parameters changes), not at every sample of the hold
         self._tau_version = 0
@@ -71,6 +74,7 @@ class Onboard:
 
     def reset(self) -> None:
         self.rule.reset()
+        self._ref_k = None
         self.tau = np.zeros(3)
         self._tau_version += 1
 
@@ -88,9 +92,12 @@ class Onboard:
         q = quaternion.error_quaternion(q_b, q_d)
         w = np.array([p, q_rate, r])
         self.samples += 1
-        updated = bool(self.rule.decide(q, w))
+        # a reference moved since the last update forces one, as the Lua script (bc.REFERENCE_STEP_DEG)
+        moved = self._ref_k is not None and abs(float(np.dot(q_d, self._ref_k))) < _REF_STEP_COS
+        updated = bool(self.rule.decide(q, w)) or moved
         out = None
         if updated:
+            self._ref_k = q_d
             out = ctl.control(q, w, self.cp)
             self.rule.commit(q, w, out)
             self.tau = np.asarray(out.tau, dtype=float)

@@ -128,6 +128,15 @@ FORCE_ARM_DISARM = 21196
 ENABLE_PARAM = _p("ETC_ENABLE", 0, "1", "on-board script: 1 lets it drive the motors while armed, 0 stops it",
                   0, 1, integer=True)
 
+#: A reference that has moved by more than this (the angle between the reference attitudes) since the last
+#: control update forces an update, in both on-board controllers (the Lua script and the plant's Python one).
+#: The rules' stored state (T(q_k), the (3.17) Jacobian at q_k) is about the error to the old reference, and
+#: the Lyapunov rules (3.8) and (3.17) cannot fire on a stand at rest: their left side is linear in the body
+#: rate, so a gyro whose residual bias points the favourable way keeps it below zero for ever (real
+#: ArduCopter SITL, table5_2's 3.17-0.1: ahrs:get_gyro() read +0.0003 rad/s at rest and the stand never left
+#: -45 deg). 1 deg is 11 us of RC stick at ANGLE_MAX 45 deg: receiver jitter does not force updates.
+REFERENCE_STEP_DEG = 1.0
+
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in ALL_PARAMS}
 
