@@ -83,7 +83,9 @@ def wide_limit_campaign(work: Path) -> Path:
     return path
 
 
-def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work):
+# (3.17) held -45 deg on SITL for ever until a moved reference forced an update (docs/sitl.md)
+@pytest.mark.parametrize("run_id", ["3.18-0.1", "3.17-0.1"])
+def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work, run_id):
     fw_dir = work / "fw"
     with start_plant("--firmware", f"sitl:{sitl_binary}", "--firmware-dir", str(fw_dir), speed=10.0) as plant:
         install(plant.mavlink_url, enable=False)  # the step's preflight turns the script on, and back off
@@ -91,7 +93,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         # its physics, this host and pytest on two cores) can stall the host's heartbeat that long, and the
         # firmware then disarms as it should (seen once); 4 s of board time is 0.4 s of host time
         step = benchtool("step", "--board", plant.mavlink_url, "--campaign", str(wide_limit_campaign(work)),
-                         "--runs", "3.18-0.1",
+                         "--runs", run_id,
                          "--out", str(work / "logs"), "--arm", "--yes", "--json",
                          "--gcs-failsafe-timeout", "4")
         assert step.returncode == 0, step.stderr
@@ -100,7 +102,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
     driven = [c["pwm_us"] for c in changes if c["kind"] == "outputs"]
     assert any(abs(p[2] - p[3]) > 40 for p in driven)
-    tlog = next((work / "logs").rglob("3.18-0.1.tlog"))
+    tlog = next((work / "logs").rglob(f"{run_id}.tlog"))
     bins = sorted((fw_dir / "logs").glob("*.BIN"))
     assert bins, "the firmware wrote no DataFlash log"
     for name, log in (("tlog", tlog), ("bin", bins[-1])):
@@ -109,7 +111,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     from_tlog, from_bin = updates(work / "tlog"), updates(work / "bin")
     assert (from_tlog["source"], from_bin["source"]) == ("event-messages", "dataflash-etc")
     assert from_tlog["baseline_samples"] == from_bin["baseline_samples"] == 250
-    assert 0 < from_tlog["updates"] < 250  # (3.18) triggers at a fraction of the samples
+    assert 0 < from_tlog["updates"] < 250  # the rule triggers at a fraction of the samples
     assert from_tlog["updates"] == from_bin["updates"]
     # ArduCopter's ATTITUDE_TARGET is its own target: the reference comes from the runner's sidecar, and
     # the stand followed it (a 90 deg step that rises)
