@@ -244,11 +244,18 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         proc.wait(30)
     assert stopped_after(plant, t_err - 0.05) <= STOP_WITHIN_BOARD_S
     # and it was the error, not an earlier stop: the motors were still driven just before it
-    assert any(t_err - 0.3 <= t < t_err - 0.05 and abs(p[2] - p[3]) > 20
+    assert any(t_err - 0.3 <= t < t_err - 0.05 and _driven(p)
                for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
 
 
+def _driven(pwm) -> bool:
+    """The controller's outputs: the rolling pair (outputs 3, 4) above minimum. Not "apart": an
+    event-triggered controller holding a near-zero torque at rest gives the pair equal outputs (seen once
+    under load, when the error came during the first hold)."""
+    return pwm[2] > PWM_MIN + 20 or pwm[3] > PWM_MIN + 20
+
+
 def _last_before(plant, t: float) -> bool:
-    """The outputs in force at board time t were the controller's (outputs 3 and 4 apart)."""
+    """The outputs in force at board time t were the controller's."""
     before = [p for tc, p in plant.backend.servo.changes if tc <= t]
-    return bool(before) and abs(before[-1][2] - before[-1][3]) > 0
+    return bool(before) and _driven(before[-1])
