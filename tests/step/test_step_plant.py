@@ -220,6 +220,13 @@ def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
     assert last_out["pwm_us"][:4] == [MOT_PWM_MIN] * 4
 
 
+def _step_process(plant, path: Path, out: Path) -> subprocess.Popen:
+    """`benchtool step --arm` on the campaign at `path` against the plant, as a process to signal or kill."""
+    return subprocess.Popen([sys.executable, "-m", "benchtool", "step", "--board", plant.mavlink_url,
+                             "--campaign", str(path), "--out", str(out), "--arm", "--yes", "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 @pytest.mark.slow
 def test_sigkill_of_the_host_the_board_disarms_by_itself(tmp_path):
     """Nobody on the host can stop anything: the board's ground-station failsafe disarms within 1.3 s of board
@@ -227,9 +234,7 @@ def test_sigkill_of_the_host_the_board_disarms_by_itself(tmp_path):
     path = short_campaign(tmp_path, LONG_HOLD)
     out = tmp_path / "logs"
     with start_plant(speed=SPEED) as plant:
-        proc = subprocess.Popen([sys.executable, "-m", "benchtool", "step", "--board", plant.mavlink_url,
-                                 "--campaign", str(path), "--out", str(out), "--arm", "--yes", "--json"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = _step_process(plant, path, out)
         try:
             assert _wait_for(lambda: bool(events(plant.records(), "arm")), 30), "never armed"
             proc.kill()
@@ -346,9 +351,7 @@ def test_signals_stop_the_run(tmp_path, sig, rc):
     path = short_campaign(tmp_path, LONG_HOLD)
     out = tmp_path / "logs"
     with start_plant(speed=SPEED) as plant:
-        proc = subprocess.Popen([sys.executable, "-m", "benchtool", "step", "--board", plant.mavlink_url,
-                                 "--campaign", str(path), "--out", str(out), "--arm", "--yes", "--json"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = _step_process(plant, path, out)
         try:
             assert _wait_for(lambda: bool(events(plant.records(), "arm")), 20), "never armed"
             proc.send_signal(sig)
