@@ -7,8 +7,8 @@ high). Over a window, a through-origin slope moves by about r tau mean(u) / mean
 up/down mean cancels it to first order). A ramp is quasi-static when that bias is within the residual
 tolerance; otherwise the fit refuses with the numbers. tau is given (--motor-tau), estimated from the step
 transitions in the data, or, failing both, bounded by the hysteresis (if all of the down-minus-up thrust
-were lag, tau = hysteresis / (2 r c_T)); a bound refuses only when the up and down c_T also differ by more
-than twice the tolerance (the lag is then plainly there).
+were lag: see `hysteresis_tau_bound`, the PWM held between readings); a bound refuses only when the up
+and down c_T also differ by more than twice the tolerance (the lag is then plainly there).
 """
 
 from __future__ import annotations
@@ -39,6 +39,23 @@ def ramp_rates(d: ThrustData, dirs: np.ndarray, sweeps: np.ndarray) -> dict[str,
         if rates:
             out[direction] = float(np.median(rates))
     return out
+
+
+def hysteresis_tau_bound(lag_us: float, rate_us_per_s: float, samples_per_s: float | None) -> float:
+    """The largest motor time constant that a down-minus-up shift of 2 `lag_us` (in PWM) can come from.
+
+    Commanded continuously, a first-order motor reads `rate tau` behind: tau = lag / rate. But a ramp is
+    usually commanded in steps (benchtool's moves the PWM at each scale reading; a stand's software at its
+    own rate) and read a hold after each step: a step of d = rate T us, read T later, has decayed to
+    d exp(-T / tau), and the steps before it add up to lag = d / (exp(T / tau) - 1), so
+    tau = T / ln(1 + rate T / lag). That is never less than lag / rate (ln(1 + x) <= x), so with T the
+    reading period (a hold no longer than it) it bounds tau whichever way the ramp was commanded, where
+    lag / rate alone can be ten times too small (a 30 ms motor read at 10 Hz hides almost all of its lag).
+    """
+    if not samples_per_s or samples_per_s <= 0:
+        return lag_us / rate_us_per_s
+    period_s = 1.0 / samples_per_s
+    return period_s / math.log1p(rate_us_per_s * period_s / lag_us)
 
 
 def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], window: tuple[float, float],
@@ -98,9 +115,10 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
     c_mean = np.mean([f["c_T_N_per_us"] for f in fits.values()]) if fits else math.nan
     if tau is None and hyst is not None and rate > 0 and c_mean > 0:
         if hyst > 0:
-            lag_bound = hyst / (2 * rate * c_mean)
+            lag_bound = hysteresis_tau_bound(hyst / (2 * c_mean), rate, out["samples_per_s"])
             bound = lag_bound if bound is None else min(bound, lag_bound)
-            tau_info["how"] += "; bounded by the hysteresis (as if all of it were lag)"
+            tau_info["how"] += ("; bounded by the hysteresis (as if all of it were lag, the PWM held "
+                                "between readings)")
         else:
             tau_info["how"] += ("; the hysteresis has the opposite sign to a lag (down below up: the battery "
                                 "sagging or the motor warming), so it bounds nothing")

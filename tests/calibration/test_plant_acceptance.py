@@ -235,9 +235,10 @@ def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys
             want = gain * np.interp(v, [t["voltage_V"] for t in table[::-1]],
                                     [t["c_T_N_per_us"] for t in table[::-1]])
             assert step["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
-    # the bound counts all of the hysteresis as lag; the host's command latency adds to it and pauses on a
-    # busy machine take from it: near the truth, not exactly it
-    assert 0.2 * truth["motor_lag_s"] <= r["motor_tau"]["tau_upper_s"] <= 3.0 * truth["motor_lag_s"]
+    # a bound: from the first step (its first reading already settled) and from the hysteresis (as if all of
+    # it were lag, read a hold after each 1 us command); the host's command latency only loosens both, so
+    # it is never well below the truth (before the hold was counted the hysteresis gave 0.003 s for 0.03)
+    assert 0.5 * truth["motor_lag_s"] <= r["motor_tau"]["tau_upper_s"] <= 5.0 * truth["motor_lag_s"]
     # never faster than asked; slower when the host stalled (the ramp pauses rather than jumps)
     assert 0.6 * 25 <= r["rate_us_per_s"]["up"] <= 25 * 1.01
 

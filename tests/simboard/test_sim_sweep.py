@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from conftest import run_sim_sweep
+from sweep_harness import run_sim_sweep
 
 from benchtool.devices import ports
 from benchtool.devices.scales import Scale
@@ -110,3 +110,42 @@ def test_an_exception_stops_the_motor(tmp_path):
     assert run.error == "RuntimeError: disk full"
     _stopped_at_once(run)
     assert not math.isnan(run.guard.tripped_at_s)
+
+
+def test_a_stepped_ramps_hysteresis_bounds_the_motor_lag_from_above(tmp_path):
+    """benchtool's ramp moves the PWM 2.5 us at each 10 Hz scale reading: a 0.1 s motor shows only
+    d / (e^(T/tau) - 1) = 1.45 us of its 2.5 us continuous lag, so the hysteresis read as a continuous lag
+    would bound tau at about 0.05 s, half the truth; read as a held command it gives the truth to within
+    the idealisation (the steps alternate 2 and 3 us, the host's board time moves in 50 ms stamps): seen
+    0.093 s."""
+    from benchtool.analysis.thrust_ramp import hysteresis_tau_bound
+    from benchtool.cli import fit as fit_cli
+    from benchtool.plant.truth import DEFAULT_AIRFRAME
+
+    text = DEFAULT_AIRFRAME.read_text()
+    for old, new in (("lag_s = 0.030", "lag_s = 0.100"), ("capacity_mAh = 2200.0", "capacity_mAh = 22000.0")):
+        assert old in text
+        text = text.replace(old, new)
+    (tmp_path / "slow.toml").write_text(text)
+    bench = SimBench(seed=0, airframe=str(tmp_path / "slow.toml"), scale_rate_hz=10.0)
+    run = run_sim_sweep(bench, plan_sweep(1100, 1600, 50, mode="ramp", ramp_us_per_s=25, dwell_s=0.5),
+                        tmp_path)
+    assert run.guard.reason == "completed", run.error
+    import contextlib
+    import io
+    import json
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert fit_cli.main([str(tmp_path / "raw.csv"), "--window", "100:600", "--ramp-bin", "50",
+                             "--json"]) == 0
+    result = json.loads(out.getvalue())
+    ramp, hyst = result["ramp"], result["hysteresis"]
+    c_T = result["c_T_N_per_us"]
+    lag_us = hyst["mean_down_minus_up_N"] / (2 * c_T)
+    assert ramp["samples_per_s"] == pytest.approx(10.0, rel=0.01)
+    bound = hysteresis_tau_bound(lag_us, 25.0, ramp["samples_per_s"])
+    assert 0.85 * 0.1 <= bound <= 1.3 * 0.1, (lag_us, bound)
+    assert lag_us / 25.0 < 0.7 * 0.1  # the continuous reading of the same hysteresis: below the truth
+    # the data's own step (idle to 1100 us) measures tau itself, and the fit says so
+    assert ramp["motor_tau"]["tau_s"] == pytest.approx(0.1, rel=0.25)

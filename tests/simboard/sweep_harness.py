@@ -1,4 +1,5 @@
-"""The thrust sweep as `benchtool calibrate` runs it (session, guard, watches, limits, raw.csv), simulated."""
+"""The thrust sweep as `benchtool calibrate` runs it (session, guard, watches, limits, raw.csv), simulated
+(a module of its own, not conftest.py: two conftest modules in one run shadow each other by name)."""
 
 from __future__ import annotations
 
