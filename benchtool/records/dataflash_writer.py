@@ -34,10 +34,15 @@ def _layouts(**msgs: tuple[str, str]) -> dict[str, Layout]:
 _RATE_13 = ("Qffffffffffff", "TimeUS,RDes,R,ROut,PDes,P,POut,YDes,Y,YOut,ADes,A,AOut")
 _PID_OLD = ("Qffffff", "TimeUS,Des,P,I,D,FF,AFF")
 _CURR_33 = ("Qfffffcf", "TimeUS,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res")
+#: PIDx from 4.5: DFF added, Limit folded into Flags (as ArduCopter SITL V4.5.0-dev writes it)
+_PID_45 = ("QffffffffffB", "TimeUS,Tar,Act,Err,P,I,D,FF,DFF,Dmod,SRate,Flags")
 _C14 = ("Q" + "H" * 14, "TimeUS," + ",".join(f"C{i}" for i in range(1, 15)))
 
 #: version -> message name -> layout, as the firmware's FMT messages declare them (the fields a report reads;
-#: PIDR stands for PIDR, PIDP and PIDY, CURR/BAT for every instance)
+#: PIDR stands for PIDR, PIDP and PIDY, CURR/BAT for every instance). Checked against: 4.5 = the FMTs of the
+#: ArduCopter SITL V4.5.0-dev build in ../shared/ardupilot-sitl (tests/sitl checks every run); 4.0 BAT and
+#: 4.1 PIDx = ArduPilot's LogStructure.h of those years. The others are from ArduPilot's history as
+#: remembered, unchecked: a real log of that version that disagrees is the truth.
 STOCK_LAYOUTS: dict[str, dict[str, Layout]] = {
     "3.1": _layouts(
         PARM=("Nf", "Name,Value"), MSG=("Z", "Message"),
@@ -73,21 +78,21 @@ STOCK_LAYOUTS: dict[str, dict[str, Layout]] = {
     "4.1": _layouts(
         PARM=("QNf", "TimeUS,Name,Value"), MSG=("QZ", "TimeUS,Message"),
         ATT=("QccccCCCCB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF"),
-        RATE=_RATE_13, PIDR=("QffffffffffB", "TimeUS,Tar,Act,Err,P,I,D,FF,Dmod,SRate,Limit,Flags"),
+        RATE=_RATE_13, PIDR=("QfffffffffB", "TimeUS,Tar,Act,Err,P,I,D,FF,Dmod,SRate,Limit"),
         RCOU=_C14, BAT=("QBfffffcfB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct"),
     ),
     "4.5": _layouts(
-        PARM=("QNfB", "TimeUS,Name,Value,Default"), MSG=("QZ", "TimeUS,Message"),
+        PARM=("QNff", "TimeUS,Name,Value,Default"), MSG=("QZ", "TimeUS,Message"),
         ATT=("QccccCCCCB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF"),
         RATE=("Q" + "f" * 13, _RATE_13[1] + ",AOutSlew"),
-        PIDR=("QfffffffffffB", "TimeUS,Tar,Act,Err,P,I,D,FF,DFF,Dmod,SRate,Limit,Flags"),
-        RCOU=_C14, BAT=("QBfffffcfBBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H,SH"),
+        PIDR=_PID_45, RCOU=_C14,
+        BAT=("QBfffffcfBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H"),
     ),
     "4.7": _layouts(
         PARM=("QNff", "TimeUS,Name,Value,Default"), MSG=("QZ", "TimeUS,Message"),
         ATT=("QffffffB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,AEKF"),
         RATE=("Q" + "f" * 13, _RATE_13[1] + ",AOutSlew"),
-        PIDR=("QfffffffffffB", "TimeUS,Tar,Act,Err,P,I,D,FF,DFF,Dmod,SRate,Limit,Flags"),
+        PIDR=_PID_45,
         RCOU=_C14, BAT=("QBfffffcfBBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H,SH"),
     ),
 }

@@ -83,6 +83,19 @@ def wide_limit_campaign(work: Path) -> Path:
     return path
 
 
+def assert_layouts_are_the_firmwares(path) -> None:
+    """The DataFlash layouts benchtool writes for its tests as "4.5" (records/dataflash_writer.py) are the
+    FMTs this V4.5.0-dev firmware writes, for every message a report reads."""
+    from pymavlink import DFReader
+
+    from benchtool.records.dataflash_writer import STOCK_LAYOUTS
+
+    formats = {f.name: f for f in DFReader.DFReader_binary(str(path)).formats.values()}
+    for name, layout in STOCK_LAYOUTS["4.5"].items():
+        for real in ([formats[name]] if name != "PIDR" else [formats[n] for n in ("PIDR", "PIDP", "PIDY")]):
+            assert (real.format, tuple(real.columns)) == (layout.format, layout.columns), name
+
+
 # (3.17) held -45 deg on SITL for ever until a moved reference forced an update (docs/sitl.md)
 @pytest.mark.parametrize("run_id", ["3.18-0.1", "3.17-0.1"])
 def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_binary, work, run_id):
@@ -105,6 +118,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     tlog = next((work / "logs").rglob(f"{run_id}.tlog"))
     bins = sorted((fw_dir / "logs").glob("*.BIN"))
     assert bins, "the firmware wrote no DataFlash log"
+    assert_layouts_are_the_firmwares(bins[-1])
     for name, log in (("tlog", tlog), ("bin", bins[-1])):
         res = benchtool("report", str(log), "--window-from", "log", "--out", str(work / name), "--json")
         assert res.returncode == 0, res.stderr
