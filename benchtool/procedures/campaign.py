@@ -3,8 +3,9 @@
 A campaign file holds a reference sequence (roll/pitch/yaw steps, each held for a time), the runs (each a
 triggering rule with its parameters), the controller parameters (a preset or explicit values, c_T from a
 calibration file, J from an inertia file) and the safety limits. `build_plan` expands it into a list of
-`PlannedRun`s, each a list of `Step`s that the runner (`step_campaign`) executes one by one and that a dry
-run lists without touching hardware.
+`PlannedRun`s, each a list of steps (`campaign_steps`: SetParams, Arm, HoldReference, Level, Disarm) that
+the runner (`step_campaign`, through `plan.execute_plan`) executes one by one and that a dry run lists
+without touching hardware.
 
 Layout of a campaign file (see `campaigns/table5_2.toml`, the thesis's campaign):
 
@@ -39,6 +40,7 @@ from benchtool.procedures.campaign_inputs import (
     read_calibration_file,
     read_inertia_file,
 )
+from benchtool.procedures.campaign_steps import Arm, CampaignStep, Disarm, HoldReference, Level, SetParams
 from benchtool.protocols.board_contract import (
     ETC_PARAMS,
     PARAMS_BY_NAME,
@@ -134,27 +136,6 @@ class Campaign:
 
 
 @dataclass(frozen=True)
-class Step:
-    """One action of a run. `action` is one of: set_params, arm, hold_reference, level, disarm."""
-
-    action: str
-    args: dict[str, Any] = field(default_factory=dict)
-
-    def describe(self) -> str:
-        if self.action == "set_params":
-            return f"set and read back {len(self.args['parameters'])} parameters"
-        if self.action == "hold_reference":
-            a = self.args
-            return (f"reference roll {a['roll_deg']:+.1f} pitch {a['pitch_deg']:+.1f} "
-                    f"yaw {a['yaw_deg']:+.1f} deg from t = {a['start_s']:.2f} s for {a['hold_s']:.2f} s")
-        if self.action == "level":
-            return "reference back to level"
-        if self.action == "disarm":
-            return "disarm (motors to minimum)"
-        return self.action
-
-
-@dataclass(frozen=True)
 class PlannedRun:
     index: int  # 1-based position in the campaign
     id: str  # file stem of the run's tlog and sidecar
@@ -163,9 +144,19 @@ class PlannedRun:
     repeat: int  # 1-based
     parameters: dict[str, float]  # every ETC_ parameter the run sets, by name
     reference: tuple[ReferenceStep, ...]
-    steps: tuple[Step, ...]
+    steps: tuple[CampaignStep, ...]  # SetParams first (`setup`), then what runs under the guard (`guarded`)
     notes: str
     predicted: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def setup(self) -> SetParams:
+        """The parameters, set and read back before the guard is entered."""
+        return next(s for s in self.steps if isinstance(s, SetParams))
+
+    @property
+    def guarded(self) -> tuple[CampaignStep, ...]:
+        """The steps the executor runs under the guard: everything after the parameters."""
+        return tuple(s for s in self.steps if not isinstance(s, SetParams))
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -567,16 +558,16 @@ def build_plan(campaign: Campaign, *, arm: bool = False) -> Plan:
             if spec.delta_e is not None:
                 params["ETC_DELTA_E"] = spec.delta_e
             params.update(spec.params)
-            steps: list[Step] = [Step("set_params", {"parameters": params})]
+            steps: list[CampaignStep] = [SetParams(params)]
             if arm:
-                steps.append(Step("arm"))
+                steps.append(Arm())
             start = 0.0
             for r in campaign.reference.steps:
-                steps.append(Step("hold_reference", {**asdict(r), "start_s": start}))
+                steps.append(HoldReference(r.roll_deg, r.pitch_deg, r.yaw_deg, r.hold_s, start_s=start))
                 start += r.hold_s
-            steps.append(Step("level"))
+            steps.append(Level())
             if arm:
-                steps.append(Step("disarm"))
+                steps.append(Disarm())
             run_id = spec.name if campaign.repeats == 1 else f"{spec.name}-r{repeat}"
             runs.append(PlannedRun(index=index, id=run_id, rule=spec.rule,
                                    rule_code=int(RULE_NAMES[spec.rule]), repeat=repeat, parameters=params,

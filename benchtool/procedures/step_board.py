@@ -11,13 +11,12 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from benchtool.devices.board import BoardError, ParamError
 from benchtool.devices.ports import MotorBoard, Parameters, PreflightBoard, ReferenceBoard, Streams, Telemetry
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
 from benchtool.procedures.bench_session import PreflightError
-from benchtool.procedures.campaign import Campaign, Plan
 from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
     ENABLE_PARAM,
@@ -27,6 +26,9 @@ from benchtool.protocols.board_contract import (
     PARAMS_BY_NAME,
     STOCK_PARAMS,
 )
+
+if TYPE_CHECKING:  # types only: the campaign's plan is built from this module's step kinds
+    from benchtool.procedures.campaign import Campaign, Plan
 
 __all__ = ["PreflightError"]  # (defined with the session, which raises it too) and the functions below
 

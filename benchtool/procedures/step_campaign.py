@@ -27,33 +27,27 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from benchtool.devices.board import BoardError, CommandRejected, MavlinkBoard
-from benchtool.devices.ports import Clock, MotorBoard, Telemetry
+from benchtool.devices.board import BoardError, MavlinkBoard
+from benchtool.devices.ports import Clock, MotorBoard
 from benchtool.procedures.bench_session import FS_GCS_TIMEOUT_S, BoardSession
-from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, Step, build_plan, load_campaign
-from benchtool.procedures.safety import SafetyGuard, SafetyStop
+from benchtool.procedures.campaign import Campaign, Plan, PlannedRun, build_plan, load_campaign
+from benchtool.procedures.campaign_steps import CampaignContext
+from benchtool.procedures.plan import execute_plan
+from benchtool.procedures.safety import SafetyGuard
 from benchtool.procedures.step_board import (
     EchoWatch,
     LinkWatch,
     PreflightError,
     ReferenceSender,
     attach_echo_watch,
-    event_check,
     motors_at_minimum_since,
     preflight_board,
     rc_reference_check,
-    set_and_verify,
 )
-from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
-#: Board time between two references: more than the 1 ms of a time_boot_ms stamp, so no two share one.
-MIN_GAP_S = 1.5e-3
-#: How long (wall s) a hold waits for the board's ATTITUDE_TARGET echo of a new reference before timing the
-#: hold from the first send instead.
-ECHO_WAIT_S = 1.0
 
 
 class CampaignExists(ValueError):
@@ -130,109 +124,6 @@ class _Progress:
 
 
 # --- one run ----------------------------------------------------------------------------------------------
-
-def _execute_run(board: MotorBoard, run: PlannedRun, campaign: Campaign, send: ReferenceSender,
-                 guard: SafetyGuard, sidecar: dict[str, Any], write: Callable[[], None], progress: _Progress
-                 ) -> None:
-    echo = send.echo if send.echo is not None else EchoWatch()  # unattached: never sees an echo
-    rate = campaign.reference.rate_hz
-    stall = campaign.safety.link_timeout_s
-    t0: float | None = None
-    events0 = 0
-    for step in run.steps:
-        guard.check()
-        if step.action == "set_params":
-            continue  # done before the guard: a refused parameter is a preflight failure, not a stop
-        if step.action == "arm":
-            # marked before the command: from here on every stop path disarms. Not under the guard's lock
-            # (arming waits for the heartbeat to say so, and a trip meanwhile must not wait for it).
-            sidecar["armed_by_runner"] = True
-            write()
-            try:
-                board.arm()
-            except CommandRejected as exc:  # DENIED, FAILED, no answer: the cause is the refusal itself
-                guard.trip(str(exc))
-                raise SafetyStop(str(exc)) from None
-            sidecar["armed_board_time_s"] = board.board_time_s
-        elif step.action == "hold_reference":
-            if t0 is None:
-                t0 = board.board_time_s
-                events0 = board.message_count(EVENT_MESSAGE)
-            _hold(board, step, t0, send, echo, rate, stall, guard, sidecar, progress)
-        elif step.action == "level":
-            # after the last hold's end on the board's clock (its references are counted up to there), and
-            # never in the millisecond of the last reference sent
-            steps = sidecar["reference"]["steps"]
-            after = max(send.last_board_s, steps[-1]["board_end_s"] if steps else -math.inf) + MIN_GAP_S
-            try:
-                board.wait_board_time(after, stall_timeout_s=stall)
-            except BoardError:
-                guard.check()
-            guard.command(send, 0.0, 0.0, 0.0)
-            if t0 is not None:  # over the reference steps, while the controller ran
-                sidecar["events"] = event_check(board, events0, t0, run.parameters["ETC_LOOP_HZ"])
-        elif step.action == "disarm":
-            board.disarm()
-
-
-def _hold(board: Telemetry, step: Step, t_run0: float, send: ReferenceSender, echo: EchoWatch,
-          rate_hz: float, stall_s: float, guard: SafetyGuard, sidecar: dict[str, Any], progress: _Progress
-          ) -> None:
-    """Send one reference step at `rate_hz` of board time until it has been held for `hold_s`.
-
-    The hold is timed from the moment the board's ATTITUDE_TARGET echo shows the new reference (so every step
-    lasts `hold_s` on the board, whatever the link's latency), or from the first send when no echo comes
-    within ECHO_WAIT_S of wall time (a board that does not echo)."""
-    a = step.args
-    start = board.board_time_s
-    end = start + a["hold_s"]
-    entry = {k: a[k] for k in ("roll_deg", "pitch_deg", "yaw_deg", "hold_s", "start_s")}
-    entry.update(board_start_s=start, echo_board_start_s=None)
-    sidecar["reference"]["steps"].append(entry)
-    period = 1.0 / rate_hz
-    next_send = start
-    last_sent = send.last_board_s  # the previous step's last reference counts too
-    echo.expect(a["roll_deg"], a["pitch_deg"], start)
-    echo_deadline: float | None = time.monotonic() + ECHO_WAIT_S
-    sent_before = sidecar["references_sent"]
-    while True:
-        now = board.board_time_s
-        if echo_deadline is not None:
-            if echo.first_s is not None:
-                entry["echo_board_start_s"] = echo.first_s
-                end = echo.first_s + a["hold_s"]
-                echo_deadline = None
-            elif time.monotonic() > echo_deadline:
-                echo_deadline = None  # no echo: the hold stays timed from the first send
-        if now >= end and echo_deadline is None:
-            break
-        # never twice at one board time, to the 1 ms of a time_boot_ms stamp (no catch-up bursts)
-        if now >= next_send and now >= last_sent + MIN_GAP_S:
-            # stamped with `now`, which is before `end`: a send that goes out as board time passes the end
-            # still belongs to this hold (board_end_s is read later), never to the next interval
-            guard.command(send, a["roll_deg"], a["pitch_deg"], a["yaw_deg"], now)
-            sidecar["references_sent"] += 1
-            last_sent = now
-            next_send += period
-            if next_send <= now - period:  # board time jumped (a loaded host): resume the rate from now
-                next_send = now + period
-        att = board.attitude()
-        volts, _ = board.battery()
-        if att is not None:
-            guard.update(roll_deg=math.degrees(att.roll_rad), pitch_deg=math.degrees(att.pitch_rad),
-                         voltage_V=volts)
-            progress.update(now - t_run0, math.degrees(att.roll_rad), a["roll_deg"])
-        else:
-            guard.update(voltage_V=volts)
-        try:
-            # short waits: the loop comes back to the echo and to guard.check() while the link watch decides
-            board.wait_board_time(min(next_send, end), stall_timeout_s=min(0.2, stall_s))
-        except BoardError:
-            guard.check()
-    entry["board_end_s"] = board.board_time_s
-    entry["sent"] = sent_here = sidecar["references_sent"] - sent_before
-    entry["rate_hz"] = round(sent_here / max(entry["board_end_s"] - start, 1e-9), 2)
-
 
 class _Stopper:
     """The guard's stop callback: reference to level at once, then motors to minimum and disarm on any stop
@@ -478,7 +369,7 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
     data["start"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}
     echo(f"run {run.index} of {len(plan.runs)}: {run.id} (rule {run.rule})")
     try:
-        data["parameters_read_back"] = set_and_verify(board, run.steps[0].args["parameters"])
+        data["parameters_read_back"] = run.setup.apply(board)
     except PreflightError as exc:
         data["outcome"], data["cause"] = "failed", f"preflight: {exc}"
         data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}
@@ -502,17 +393,17 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
         stopper.armed_by_runner = bool(data["armed_by_runner"])
         write_sidecar(path, data)
 
-    interrupted: BaseException | None = None
-    try:
-        with guard:
-            session.guard_board(guard, allow_other_gcs=allow_other_gcs)
-            _execute_run(board, run, camp, send, guard, data, write, bar)
-    except SafetyStop:
-        pass
-    except BoardError as exc:  # arm refused, and the like: the guard has stopped everything already
-        data["cause_detail"] = str(exc)
-    except BaseException as exc:  # Ctrl-C, or a bug: the guard has stopped the motors; record, then re-raise
-        interrupted = exc
+    ctx = CampaignContext(board=board, guard=guard, send=send,
+                          echo=send.echo if send.echo is not None else EchoWatch(),  # unattached: no echo
+                          rate_hz=camp.reference.rate_hz, stall_s=camp.safety.link_timeout_s,
+                          loop_hz=run.parameters["ETC_LOOP_HZ"], sidecar=data, write=write, progress=bar)
+    outcome = execute_plan(run.guarded, ctx,
+                           on_enter=lambda: session.guard_board(guard, allow_other_gcs=allow_other_gcs))
+    interrupted = outcome.interrupted  # Ctrl-C: the guard has stopped the motors; record, then re-raise
+    if isinstance(outcome.error, BoardError):  # arm refused, and the like: the guard stopped everything
+        data["cause_detail"] = str(outcome.error)
+    elif outcome.error is not None:  # a bug: recorded as the cause, then re-raised
+        interrupted = outcome.error
     reason = guard.reason or "stopped"
     data["outcome"] = "completed" if reason == "completed" else "aborted"
     data["cause"] = None if reason == "completed" else reason

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 
-from benchtool.procedures import bench_session, step_board, step_campaign
+from benchtool.procedures import bench_session, campaign_steps, step_board, step_campaign
 from benchtool.procedures.campaign import ReferenceStep, load_campaign
 from benchtool.simboard import SimBench, SimGuard
 
@@ -41,5 +41,6 @@ def run_sim_campaign(monkeypatch: pytest.MonkeyPatch, bench: SimBench, campaign:
     monkeypatch.setattr(step_campaign, "SafetyGuard", functools.partial(SimGuard, bench))
     monkeypatch.setattr(step_campaign, "time", clock)
     monkeypatch.setattr(step_board, "time", clock)
+    monkeypatch.setattr(campaign_steps, "time", clock)
     monkeypatch.setattr(bench_session, "time", clock)
     return step_campaign.run_campaign(board.url, campaign, out, arm=True, **kw)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from step_harness import SHORT_REFERENCE, run_sim_campaign, short_campaign
 
-from benchtool.procedures import step_campaign
+from benchtool.procedures import campaign_steps
 from benchtool.simboard import SimBench
 
 
@@ -110,7 +110,7 @@ def test_an_exception_aborts_the_run_stops_the_motors_and_is_raised(monkeypatch,
     def broken(*_a, **_k):
         raise RuntimeError("bug in the event check")
 
-    monkeypatch.setattr(step_campaign, "event_check", broken)
+    monkeypatch.setattr(campaign_steps, "event_check", broken)
     with pytest.raises(RuntimeError, match="bug in the event check"):
         run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
     side = json.loads(next(tmp_path.glob("*/table5_2/periodic.json")).read_text(encoding="utf-8"))

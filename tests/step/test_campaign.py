@@ -18,6 +18,7 @@ from benchtool.procedures.campaign import (
     read_inertia_file,
 )
 from benchtool.procedures.campaign_inputs import InputFileError
+from benchtool.procedures.campaign_steps import HoldReference
 from benchtool.protocols.board_contract import ETC_PARAMS, RULE_NAMES
 
 MINIMAL = """
@@ -83,9 +84,9 @@ def test_plan_parameters_follow_the_runs_and_table_5_1():
         assert p["ETC_LOOP_HZ"] == 50 and p["ETC_CT"] == 6.536e-3 and p["ETC_J1"] == 0.0145
         actions = [s.action for s in run.steps]
         assert actions[0] == "set_params" and actions[1] == "arm" and actions[-2:] == ["level", "disarm"]
-        holds = [s.args for s in run.steps if s.action == "hold_reference"]
+        holds = [s for s in run.steps if isinstance(s, HoldReference)]
         # the holds tile the run back to back
-        assert [h["start_s"] for h in holds] == [0.0, 2.0, 7.0, 12.0]
+        assert [h.start_s for h in holds] == [0.0, 2.0, 7.0, 12.0]
 
 
 def test_plan_without_arm_never_arms():

@@ -12,8 +12,9 @@ from types import SimpleNamespace
 import pytest
 
 from benchtool.procedures import step_campaign as sc
-from benchtool.procedures.campaign import Step
+from benchtool.procedures.campaign_steps import CampaignContext, HoldReference
 from benchtool.procedures.safety import SafetyGuard
+from benchtool.procedures.step_board import event_check
 
 
 class ScriptedClockBoard:
@@ -56,9 +57,10 @@ def hold(board, roll_deg, hold_s, rate_hz=20.0):
     echo = board.echo = sc.EchoWatch()
     sidecar = {"reference": {"steps": []}, "references_sent": 0}
     guard = SafetyGuard(install_signals=False)
-    step = Step("hold_reference", {"roll_deg": roll_deg, "pitch_deg": 0.0, "yaw_deg": 0.0, "hold_s": hold_s,
-                                   "start_s": 0.0})
-    sc._hold(board, step, 0.0, send, echo, rate_hz, 1.0, guard, sidecar, sc._Progress(False, 1))
+    ctx = CampaignContext(board=board, guard=guard, send=send, echo=echo, rate_hz=rate_hz, stall_s=1.0,
+                          loop_hz=50.0, sidecar=sidecar, write=lambda: None, progress=sc._Progress(False, 1),
+                          t0=0.0)
+    HoldReference(roll_deg, 0.0, 0.0, hold_s, start_s=0.0).execute(ctx)
     return sidecar
 
 
@@ -122,7 +124,7 @@ def test_event_check_warns_when_events_are_missing():
             assert mtype == "DEBUG_FLOAT_ARRAY"
             return self.n
 
-    ok = sc.event_check(Counts(500), 0, 0.0, 50.0)  # 500 in 10 s of board time: every 50 Hz sample
+    ok = event_check(Counts(500), 0, 0.0, 50.0)  # 500 in 10 s of board time: every 50 Hz sample
     assert ok == {"event_rate_hz": 50.0}
-    short = sc.event_check(Counts(200), 0, 0.0, 50.0)
+    short = event_check(Counts(200), 0, 0.0, 50.0)
     assert short["event_rate_hz"] == 20.0 and "20.0 Hz" in short["warning"]
