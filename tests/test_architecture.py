@@ -244,9 +244,6 @@ ALLOWED_LONG_FUNCTIONS = {
     "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
     "analysis/thrust_fit.py:fit_thrust": "the fit and its dict result; to become a FitResult (#17)",
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
-    "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "
-                             "step's did (#17)",
-    "cli/calibrate.py:_run_in": "the same orchestration (the session's failsafe and watch added); same",
     "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
                                                        "by stage",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
@@ -255,8 +252,6 @@ ALLOWED_LONG_FUNCTIONS = {
     "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",
-    "procedures/thrust_sweep.py:run_sweep": "the sweep's loop and the closures that share its state; to "
-                                            "become plan steps with execute(ctx) (#17)",
     "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",
     "report/build.py:build_report": "every section of the report; to split per section",
     "report/plots.py:run_figure": "one stacked figure, panel by panel",

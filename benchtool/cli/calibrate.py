@@ -1,17 +1,16 @@
 """`benchtool calibrate`: sweep one motor's PWM through the board while reading the scale.
 
-A thin layer: the plan and the runner are `benchtool.procedures.thrust_sweep`, the stop paths are
-`benchtool.procedures.safety`, the devices `benchtool.devices`, the record `benchtool.records.rawcsv`.
+A thin layer: the options are parsed and checked here (the one validation, for the dry run and the real run
+alike); the run itself, devices, guard and outputs, is `benchtool.procedures.calibration`; the plan and its
+steps `benchtool.procedures.thrust_sweep`, the stop paths `benchtool.procedures.safety`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import sys
 from pathlib import Path
-from typing import Any
 
 from benchtool.cli.common import (
     RunFailed,
@@ -205,13 +204,11 @@ def _body(args) -> int:
     typical, worst = expected_duration_s(plan, settle)
     if args.dry_run:
         if args.json:
-            print_json({"steps": [s.__dict__ for s in plan], "expected_s": typical, "worst_case_s": worst,
+            print_json({"steps": [s.to_json() for s in plan], "expected_s": typical, "worst_case_s": worst,
                         "limits": args.limit})
         else:
             for s in plan:
-                what = (f"ramp {s.ramp_us_per_s:g} us/s, {s.dwell_s:g} s" if s.ramp_us_per_s > 0
-                        else f"dwell {s.dwell_s:g} s")
-                print(f"step {s.index:3d}  sweep {s.sweep}  {s.direction:8s} {s.pwm_us:7.1f} us  {what}")
+                print(s.describe())
             print(f"{len(plan)} steps; expected {typical:.0f} s (worst case {worst:.0f} s) of board time")
         return 0
     missing = [o for o, v in (("--board", args.board), ("--scale", args.scale),
@@ -241,135 +238,39 @@ def _run(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
 
 
 def _run_in(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
-    from benchtool.devices.board import BoardError, MavlinkBoard
-    from benchtool.devices.scales import CalibrationStore, ScaleError, SerialScale
-    from benchtool.procedures.bench_session import BoardSession, PreflightError
-    from benchtool.procedures.safety import SafetyGuard, SafetyStop
-    from benchtool.procedures.thrust_sweep import SWEEP_STREAM_RATES, SweepConfig, run_sweep
-    from benchtool.provenance import provenance
-    from benchtool.records.rawcsv import RawCsvWriter
+    from benchtool.procedures.calibration import (
+        CalibrationFailed,
+        CalibrationSetup,
+        CalibrationSetupError,
+        run_calibration,
+    )
 
-    out: Path = args.out
-    board = MavlinkBoard(args.board, baud=args.baud, tlog_path=out / "board.tlog")
-    # SIGTERM before the guard is up raises SafetyStop too, so the streams are put back on every path
-    session = BoardSession(board, heartbeat_timeout_s=args.heartbeat_timeout, handle_sigterm=True)
+    setup = CalibrationSetup(
+        board_url=args.board, baud=args.baud, scale_url=args.scale, scale_protocol=args.scale_protocol,
+        scale_baud=args.scale_baud, scale_field=args.scale_field, scale_id=args.scale_id,
+        scale_store=args.scale_store, out=args.out, motor=args.motor, use_servo=args.servo,
+        lever_ratio=args.lever_ratio, motor_timeout_s=motor_timeout, limits=tuple(args.limit),
+        allow_other_gcs=args.allow_other_gcs, heartbeat_timeout_s=args.heartbeat_timeout,
+        scale_timeout_s=args.scale_timeout,
+        parameters={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
+
+    def warn(line: str) -> None:
+        print(f"benchtool calibrate: warning: {line}", file=sys.stderr)
+
     try:
-        session.open()
-    except BoardError as exc:
+        summary = run_calibration(setup, plan, settle, typical_s, make_progress=lambda: _progress(args, plan),
+                                  warn=warn)
+    except CalibrationFailed as exc:
         raise RunFailed(str(exc)) from None
-    scale = None
-    writer = None
-    guard = None
-    result: dict[str, Any] = {}
-    reason = "not started"
-    try:
-        try:  # before anything is sent: a second calibrate must not change the first one's streams either
-            session.require_sole_controller(allow=args.allow_other_gcs)
-        except PreflightError as exc:
-            raise RunFailed(f"preflight: {exc}") from None
-        rates = session.change_streams(SWEEP_STREAM_RATES)
-        hb_fast = rates.get("HEARTBEAT") == "interval"
-        pwm_min = board.pwm_min()
-        scale = SerialScale(args.scale, args.scale_protocol, baud=args.scale_baud, field=args.scale_field,
-                            clock=lambda: board.board_time_s, scale_id=args.scale_id)
-        try:
-            scale.start(timeout_s=args.scale_timeout)
-        except ScaleError as exc:
-            raise RunFailed(str(exc)) from None
-        try:  # the board-side stop for a lost host, before anything moves
-            session.enable_gcs_failsafe()
-        except PreflightError as exc:
-            raise RunFailed(f"preflight: {exc}") from None
-        store = CalibrationStore(args.scale_store)
-        try:
-            scale.calibration = store.get(scale.identity)
-        except ScaleError as exc:
-            raise UsageError(str(exc)) from None
-        if scale.calibration is None and args.scale_protocol == "hx711-lines":
-            # an HX711 line is whatever the sketch prints (often raw counts): say it is read as grams
-            print(f"benchtool calibrate: warning: no stored calibration for scale {scale.identity!r}: its "
-                  "numbers are taken as grams (benchtool scale-cal stores one)", file=sys.stderr)
-        params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
-        meta = provenance(
-            "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
-                                 "stream_rates": rates, "stream_rates_before": session.streams_before,
-                                 "gcs_failsafe": session.failsafe,
-                                 "other_ground_stations": session.other_gcs},
-            scale={"url": args.scale, "protocol": args.scale_protocol, "identity": scale.identity,
-                   "calibration": scale.calibration.__dict__ if scale.calibration else None},
-            parameters=params, plan={"steps": len(plan), "expected_s": typical_s},
-            units={"t_s": "s (board time)", "pwm_us": "us", "raw": "the scale's unit (raw_unit)",
-                   "thrust_N": "N", "voltage_V": "V", "current_A": "A"},
-        )
-        writer = RawCsvWriter(out / "raw.csv", meta)
-        guard = SafetyGuard([board.stop_motors], clock=lambda: board.board_time_s)
-        # ArduPilot heartbeats at 1 Hz: "lost for more than 1 s" then means no heartbeat for two periods
-        guard.watch("heartbeat", lambda: max(board.heartbeat_age_s, board.heartbeat_age_wall_s),
-                    1.0 if hb_fast else 2.0)
-        guard.watch("scale", scale.age_s, 1.0)
-        guard.add_limits(args.limit)
-        bar = _progress(args, plan)
-        try:
-            with guard:
-                session.guard_board(guard, allow_other_gcs=args.allow_other_gcs)
-                result = run_sweep(board, scale, plan, writer, guard, settle,
-                                   SweepConfig(motor=args.motor, lever_ratio=args.lever_ratio,
-                                               motor_timeout_s=motor_timeout, use_servo=args.servo),
-                                   progress=bar)
-        except SafetyStop:
-            pass
-        except Exception as exc:  # noqa: BLE001 (a disk-full or a driver error: one line, exit 1)
-            # the guard has already stopped the motors and recorded "exception: ..."
-            result.setdefault("error", f"{type(exc).__name__}: {exc}")
-        finally:
-            if bar is not None:
-                bar.close()
-        reason = guard.reason or "unknown"
-    except SafetyStop as exc:  # SIGTERM before the guard was up (the motor never left minimum)
-        reason = exc.reason
-    finally:
-        if guard is not None and guard.reason:
-            reason = guard.reason  # also when a KeyboardInterrupt is on its way out
-        # motors to minimum once more (the guard stopped them already, if it ran), the streams back as they
-        # were, the link closed: before the outputs, so that run.json says how the streams were restored
-        session.close()
-        if writer is not None:
-            info = {"reason": reason, "t_s": guard.tripped_at_s if guard else None,
-                    "stop_times_s": guard.stop_times_s if guard else [],
-                    "stop_errors": (guard.stop_errors if guard else []) + session.stop_problems}
-            writer.stop(info)
-            writer.close()
-            _write_outputs(out, writer, info, result, session.streams_restored, session.failsafe)
-        if scale is not None:
-            scale.close()
-    summary = {"out": str(out), "raw_csv": str(out / "raw.csv"), "reason": reason,
-               "steps": len(result.get("steps", [])), "tare_g": result.get("tare_g"),
-               "noise_N": result.get("noise_N"), "stream_rates_restored": session.streams_restored,
-               "gcs_failsafe_restored": session.failsafe.get("restored")}
+    except CalibrationSetupError as exc:
+        raise UsageError(str(exc)) from None
     if args.json:
         print_json(summary)
-    if reason != "completed":
-        raise RunFailed(f"stopped: {reason} (motor commanded to minimum; raw.csv kept)")
+    if summary["reason"] != "completed":
+        raise RunFailed(f"stopped: {summary['reason']} (motor commanded to minimum; raw.csv kept)")
     if not args.json:
         print(f"{summary['steps']} steps recorded in {summary['raw_csv']}")
     return 0
-
-
-def _write_outputs(out: Path, writer, info: dict[str, Any], result: dict[str, Any],
-                   streams_restored: dict[str, str], failsafe: dict[str, Any]) -> None:
-    from benchtool.provenance import provenance
-
-    steps = result.get("steps", [])
-    with open(out / "steps.csv", "w", encoding="utf-8") as f:
-        cols = ["index", "sweep", "direction", "pwm_us", "settled", "settle_s", "n", "thrust_N",
-                "thrust_sd_N", "voltage_V", "current_A"]
-        f.write(",".join(cols) + "\n")
-        for s in steps:
-            f.write(",".join("" if isinstance(s[c], float) and math.isnan(s[c]) else str(s[c]) for c in cols)
-                    + "\n")
-    run = provenance("calibrate-run", stop=info, tare_g=result.get("tare_g"), noise_N=result.get("noise_N"),
-                     error=result.get("error"), stream_rates_restored=streams_restored, gcs_failsafe=failsafe)
-    (out / "run.json").write_text(json.dumps(run, indent=2, default=str))
 
 
 def _progress(args, plan):

@@ -25,11 +25,12 @@ import math
 import random
 import statistics
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from benchtool.devices.ports import Clock, MotorBoard, Telemetry
+from benchtool.devices.ports import MotorBoard, Telemetry
 from benchtool.devices.scales import Scale
+from benchtool.procedures.plan import ExecutionContext, Outcome, PlanStep, execute_plan
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
 from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.rawcsv import RawCsvWriter
@@ -54,13 +55,32 @@ SWEEP_STREAM_RATES: dict[str, float | None] = {
 
 
 @dataclass(frozen=True)
-class Step:
+class SweepStep:
+    """A step of the plan (what the dry run lists): its place, its PWM and its time. The kinds below say what
+    it does: `LevelStep` (settle, then average), `RampStep` (continuous samples), `CooldownStep` (idle)."""
+
     index: int
     sweep: int  # repetition number
     direction: str  # "up", "down", "random" or "cooldown"
     pwm_us: float
     dwell_s: float  # a ramp: its duration
     ramp_us_per_s: float = 0.0  # > 0: a ramp from the previous step's PWM to pwm_us at this rate
+
+    def describe(self) -> str:
+        what = (f"ramp {self.ramp_us_per_s:g} us/s, {self.dwell_s:g} s" if self.ramp_us_per_s > 0
+                else f"dwell {self.dwell_s:g} s")
+        return f"step {self.index:3d}  sweep {self.sweep}  {self.direction:8s} {self.pwm_us:7.1f} us  {what}"
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def execute(self, ctx: SweepContext) -> None:
+        ctx.step, ctx.sweep, ctx.direction = self.index, self.sweep, self.direction
+        self.run(ctx)
+
+    def run(self, ctx: SweepContext) -> None:
+        raise NotImplementedError(f"{type(self).__name__} is not a step kind (use LevelStep, RampStep or "
+                                  "CooldownStep)")
 
 
 @dataclass(frozen=True)
@@ -95,7 +115,7 @@ def pwm_levels(lo: float, hi: float, step: float) -> list[float]:
 
 def plan_sweep(lo: float, hi: float, step: float, *, mode: str = "up", repeat: int = 1, dwell_s: float = 2.0,
                cooldown_s: float = 0.0, idle_pwm_us: float = 1000.0, seed: int = 0,
-               ramp_us_per_s: float = 20.0) -> list[Step]:
+               ramp_us_per_s: float = 20.0) -> list[SweepStep]:
     """The steps of a sweep; a cooldown (at `idle_pwm_us`) between repetitions when `cooldown_s` > 0.
 
     "ramp": a step to `lo` (settled and averaged like any step: a plateau, and a step response that shows
@@ -110,20 +130,20 @@ def plan_sweep(lo: float, hi: float, step: float, *, mode: str = "up", repeat: i
             raise ValueError(f"a ramp needs LO < HI and a positive rate (got {lo:g}:{hi:g}, "
                              f"{ramp_us_per_s:g} us/s)")
         ramp_s = (hi - lo) / ramp_us_per_s
-        plan: list[Step] = []
+        plan: list[SweepStep] = []
         for k in range(repeat):
             if k and cooldown_s > 0:
-                plan.append(Step(len(plan), k, "cooldown", idle_pwm_us, cooldown_s))
-            plan.append(Step(len(plan), k, "up", lo, dwell_s))
-            plan.append(Step(len(plan), k, "up", hi, ramp_s, ramp_us_per_s))
-            plan.append(Step(len(plan), k, "down", lo, ramp_s, ramp_us_per_s))
+                plan.append(CooldownStep(len(plan), k, "cooldown", idle_pwm_us, cooldown_s))
+            plan.append(LevelStep(len(plan), k, "up", lo, dwell_s))
+            plan.append(RampStep(len(plan), k, "up", hi, ramp_s, ramp_us_per_s))
+            plan.append(RampStep(len(plan), k, "down", lo, ramp_s, ramp_us_per_s))
         return plan
     levels = pwm_levels(lo, hi, step)
     rng = random.Random(seed)
-    steps: list[Step] = []
+    steps: list[SweepStep] = []
     for k in range(repeat):
         if k and cooldown_s > 0:
-            steps.append(Step(len(steps), k, "cooldown", idle_pwm_us, cooldown_s))
+            steps.append(CooldownStep(len(steps), k, "cooldown", idle_pwm_us, cooldown_s))
         if mode == "up":
             seq = [(p, "up") for p in levels]
         elif mode == "down":
@@ -135,11 +155,12 @@ def plan_sweep(lo: float, hi: float, step: float, *, mode: str = "up", repeat: i
             rng.shuffle(shuffled)
             seq = [(p, "random") for p in shuffled]
         base = len(steps)
-        steps.extend(Step(base + i, k, d, p, dwell_s) for i, (p, d) in enumerate(seq))
+        steps.extend(LevelStep(base + i, k, d, p, dwell_s) for i, (p, d) in enumerate(seq))
     return steps
 
 
-def expected_duration_s(plan: list[Step], settle: SettleSpec, tare_s: float = 1.5) -> tuple[float, float]:
+def expected_duration_s(plan: list[SweepStep], settle: SettleSpec, tare_s: float = 1.5
+                        ) -> tuple[float, float]:
     """(expected, worst case) duration in seconds of board time."""
     typical = worst = tare_s
     for s in plan:
@@ -175,33 +196,55 @@ class SweepConfig:
     use_servo: bool = False  # MAV_CMD_DO_SET_SERVO instead of the motor test
 
 
-def run_sweep(
-    board: MotorBoard,
-    scale: Scale,
-    plan: list[Step],
-    writer: RawCsvWriter,
-    guard: SafetyGuard,
-    settle: SettleSpec,
-    config: SweepConfig,
-    progress: Callable[[int, StepResult | None, dict[str, float]], None] | None = None,
-) -> dict[str, Any]:
-    """Run the plan inside an entered `guard`. Returns {"steps": [...], "tare_g": .., "noise_N": ..}."""
-    idle = board.pwm_min()  # MOT_PWM_MIN (1000 us when the board does not say)
-    factor = config.lever_ratio * G0 / 1000.0  # grams on the scale -> newtons of thrust
-    state: dict[str, Any] = {"pwm": idle, "last_cmd_t": -math.inf, "step": -1, "sweep": 0,
-                             "direction": "idle", "tared": False}
+Progress = Callable[[int, StepResult | None, dict[str, float]], None]
 
-    keepalive_s = min(config.keepalive_s, config.motor_timeout_s / 4)
-    mav = board.mavlink
-    cmd_id = mav.MAV_CMD_DO_SET_SERVO if config.use_servo else mav.MAV_CMD_DO_MOTOR_TEST
 
-    def command(pwm: float, confirm: bool = False) -> None:
+@dataclass
+class SweepContext(ExecutionContext):
+    """A sweep under way: its devices, its record (raw.csv, a row per scale reading), its settings, and the
+    state the steps share (the PWM commanded and when, where the plan is, the tare, the step results).
+    `command` and `sample` are everything a step does to the motor and the scale."""
+
+    board: MotorBoard
+    scale: Scale
+    writer: RawCsvWriter
+    settle: SettleSpec
+    config: SweepConfig
+    progress: Progress | None = None
+    idle: float = 1000.0  # MOT_PWM_MIN, read by the tare (the first step)
+    pwm: float = 1000.0
+    last_cmd_t: float = -math.inf
+    step: int = -1
+    sweep: int = 0
+    direction: str = "idle"
+    tared: bool = False
+    tare_g: float = math.nan
+    noise_N: float = 0.0
+    results: list[StepResult] = field(default_factory=list)
+    dead_levels: list[float] = field(default_factory=list)  # PWM levels well above idle that made no thrust
+    finished: bool = False  # every step ran, back to idle at the end
+
+    def begin(self) -> None:
+        """Read MOT_PWM_MIN (1000 us when the board does not say) and start there."""
+        self.idle = self.pwm = self.board.pwm_min()
+
+    @property
+    def factor(self) -> float:
+        """Grams on the scale -> newtons of thrust."""
+        return self.config.lever_ratio * G0 / 1000.0
+
+    def command(self, pwm: float, confirm: bool = False) -> None:
+        """The motor to `pwm` (through the guard); with `confirm`, wait for the COMMAND_ACK and trip the
+        guard on anything but ACCEPTED."""
+        board, guard, config = self.board, self.guard, self.config
+        mav = board.mavlink
+        cmd_id = mav.MAV_CMD_DO_SET_SERVO if config.use_servo else mav.MAV_CMD_DO_MOTOR_TEST
         ticket = board.ack_ticket(cmd_id) if confirm else None
         if config.use_servo:
             guard.command(board.set_servo, config.motor, pwm)
         else:
             guard.command(board.motor_test, config.motor, pwm, config.motor_timeout_s)
-        state["pwm"], state["last_cmd_t"] = pwm, board.board_time_s
+        self.pwm, self.last_cmd_t = pwm, board.board_time_s
         if ticket is not None:  # waited for outside the guard's lock: a trip meanwhile is not held up
             what = f"{'output' if config.use_servo else 'motor'} {config.motor} at {pwm:,.0f} µs"
             problem = board.refusal(cmd_id, what, board.wait_ack(ticket, ACK_TIMEOUT_S))
@@ -209,119 +252,183 @@ def run_sweep(
                 guard.trip(problem)
                 raise SafetyStop(problem)
 
-    def sample(phase: str, settled: bool) -> tuple[float, float, float, float]:
-        last = scale.latest()
-        s = scale.wait_sample(last.seq if last else -1, timeout_s=1.5)
-        volts, amps = board.battery()
-        thrust = s.grams * factor
-        writer.row(t_s=s.t_s, sweep=state["sweep"], direction=state["direction"], step=state["step"],
-                   pwm_us=state["pwm"], raw=s.raw, raw_unit=s.unit, thrust_N=thrust, voltage_V=volts,
-                   current_A=amps, settled=settled, phase=phase)
-        if state["tared"]:
-            guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
+    def sample(self, phase: str, settled: bool) -> tuple[float, float, float, float]:
+        """The next scale reading, recorded (raw.csv) and fed to the guard; the motor test kept alive."""
+        last = self.scale.latest()
+        s = self.scale.wait_sample(last.seq if last else -1, timeout_s=1.5)
+        volts, amps = self.board.battery()
+        thrust = s.grams * self.factor
+        self.writer.row(t_s=s.t_s, sweep=self.sweep, direction=self.direction, step=self.step,
+                        pwm_us=self.pwm, raw=s.raw, raw_unit=s.unit, thrust_N=thrust, voltage_V=volts,
+                        current_A=amps, settled=settled, phase=phase)
+        if self.tared:
+            self.guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
         else:  # before the tare the reading includes the rig's weight: not a thrust to limit
-            guard.update(current_A=amps, voltage_V=volts)
-        if s.t_s - state["last_cmd_t"] >= keepalive_s and phase != "tare":
-            command(state["pwm"])
+            self.guard.update(current_A=amps, voltage_V=volts)
+        keepalive_s = min(self.config.keepalive_s, self.config.motor_timeout_s / 4)
+        if s.t_s - self.last_cmd_t >= keepalive_s and phase != "tare":
+            self.command(self.pwm)
         return s.t_s, thrust, volts, amps
 
-    # tare at idle: motor at minimum, let the stand come to rest, then zero the scale in software
-    guard.check()
-    state["pwm"] = idle
-    t0 = board.board_time_s
-    while board.board_time_s < t0 + 0.5:
-        sample("tare", False)
-    tare_g = scale.tare(samples=config.tare_samples)
-    state["tared"] = True
-    idle_vals = [sample("tare", False)[1] for _ in range(config.tare_samples)]
-    noise_N = statistics.pstdev(idle_vals) if len(idle_vals) > 1 else 0.0
+    def live(self, index: int, result: StepResult | None, thrust: float, volts: float, amps: float) -> None:
+        if self.progress:
+            self.progress(index, result, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
 
-    results: list[StepResult] = []
-    dead_levels: list[float] = []  # PWM levels well above idle that made no thrust
-    dead_band_N = max(3 * noise_N, NO_THRUST_FLOOR_N)
-    for step in plan:
-        state.update(step=step.index, sweep=step.sweep, direction=step.direction)
-        if step.ramp_us_per_s > 0:
-            _ramp(board, state, step, command, sample)
-            continue
-        command(step.pwm_us, confirm=True)
-        t_start = board.board_time_s
-        if step.direction == "cooldown":
-            while board.board_time_s < t_start + step.dwell_s:
-                sample("cooldown", False)
-            continue
+    def result(self) -> dict[str, Any]:
+        return {"steps": [asdict(r) for r in self.results], "tare_g": self.tare_g, "noise_N": self.noise_N,
+                "pwm_idle_us": self.idle}
+
+
+@dataclass(frozen=True)
+class Tare:
+    """Motor at minimum, the stand left 0.5 s to come to rest, then the scale zeroed in software and its
+    noise measured at idle (the no-thrust check's dead band)."""
+
+    def describe(self) -> str:
+        return "tare: motor at minimum for 0.5 s, then zero the scale and measure its noise"
+
+    def execute(self, ctx: SweepContext) -> None:
+        ctx.begin()
+        ctx.guard.check()
+        t0 = ctx.board.board_time_s
+        while ctx.board.board_time_s < t0 + 0.5:
+            ctx.sample("tare", False)
+        ctx.tare_g = ctx.scale.tare(samples=ctx.config.tare_samples)
+        ctx.tared = True
+        idle_vals = [ctx.sample("tare", False)[1] for _ in range(ctx.config.tare_samples)]
+        ctx.noise_N = statistics.pstdev(idle_vals) if len(idle_vals) > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class LevelStep(SweepStep):
+    """Command the level (its COMMAND_ACK awaited), wait until the thrust settles (or `settle.timeout_s`),
+    then average it over `dwell_s`; two levels well above idle with no thrust trip the guard."""
+
+    def run(self, ctx: SweepContext) -> None:
+        ctx.command(self.pwm_us, confirm=True)
         # time the step from when the board reports driving the new PWM (SERVO_OUTPUT_RAW), when it does:
         # a command can reach the board late, and samples from before the change must not count as settled
-        t_start = _wait_output(board, config.motor, step.pwm_us, t_start, lambda: sample("settle", False))
+        t_start = _wait_output(ctx.board, ctx.config.motor, self.pwm_us, ctx.board.board_time_s,
+                               lambda: ctx.sample("settle", False))
+        settled = self._settle(ctx, t_start)
+        t_settle = ctx.board.board_time_s - t_start
+        vals: list[tuple[float, float, float]] = []
+        t_dwell = ctx.board.board_time_s
+        while ctx.board.board_time_s < t_dwell + self.dwell_s or not vals:
+            _, thrust, volts, amps = ctx.sample("dwell", settled)
+            vals.append((thrust, volts, amps))
+            ctx.live(self.index, None, thrust, volts, amps)
+        th = [v[0] for v in vals]
+        res = StepResult(self.index, self.sweep, self.direction, self.pwm_us, settled, t_settle, len(vals),
+                         statistics.fmean(th), statistics.pstdev(th) if len(th) > 1 else 0.0,
+                         _nanmean([v[1] for v in vals]), _nanmean([v[2] for v in vals]))
+        ctx.results.append(res)
+        self._check_thrust(ctx, res)
+        ctx.live(self.index, res, res.thrust_N, res.voltage_V, res.current_A)
+
+    def _settle(self, ctx: SweepContext, t_start: float) -> bool:
+        """Sample until the window of the last `window_s` is settled (True) or the timeout passes (False)."""
+        spec = ctx.settle
         win: list[tuple[float, float]] = []
-        settled = False
         while True:
-            t, thrust, volts, amps = sample("settle", False)
+            t, thrust, volts, amps = ctx.sample("settle", False)
             if t < t_start:
                 continue
             win.append((t, thrust))
             # the window: the last window_s of board time, but never fewer than 5 samples (a slow scale)
-            win = [w for i, w in enumerate(win) if w[0] >= t - settle.window_s or i >= len(win) - 5]
-            full = win[0][0] <= t - 0.8 * settle.window_s
-            if t - t_start >= settle.min_s and full and _settled(win, settle, noise_N):
-                settled = True
-                break
-            if t - t_start >= settle.timeout_s:
-                break
-            if progress:
-                progress(step.index, None, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
-        t_settle = board.board_time_s - t_start
-        vals: list[tuple[float, float, float]] = []
-        t_dwell = board.board_time_s
-        while board.board_time_s < t_dwell + step.dwell_s or not vals:
-            _, thrust, volts, amps = sample("dwell", settled)
-            vals.append((thrust, volts, amps))
-            if progress:
-                progress(step.index, None, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
-        th = [v[0] for v in vals]
-        res = StepResult(step.index, step.sweep, step.direction, step.pwm_us, settled, t_settle, len(vals),
-                         statistics.fmean(th), statistics.pstdev(th) if len(th) > 1 else 0.0,
-                         _nanmean([v[1] for v in vals]), _nanmean([v[2] for v in vals]))
-        results.append(res)
-        if step.pwm_us >= idle + NO_THRUST_ABOVE_IDLE_US and abs(res.thrust_N) <= dead_band_N:
-            dead_levels.append(step.pwm_us)
-            if len(dead_levels) >= 2:
-                problem = (f"no thrust at {max(dead_levels):,.0f} µs: motor not turning, or the scale is not "
-                           "under it")
-                guard.trip(problem)
+            win = [w for i, w in enumerate(win) if w[0] >= t - spec.window_s or i >= len(win) - 5]
+            full = win[0][0] <= t - 0.8 * spec.window_s
+            if t - t_start >= spec.min_s and full and _settled(win, spec, ctx.noise_N):
+                return True
+            if t - t_start >= spec.timeout_s:
+                return False
+            ctx.live(self.index, None, thrust, volts, amps)
+
+    def _check_thrust(self, ctx: SweepContext, res: StepResult) -> None:
+        dead_band_N = max(3 * ctx.noise_N, NO_THRUST_FLOOR_N)
+        if self.pwm_us >= ctx.idle + NO_THRUST_ABOVE_IDLE_US and abs(res.thrust_N) <= dead_band_N:
+            ctx.dead_levels.append(self.pwm_us)
+            if len(ctx.dead_levels) >= 2:
+                problem = (f"no thrust at {max(ctx.dead_levels):,.0f} µs: motor not turning, or the scale is "
+                           "not under it")
+                ctx.guard.trip(problem)
                 raise SafetyStop(problem)
-        if progress:
-            progress(step.index, res, {"thrust_N": res.thrust_N, "voltage_V": res.voltage_V,
-                                       "current_A": res.current_A})
-    # back to idle before leaving (the guard's exit stops the motors as well)
-    command(idle)
-    return {"steps": [asdict(r) for r in results], "tare_g": tare_g, "noise_N": noise_N,
-            "pwm_idle_us": idle}
 
 
-def _ramp(board: Clock, state: dict[str, Any], step: Step, command: Callable[[float], None],
-          sample: Callable[[str, bool], object]) -> None:
-    """Move the PWM from where it is to `step.pwm_us` at `step.ramp_us_per_s` of board time, commanding
-    each whole microsecond as the ramp reaches it (the outputs resolve 1 us, and ArduPilot truncates a
-    motor test's PWM to an integer: a fractional command would be recorded higher than it was driven), a
-    sample recorded (phase "ramp") at each scale reading with the PWM commanded at the time."""
-    pos, end = float(state["pwm"]), step.pwm_us
-    sign = 1.0 if end >= pos else -1.0
-    t_prev = board.board_time_s
-    while True:
-        # the ramp advances with board time, but never by more than 0.2 s worth at once: when the host
-        # stalls (a busy machine; the plant's board time runs on), the ramp pauses instead of jumping, so
-        # no sample is taken in the transient that a jump would cause
-        now = board.board_time_s
-        pos += sign * step.ramp_us_per_s * min(max(now - t_prev, 0.0), 0.2)
-        t_prev = now
-        done = (pos - end) * sign >= 0
-        target = end if done else pos
-        if round(target) != state["pwm"]:
-            command(float(round(target)))
-        sample("ramp", False)
-        if done:
-            return
+@dataclass(frozen=True)
+class RampStep(SweepStep):
+    """Move the PWM from where it is to `pwm_us` at `ramp_us_per_s` of board time, commanding each whole
+    microsecond as the ramp reaches it (the outputs resolve 1 us, and ArduPilot truncates a motor test's PWM
+    to an integer: a fractional command would be recorded higher than it was driven), a sample recorded
+    (phase "ramp") at each scale reading with the PWM commanded at the time."""
+
+    def run(self, ctx: SweepContext) -> None:
+        pos, end = float(ctx.pwm), self.pwm_us
+        sign = 1.0 if end >= pos else -1.0
+        t_prev = ctx.board.board_time_s
+        while True:
+            # the ramp advances with board time, but never by more than 0.2 s worth at once: when the host
+            # stalls (a busy machine; the plant's board time runs on), the ramp pauses instead of jumping, so
+            # no sample is taken in the transient that a jump would cause
+            now = ctx.board.board_time_s
+            pos += sign * self.ramp_us_per_s * min(max(now - t_prev, 0.0), 0.2)
+            t_prev = now
+            done = (pos - end) * sign >= 0
+            target = end if done else pos
+            if round(target) != ctx.pwm:
+                ctx.command(float(round(target)))
+            ctx.sample("ramp", False)
+            if done:
+                return
+
+
+@dataclass(frozen=True)
+class CooldownStep(SweepStep):
+    """Idle (`pwm_us`, MOT_PWM_MIN-ish) for `dwell_s` between repetitions, sampled, not averaged."""
+
+    def run(self, ctx: SweepContext) -> None:
+        ctx.command(self.pwm_us, confirm=True)
+        t_start = ctx.board.board_time_s
+        while ctx.board.board_time_s < t_start + self.dwell_s:
+            ctx.sample("cooldown", False)
+
+
+@dataclass(frozen=True)
+class BackToIdle:
+    """The motor back to MOT_PWM_MIN before leaving (the guard's exit stops the motors as well)."""
+
+    def describe(self) -> str:
+        return "back to idle (MOT_PWM_MIN)"
+
+    def execute(self, ctx: SweepContext) -> None:
+        ctx.command(ctx.idle)
+        ctx.finished = True
+
+
+def sweep_steps(plan: list[SweepStep]) -> list[PlanStep]:
+    """What the executor runs: the tare, the plan, and back to idle."""
+    return [Tare(), *plan, BackToIdle()]
+
+
+def run_sweep(
+    board: MotorBoard,
+    scale: Scale,
+    plan: list[SweepStep],
+    writer: RawCsvWriter,
+    guard: SafetyGuard,
+    settle: SettleSpec,
+    config: SweepConfig,
+    progress: Progress | None = None,
+    *,
+    on_enter: Callable[[], None] | None = None,
+) -> tuple[dict[str, Any], Outcome]:
+    """Run the plan inside `guard` (entered here; `on_enter` runs first inside it). Returns the result,
+    {"steps": [...], "tare_g": .., "noise_N": .., "pwm_idle_us": ..} when every step ran (else {}), and how
+    it ended."""
+    ctx = SweepContext(board=board, guard=guard, writer=writer, scale=scale, settle=settle, config=config,
+                       progress=progress)
+    outcome = execute_plan(sweep_steps(plan), ctx, on_enter=on_enter)
+    return (ctx.result() if ctx.finished else {}), outcome
 
 
 def _wait_output(board: Telemetry, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],

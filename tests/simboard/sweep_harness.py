@@ -8,8 +8,13 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.procedures.bench_session import BoardSession
-from benchtool.procedures.safety import SafetyStop
-from benchtool.procedures.thrust_sweep import SWEEP_STREAM_RATES, SettleSpec, Step, SweepConfig, run_sweep
+from benchtool.procedures.thrust_sweep import (
+    SWEEP_STREAM_RATES,
+    SettleSpec,
+    SweepConfig,
+    SweepStep,
+    run_sweep,
+)
 from benchtool.records.rawcsv import RawCsv, RawCsvWriter, read_rawcsv
 from benchtool.simboard import SimBench, SimGuard
 
@@ -25,7 +30,7 @@ class SweepRun:
     at_stops: list[tuple[float, list[int]]] = field(default_factory=list)
 
 
-def run_sim_sweep(bench: SimBench, plan: list[Step], tmp_path: Path, *, limits: tuple[str, ...] = (),
+def run_sim_sweep(bench: SimBench, plan: list[SweepStep], tmp_path: Path, *, limits: tuple[str, ...] = (),
                   heartbeat_limit_s: float = 2.0, progress: Any = None,
                   settle: SettleSpec | None = None) -> SweepRun:
     board, scale = bench.board, bench.scale
@@ -44,16 +49,12 @@ def run_sim_sweep(bench: SimBench, plan: list[Step], tmp_path: Path, *, limits: 
                 heartbeat_limit_s)
     guard.watch("scale", scale.age_s, 1.0)
     guard.add_limits(limits)
-    result: dict[str, Any] = {}
-    error = None
-    try:
-        with guard:
-            result = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(), SweepConfig(),
-                               progress=progress)
-    except SafetyStop:
-        pass
-    except Exception as exc:  # as calibrate does: the guard has stopped the motors and kept the reason
-        error = f"{type(exc).__name__}: {exc}"
+    result, outcome = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(), SweepConfig(),
+                                progress=progress)
+    # as calibrate does: an exception is the run's error (the guard has stopped the motors, kept the reason)
+    error = f"{type(outcome.error).__name__}: {outcome.error}" if outcome.error is not None else None
+    if outcome.interrupted is not None:
+        raise outcome.interrupted
     session.close()
     writer.stop({"reason": guard.reason, "t_s": guard.tripped_at_s})
     writer.close()
