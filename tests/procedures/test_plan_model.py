@@ -4,10 +4,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import pytest
+
 from benchtool.procedures.campaign import build_plan, controller_parameters, parse_campaign
 from benchtool.procedures.campaign_steps import Arm, Disarm, HoldReference, Level, SetParams
 from benchtool.procedures.plan import ExecutionContext, PlanStep, execute_plan
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
+from benchtool.procedures.thrust_sweep import (
+    BackToIdle,
+    CooldownStep,
+    LevelStep,
+    RampStep,
+    SweepStep,
+    Tare,
+    plan_sweep,
+    sweep_steps,
+)
 from benchtool.protocols.board_contract import RULE_NAMES
 
 MINI = {
@@ -48,6 +60,56 @@ def test_a_campaign_run_describes_itself_as_the_dry_run_lists_it():
     ]
     assert [s["action"] for s in run.to_json()["steps"]] == [
         "set_params", "arm", "hold_reference", "hold_reference", "level", "disarm"]
+
+
+# --- the thrust sweep's plan -----------------------------------------------------------------------------
+
+def test_an_updown_sweep_is_a_list_of_levels():
+    assert plan_sweep(1100, 1300, 100, mode="updown", dwell_s=1.5) == [
+        LevelStep(0, 0, "up", 1100, 1.5), LevelStep(1, 0, "up", 1200, 1.5), LevelStep(2, 0, "up", 1300, 1.5),
+        LevelStep(3, 0, "down", 1200, 1.5), LevelStep(4, 0, "down", 1100, 1.5)]
+
+
+def test_repetitions_are_separated_by_a_cooldown_at_idle():
+    assert plan_sweep(1100, 1200, 100, mode="down", repeat=2, dwell_s=1.0, cooldown_s=4.0) == [
+        LevelStep(0, 0, "down", 1200, 1.0), LevelStep(1, 0, "down", 1100, 1.0),
+        CooldownStep(2, 1, "cooldown", 1000, 4.0),
+        LevelStep(3, 1, "down", 1200, 1.0), LevelStep(4, 1, "down", 1100, 1.0)]
+
+
+def test_a_ramp_sweep_is_a_level_then_a_ramp_up_and_down():
+    assert plan_sweep(1100, 1400, 25, mode="ramp", dwell_s=2.0, ramp_us_per_s=50.0) == [
+        LevelStep(0, 0, "up", 1100, 2.0), RampStep(1, 0, "up", 1400, 6.0, 50.0),
+        RampStep(2, 0, "down", 1100, 6.0, 50.0)]
+
+
+def test_the_step_kinds_are_told_apart():
+    # the same numbers make a different step when the kind differs (dataclass equality compares the class)
+    assert LevelStep(0, 0, "up", 1100, 2.0) != RampStep(0, 0, "up", 1100, 2.0)
+    with pytest.raises(NotImplementedError, match="not a step kind"):
+        SweepStep(0, 0, "up", 1100, 2.0).run(None)  # type: ignore[arg-type]
+
+
+def test_the_sweep_runs_as_tare_plan_back_to_idle():
+    plan = plan_sweep(1100, 1200, 100)
+    program = sweep_steps(plan)
+    assert program == [Tare(), *plan, BackToIdle()]
+    assert all(isinstance(s, PlanStep) for s in program)
+
+
+def test_sweep_steps_describe_themselves_as_the_dry_run_lists_them():
+    plan = plan_sweep(1100, 1200, 100, mode="ramp", repeat=2, dwell_s=1.0, cooldown_s=2.0, ramp_us_per_s=20)
+    assert [s.describe() for s in plan] == [
+        "step   0  sweep 0  up        1100.0 us  dwell 1 s",
+        "step   1  sweep 0  up        1200.0 us  ramp 20 us/s, 5 s",
+        "step   2  sweep 0  down      1100.0 us  ramp 20 us/s, 5 s",
+        "step   3  sweep 1  cooldown  1000.0 us  dwell 2 s",
+        "step   4  sweep 1  up        1100.0 us  dwell 1 s",
+        "step   5  sweep 1  up        1200.0 us  ramp 20 us/s, 5 s",
+        "step   6  sweep 1  down      1100.0 us  ramp 20 us/s, 5 s",
+    ]
+    assert plan[1].to_json() == {"index": 1, "sweep": 0, "direction": "up", "pwm_us": 1200, "dwell_s": 5.0,
+                                 "ramp_us_per_s": 20}
 
 
 # --- the executor ---------------------------------------------------------------------------------------
