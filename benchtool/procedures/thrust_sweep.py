@@ -1,13 +1,16 @@
-"""The thrust sweep: a plan of PWM steps (dry-runnable), and the runner that drives one motor through the
-board, reads the scale, detects settling, and records every raw sample to raw.csv as it goes.
+"""The thrust sweep: a plan of PWM steps (dry-runnable), and the step kinds that drive one motor through the
+board, read the scale, detect settling, and record every raw sample to raw.csv as it goes.
 
-The plan is a list of `Step`s (`plan_sweep`), so `--dry-run` and the tests just list it. The runner
-(`run_sweep`) is paced by board time only (scale samples are stamped with the board's clock), keeps the motor
-test alive by re-sending it well before its timeout (so a dead host leaves the board to stop the motor by
-itself within `motor_timeout_s`), and does everything that touches the motor through the `SafetyGuard`.
-The first command of every step waits for its COMMAND_ACK: anything but ACCEPTED (DENIED, FAILED,
-UNSUPPORTED, no answer) trips the guard with one line naming the command and the result (the keep-alives
-are checked as their acks come, by the session's guard conditions). A motor that makes no thrust while its
+The plan is a list of steps (`plan_sweep`: `LevelStep`, `RampStep`, `CooldownStep`, each with `describe()`),
+so `--dry-run` and the tests just list it. `run_sweep` runs `Tare`, the plan and `BackToIdle` through the
+one executor (`procedures.plan.execute_plan`, which enters the `SafetyGuard`) against a `SweepContext`, whose
+`command` and `sample` are everything a step does to the motor and the scale. It is paced by board time only
+(scale samples are stamped with the board's clock), keeps the motor test alive by re-sending it well before
+its timeout (so a dead host leaves the board to stop the motor by itself within `motor_timeout_s`), and
+does everything that touches the motor through the `SafetyGuard`. The first command of every step waits
+for its COMMAND_ACK: anything but ACCEPTED (DENIED, FAILED, UNSUPPORTED, no answer) trips the guard with
+one line naming the command and the result (the keep-alives are checked as their acks come, by the
+session's guard conditions). A motor that makes no thrust while its
 PWM is well above idle (two levels at least NO_THRUST_ABOVE_IDLE_US above MOT_PWM_MIN whose thrust is within
 the scale's noise of the tare) trips it too: "no thrust at 1,300 us: motor not turning, or the scale is not
 under it".
