@@ -13,9 +13,10 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from benchtool.devices.board import BoardError, CommandRejected
+from benchtool.devices.ports import BenchBoard
 from benchtool.procedures.plan import ExecutionContext
 from benchtool.procedures.safety import SafetyStop
 from benchtool.procedures.step_board import EchoWatch, ReferenceSender, event_check, set_and_verify
@@ -30,13 +31,19 @@ MIN_GAP_S = 1.5e-3
 ECHO_WAIT_S = 1.0
 
 
+class RunProgress(Protocol):
+    """Where a run is (a progress bar): board seconds into the run, the roll and its reference."""
+
+    def update(self, t_s: float, roll_deg: float, ref_deg: float) -> None: ...
+
+
 @dataclass
 class CampaignContext(ExecutionContext):
     """One run under way: the board (every port), the reference sender and its echo watch, the campaign's
     rate and link timeout, the run's sidecar (`write()` puts it on disk) and the progress bar; `t0` and
     `events0` are the board time and event count at the first hold (the run's reference time zero)."""
 
-    board: Any
+    board: BenchBoard
     send: ReferenceSender
     echo: EchoWatch
     rate_hz: float
@@ -44,7 +51,7 @@ class CampaignContext(ExecutionContext):
     loop_hz: float
     sidecar: dict[str, Any]
     write: Callable[[], None]
-    progress: Any
+    progress: RunProgress
     t0: float | None = None
     events0: int = 0
 
@@ -59,7 +66,7 @@ class SetParams:
     def describe(self) -> str:
         return f"set and read back {len(self.parameters)} parameters"
 
-    def apply(self, board: Any) -> dict[str, float]:
+    def apply(self, board: BenchBoard) -> dict[str, float]:
         """Set and read back; raises `PreflightError` naming the parameter that did not take."""
         return set_and_verify(board, self.parameters)
 
