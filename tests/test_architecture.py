@@ -288,3 +288,59 @@ def _long_functions() -> dict[str, int]:
 def test_no_function_past_80_lines():
     new = {k: n for k, n in _long_functions().items() if k not in ALLOWED_LONG_FUNCTIONS}
     assert not new, f"functions past {MAX_FUNCTION_LINES} lines (split them): {new}"
+
+
+# --- one JSON sanitiser ------------------------------------------------------------------------------------
+
+def _json_hook_defs(path: Path) -> list[str]:
+    """Functions that turn numpy values into Python for JSON (isinstance of np.generic/np.ndarray, or a
+    duck-typed .item()/.tolist() under hasattr): their home is benchtool/jsonsafe.py."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for call in ast.walk(node):
+            if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and len(call.args) == 2):
+                continue
+            kind, arg = call.func.id, call.args[1]
+            numpy_type = isinstance(arg, ast.Attribute) and arg.attr in ("generic", "ndarray")
+            duck = isinstance(arg, ast.Constant) and arg.value in ("item", "tolist")
+            if (kind == "isinstance" and numpy_type and "json" in ast.unparse(node).lower()) or (
+                    kind == "hasattr" and duck):
+                where = path.relative_to(PKG) if path.is_relative_to(PKG) else path.name
+                found.append(f"{where}:{node.name}")
+                break
+    return found
+
+
+def test_json_sanitising_is_written_once():
+    copies = [f for p in sorted(PKG.rglob("*.py")) if p.name != "jsonsafe.py" for f in _json_hook_defs(p)]
+    assert not copies, f"numpy-to-JSON sanitisers outside benchtool/jsonsafe.py (use it): {copies}"
+
+
+def test_every_json_default_hook_is_jsonsafes():
+    """json.dump(s)(..., default=X): X is str or comes from benchtool/jsonsafe.py."""
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        source = path.read_text(encoding="utf-8")
+        for call in ast.walk(ast.parse(source)):
+            if isinstance(call, ast.Call) and ast.unparse(call.func) in ("json.dump", "json.dumps"):
+                for kw in call.keywords:
+                    text = ast.unparse(kw.value)
+                    if kw.arg == "default" and text != "str" and "json_default" not in text and not (
+                            text == "_default" and "_default = partial(json_default" in source):
+                        bad.append(f"{path.relative_to(PKG)}: default={text}")
+    assert not bad, f"JSON default hooks not from benchtool/jsonsafe.py: {bad}"
+
+
+def test_the_json_check_sees_a_copy(tmp_path):
+    copy = tmp_path / "copy.py"
+    copy.write_text("import json\ndef _jsonable(o):\n    if isinstance(o, np.generic):\n"
+                    "        return o.item()\n", encoding="utf-8")
+    duck = tmp_path / "duck.py"
+    duck.write_text("def _num(o):\n    if hasattr(o, 'item'):\n        return o.item()\n", encoding="utf-8")
+    other = tmp_path / "other.py"
+    other.write_text("def shape(o):\n    return isinstance(o, np.ndarray)\n", encoding="utf-8")
+    assert _json_hook_defs(copy) == ["copy.py:_jsonable"]
+    assert _json_hook_defs(duck) == ["duck.py:_num"]
+    assert _json_hook_defs(other) == []

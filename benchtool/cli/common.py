@@ -16,6 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
+from benchtool.jsonsafe import finite_or_none, json_default
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -89,36 +91,11 @@ def make_parser(verb: str, description: str) -> ArgumentParser:
 def print_json(obj: Any) -> None:
     """One JSON object on stdout (numpy scalars and arrays converted; NaN and infinities as null, since
     strict JSON readers such as jq refuse the NaN that Python's json writes)."""
-    text = json.dumps(obj, default=_json_default, indent=None)
+    text = json.dumps(obj, default=json_default, indent=None)
     if "NaN" in text or "Infinity" in text:  # maybe only inside a string: then the round trip changes nothing
-        text = json.dumps(_finite_or_none(json.loads(text)), indent=None, allow_nan=False)
+        text = json.dumps(finite_or_none(json.loads(text)), indent=None, allow_nan=False)
     sys.stdout.write(text + "\n")
     sys.stdout.flush()
-
-
-def _finite_or_none(o: Any) -> Any:
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _finite_or_none(v) for k, v in o.items()}
-    if isinstance(o, list):
-        return [_finite_or_none(v) for v in o]
-    return o
-
-
-def _json_default(o: Any) -> Any:
-    try:
-        import numpy as np
-    except ImportError:  # pragma: no cover
-        np = None
-    if np is not None:
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    if hasattr(o, "__fspath__"):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def run_verb(verb: str, body: Callable[[], int | None]) -> int:

@@ -20,6 +20,7 @@ from benchtool.cli.common import (
     print_json,
     run_verb,
 )
+from benchtool.jsonsafe import lenient_json_default
 from benchtool.units import STANDARD_GRAVITY_M_S2
 
 G0 = STANDARD_GRAVITY_M_S2
@@ -259,7 +260,7 @@ def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any]
     cal = provenance("calibration", inputs=files, parameters=params, outputs={"png": pngs,
                      "parm": "calibration.parm", "summary": "summary.md"})
     cal.update({k: v for k, v in r.items()})
-    (out / "calibration.json").write_text(json.dumps(cal, indent=2, default=_num))
+    (out / "calibration.json").write_text(json.dumps(cal, indent=2, default=lenient_json_default))
     parm = [f"# benchtool fit: ArduPilot motor parameters from {', '.join(f['path'] for f in files)}",
             f"# c_T = {r['c_T_N_per_us']:.6g} N/us over u = [{r['window_us'][0]:g}, "
             f"{r['window_us'][1]:g}] us"]
@@ -273,12 +274,6 @@ def _linearity_text(r: dict[str, Any]) -> str:
                      f"{_fmt(lv['max_residual_N'], '.3g')} N ({100 * lv['max_residual_rel']:.1f} % of the "
                      f"thrust there), " + ("within" if lv["linear_within_tolerance"] else "not within")
                      + " the tolerance" for lv in r["levels"])
-
-
-def _num(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    return str(o)
 
 
 def _fmt(x: float, spec: str = ".5g") -> str:

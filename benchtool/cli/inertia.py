@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchtool.cli.common import UsageError, check_number, make_parser, print_json, run_verb
+from benchtool.jsonsafe import json_default
 from benchtool.provenance import provenance
 from benchtool.units import STANDARD_GRAVITY_M_S2
 
@@ -89,7 +91,8 @@ def _body(args: argparse.Namespace) -> int:
         import json
 
         try:
-            Path(args.out).write_text(json.dumps(doc, indent=2, default=_jsonable) + "\n", encoding="utf-8")
+            text = json.dumps(doc, indent=2, default=partial(json_default, paths=False))
+            Path(args.out).write_text(text + "\n", encoding="utf-8")
         except OSError as exc:
             raise UsageError(f"cannot write --out {args.out}: {exc.strerror or exc}") from None
     if args.json:
@@ -97,14 +100,6 @@ def _body(args: argparse.Namespace) -> int:
     else:
         print(result["text"])
     return 0
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
 
 
 _MODE_PARAMS = {

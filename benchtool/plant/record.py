@@ -13,20 +13,15 @@ Line kinds (every line has "kind" and "t_s", the board time in seconds):
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 from typing import Any, TextIO
 
+from benchtool.jsonsafe import json_default
 from benchtool.plant.errors import PlantConfigError
 
-
-def _default(o: Any) -> Any:
-    if isinstance(o, bytes | bytearray):
-        return o.decode("latin-1").rstrip("\x00")
-    if hasattr(o, "tolist"):
-        return o.tolist()
-    if hasattr(o, "item"):
-        return o.item()
-    return str(o)
+#: MAVLink char arrays (bytes) as text; numpy, array.array and the like as lists; anything else as its text
+_default = partial(json_default, text_bytes=True, duck=True, otherwise="str")
 
 
 class Recorder:

@@ -21,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from benchtool.jsonsafe import json_default
 from benchtool.provenance import provenance
 from benchtool.records.csvtext import write_csv
 from benchtool.records.logdata import Columns, LogData, n_rows
@@ -122,7 +123,7 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
         "stats": log.stats.as_dict(),
         "params": {k: (v if math.isfinite(v) else None) for k, v in log.params.items()},
     }
-    (out / MANIFEST).write_text(json.dumps(manifest, indent=1, default=_plain) + "\n", encoding="utf-8")
+    (out / MANIFEST).write_text(json.dumps(manifest, indent=1, default=json_default) + "\n", encoding="utf-8")
     return written
 
 
@@ -205,7 +206,7 @@ def _write_arrow(cols: Columns, path: Path, meta: dict, fmt: str) -> None:
     except ImportError:
         raise ExportError(f"{fmt} export needs pyarrow (pip install 'benchtool[parquet]')") from None
     table = _arrow_table(cols)
-    extra = {b"benchtool": json.dumps(meta, default=_plain).encode()}
+    extra = {b"benchtool": json.dumps(meta, default=json_default).encode()}
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **extra})
     if fmt == "parquet":
         writer.write_table(table, path)
@@ -220,7 +221,7 @@ def _write_json(cols: Columns, path: Path, meta: dict) -> None:
     columns = list(cols)
     lists = [_column_values(cols[c]) for c in columns]
     with open(path, "w", encoding="utf-8") as fh:
-        head = json.dumps({**meta, "count": n_rows(cols), "columns": columns}, default=_plain)
+        head = json.dumps({**meta, "count": n_rows(cols), "columns": columns}, default=json_default)
         fh.write(head[:-1] + ', "rows": [')
         for i, row in enumerate(zip(*lists)):
             fh.write(("," if i else "") + "\n" + json.dumps(row, allow_nan=False))
@@ -242,11 +243,3 @@ def _bytes_to_hex(cols: Columns) -> Columns:
     for c, v in hexed.items():
         out[c] = np.array([x.hex() if isinstance(x, bytes) else x for x in v], dtype=object)
     return out
-
-
-def _plain(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -27,6 +27,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from benchtool.jsonsafe import lenient_json_default
+
 META_PREFIX = "# benchtool-meta: "
 STOP_PREFIX = "# benchtool-stop: "
 SCHEMA = "benchtool/raw-thrust"
@@ -52,7 +54,7 @@ class RawCsvWriter:
         self.fsync_every = fsync_every
         self._n = 0
         self._closed = False
-        self._f.write(META_PREFIX + json.dumps(meta, default=_json_default, sort_keys=True) + "\n")
+        self._f.write(META_PREFIX + json.dumps(meta, default=lenient_json_default, sort_keys=True) + "\n")
         self._w = csv.writer(self._f, lineterminator="\n")
         self._w.writerow(COLUMNS)
         self._flush(sync=True)
@@ -80,7 +82,7 @@ class RawCsvWriter:
         """The closing record (the stop reason and when); written once."""
         if self._closed:
             return
-        self._f.write(STOP_PREFIX + json.dumps(info, default=_json_default, sort_keys=True) + "\n")
+        self._f.write(STOP_PREFIX + json.dumps(info, default=lenient_json_default, sort_keys=True) + "\n")
         self._flush(sync=True)
 
     def close(self) -> None:
@@ -154,11 +156,3 @@ def read_rawcsv(src: str | os.PathLike | IO[str]) -> RawCsv:
     return RawCsv(meta, stop, cols)
 
 
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if hasattr(o, "__fspath__"):
-        return os.fspath(o)
-    return str(o)

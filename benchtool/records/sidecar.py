@@ -32,6 +32,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from benchtool.jsonsafe import json_default
 from benchtool.provenance import SCHEMA_VERSION, provenance
 
 SIDECAR_KIND = "step-run"
@@ -68,7 +69,7 @@ def write_sidecar(path: str | Path, data: dict[str, Any]) -> Path:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, sort_keys=False, default=_default)
+            json.dump(data, fh, indent=2, sort_keys=False, default=json_default)
             fh.write("\n")
             fh.flush()
             os.fsync(fh.fileno())
@@ -78,14 +79,6 @@ def write_sidecar(path: str | Path, data: dict[str, Any]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
-
-
-def _default(o: Any) -> Any:
-    if hasattr(o, "item"):  # numpy scalars
-        return o.item()
-    if hasattr(o, "__fspath__"):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
 def read_sidecar(path: str | Path) -> dict[str, Any]:

@@ -16,10 +16,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchtool.analysis import response_estimate
 from benchtool.analysis.step_metrics import StepMetrics
+from benchtool.jsonsafe import finite_or_none
 from benchtool.provenance import provenance
 from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's analysis API
     HOLD_TOL_DEG,
@@ -75,23 +74,6 @@ CAMPAIGN_CSV_FIELDS = (
     "predicted_settling_time_s",
 )
 
-
-
-def clean_json(obj: Any) -> Any:
-    """JSON-safe: NaN/inf -> None (the reasons say why), numpy scalars/arrays -> Python."""
-    if isinstance(obj, dict):
-        return {str(k): clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [clean_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return clean_json(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def step_dict(m: StepMetrics, index: int) -> dict[str, Any]:
@@ -303,7 +285,7 @@ def build_report(
         "campaign_plot": campaign_plot,
         "skipped": skipped,
     }
-    report = clean_json(report)
+    report = finite_or_none(report)  # NaN/inf -> None (the reasons say why)
     outputs = {
         "html": str(out / "report.html"),
         "markdown": str(out / "report.md"),

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from benchtool.jsonsafe import lenient_json_default
 from benchtool.provenance import provenance
 from benchtool.sim.core import SimResult, summary
 from benchtool.sim.figures import plot_run
@@ -37,7 +38,7 @@ def write_timeseries_csv(frame: pd.DataFrame, path: str | Path, header: dict[str
     path = Path(path)
     with path.open("w", encoding="utf-8", newline="") as fh:
         for key, value in header.items():
-            fh.write(f"# {key}: {json.dumps(value, default=_jsonable)}\n")
+            fh.write(f"# {key}: {json.dumps(value, default=lenient_json_default)}\n")
         frame.to_csv(fh, index=False, float_format="%.12g")
     return path
 
@@ -52,14 +53,6 @@ def read_timeseries_csv(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]
             key, _, value = line[2:].partition(": ")
             header[key] = json.loads(value)
     return pd.read_csv(path, comment="#"), header
-
-
-def _jsonable(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 #: The thesis's figures of section 3.3: (name, caption, run spec at full resolution).
@@ -125,7 +118,8 @@ def simulation_report(
         "variant": variant,
         "elapsed_s": round(time.perf_counter() - t0, 3),
     }
-    (out / "summary.json").write_text(json.dumps(result, indent=1, default=_jsonable), encoding="utf-8")
+    (out / "summary.json").write_text(json.dumps(result, indent=1, default=lenient_json_default),
+                                      encoding="utf-8")
     return result
 
 

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from benchtool.jsonsafe import finite_or_none
 from benchtool.sim.chunks import (
     METRICS,
     QUANTILES,
@@ -328,12 +329,4 @@ def runs_frame(points: list[RunSpec], columns: dict[str, dict[str, np.ndarray]])
 
 def clean(value: Any) -> Any:
     """JSON-ready: NaN and infinities as None, numpy scalars as Python numbers."""
-    if isinstance(value, dict):
-        return {k: clean(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [clean(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    return finite_or_none(value, arrays=False, paths=False, str_keys=False)
