@@ -25,12 +25,12 @@ Every message carries board time (`time_boot_ms` or `time_usec`, since boot). Cl
 the wall clock: the replay plant may run it faster than real time (`--speed N`).
 """
 
-_COMMANDS = """\
+_COMMANDS = f"""\
 ## Commands (COMMAND_LONG, answered by COMMAND_ACK)
 
 | command | params | semantics |
 |---|---|---|
-| MAV_CMD_COMPONENT_ARM_DISARM (400) | p1 = 1 arm, 0 disarm; p2 = 21196 force | arming starts the onboard controller from a fresh update (the rule is reset); disarming puts every motor output to `MOT_PWM_MIN` at once and ends a motor test. Arming is refused (FAILED) while a motor test runs. |
+| MAV_CMD_COMPONENT_ARM_DISARM (400) | p1 = 1 arm, 0 disarm; p2 = {bc.FORCE_ARM_DISARM} force | arming starts the onboard controller from a fresh update (the rule is reset); disarming puts every motor output to `MOT_PWM_MIN` at once and ends a motor test. Arming is refused (FAILED) while a motor test runs. |
 | MAV_CMD_DO_MOTOR_TEST (209) | p1 motor (1-4), p2 throttle type (0 %, 1 PWM, 2 pilot = RC channel 3), p3 value, p4 timeout (s, at most 600), p5 motor count, p6 order | ArduCopter's semantics: the motor runs at the value until the timeout, then every motor goes to `MOT_PWM_MIN`; a re-send while the test runs updates the value and restarts the timer; with a count > 1 the output pauses for half the timeout and the next motor runs. PWM outside 800-2200 stops the test. Motor numbers are board outputs (servo1..4); with p6 = 1 (MOTOR_TEST_ORDER_SEQUENCE) they are quad-X test order A-D = outputs 1, 4, 2, 3. HEARTBEAT shows the motors armed during a test (as ArduCopter). Deviation: refused (FAILED) while the vehicle is armed. |
 | MAV_CMD_SET_MESSAGE_INTERVAL (511) | p1 message id, p2 interval (us; 0 default, -1 off) | for the streams below; the event message can only be switched off (-1) or on (0) since it goes with the control loop |
 | MAV_CMD_GET_MESSAGE_INTERVAL (510) | p1 message id | answered by MESSAGE_INTERVAL |
@@ -55,7 +55,7 @@ MAV_RESULT_DENIED, and their SET_ATTITUDE_TARGET / RC_CHANNELS_OVERRIDE are igno
 from anyone. Real ArduPilot has no such lock: there only the host's check protects a run (benchtool refuses
 to start while another ground station is on the link). A GCS HEARTBEAT from one link is routed to the
 others (as ArduPilot routes broadcast messages), so each ground station can see the others.
-"""
+"""  # the force-arm magic from the contract, its one home
 
 _REFERENCES = """\
 ## References
