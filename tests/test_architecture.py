@@ -193,16 +193,6 @@ ALLOWED_CIRCLES = {
                "benchtool.records.logdata", "benchtool.records.tlog", "benchtool.records.ulog"}):
         "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
         "types, byte access and dispatch (#17)",
-    frozenset({"benchtool.plant.board", "benchtool.plant.commands", "benchtool.plant.firmware"}):
-        "the command handlers (and the firmware's) act on the board, which dispatches to them; the shared "
-        "constants to move out",
-    frozenset({"benchtool.sim.report", "benchtool.sim.scenarios"}):
-        "the scenarios' report and the scenarios that name their report sections",
-    frozenset({"benchtool.report", "benchtool.report.build"}):
-        "the package re-exports build_report, which reads the package's helpers",
-    frozenset({"benchtool.analysis.thrust_fit", "benchtool.analysis.thrust_ramp",
-               "benchtool.analysis.thrust_window"}):
-        "the fit calls the ramp and window analyses, which reuse the fit's line fit",
 }
 
 

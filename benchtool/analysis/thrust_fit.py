@@ -31,8 +31,8 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import stats
 
+from benchtool.analysis.line_fit import FitError, fit_line  # step 4; shared with the window and ramp
 from benchtool.analysis.thrust_input import G0, ThrustData
 from benchtool.analysis.thrust_plateaus import (  # noqa: F401 (find_plateaus: part of this module's API)
     Plateau,
@@ -41,6 +41,7 @@ from benchtool.analysis.thrust_plateaus import (  # noqa: F401 (find_plateaus: p
     find_plateaus,
     ramp_plateaus,
 )
+from benchtool.analysis.thrust_ramp import RampTooFast, ramp_report
 from benchtool.analysis.thrust_window import (  # noqa: F401 (window_ok: part of this module's API)
     auto_window,
     closest_window,
@@ -50,21 +51,6 @@ from benchtool.analysis.thrust_window import (  # noqa: F401 (window_ok: part of
     window_ok,
 )
 from benchtool.model.mixer import PWM_OFFSET_US  # the thesis's u = PWM - 1000 us, one definition
-
-
-class FitError(ValueError):
-    """The data cannot give the fit asked for (no plateau, no window...)."""
-
-
-@dataclass
-class LineFit:
-    c_T: float
-    intercept_N: float
-    se: float
-    ci95: float
-    r2: float
-    rms_N: float
-    n: int
 
 
 # --- 2. sign, levels and zero ------------------------------------------------------------------------------
@@ -182,39 +168,6 @@ def assign_levels(plateaus: list[Plateau], r_ohm: float, *, by: str = "resting-v
     return len(used)
 
 
-# --- 4. the line --------------------------------------------------------------------------------------------
-def fit_line(u: np.ndarray, f: np.ndarray, through_origin: bool = True, w: np.ndarray | None = None
-             ) -> LineFit:
-    """Least squares of f on u, through the origin or affine; `w` weights the points (an averaged export's
-    sample counts), normalised to a mean of 1 (None: all equal, the plain fit)."""
-    n = len(u)
-    w = np.ones(n) if w is None else np.asarray(w, float) / float(np.mean(w))
-    if through_origin:
-        if n < 1 or not np.any(u):
-            raise FitError("no plateau inside the window")
-        wuu = float((w * u) @ u)
-        c = float((w * u) @ f / wuu)
-        a = 0.0
-        dof = n - 1
-        r = f - c * u
-        se = math.sqrt(((w * r) @ r) / dof / wuu) if dof > 0 else math.nan
-    else:
-        if n < 2 or np.ptp(u) == 0:
-            raise FitError("an affine fit needs plateaus at two PWM levels inside the window")
-        c, a = (float(x) for x in np.polyfit(u, f, 1, w=np.sqrt(w)))
-        dof = n - 2
-        r = f - (a + c * u)
-        um = float(w @ u) / float(w.sum())
-        sxx = float((w * (u - um)) @ (u - um))
-        se = math.sqrt(((w * r) @ r) / dof / sxx) if dof > 0 else math.nan
-    fm = float(w @ f) / float(w.sum())
-    ss_tot = float((w * (f - fm)) @ (f - fm))
-    ss_res = float((w * r) @ r)
-    r2 = 1.0 - ss_res / ss_tot if ss_tot > 0 else math.nan
-    ci = float(stats.t.ppf(0.975, dof)) * se if dof > 0 else math.nan
-    return LineFit(c, a, se, ci, r2, math.sqrt(ss_res / float(w.sum())), n)
-
-
 # --- 6. across levels ---------------------------------------------------------------------------------------
 def hysteresis(ps: list[Plateau], window: tuple[float, float]) -> dict[str, float | int]:
     """Down minus up thrust at the same PWM (same sweep where possible), inside the window."""
@@ -325,8 +278,6 @@ def _speed_at(datas: list[ThrustData], pwm_us: float) -> float | None:
 
 
 def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
-    from benchtool.analysis.thrust_ramp import RampTooFast, ramp_report
-
     if opt.through_origin and opt.tare == "none":
         raise FitError("a through-origin fit needs tared data: --tare auto (or a value in N), or --affine")
     plateaus, kinds, ramps = collect_plateaus(datas, opt)

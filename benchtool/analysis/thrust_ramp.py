@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from benchtool.analysis.line_fit import FitError, fit_line
 from benchtool.analysis.thrust_input import ThrustData
 from benchtool.analysis.thrust_plateaus import Plateau, motor_tau
 
@@ -62,8 +63,6 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
                 through_origin: bool, *, tau_s: float | None, resid_tol: float, hysteresis: dict[str, Any]
                 ) -> dict[str, Any]:
     """The ramp's numbers; raises RampTooFast when a known tau makes it too fast for a quasi-static fit."""
-    from benchtool.analysis.thrust_fit import FitError, fit_line
-
     lo, hi = window
     rates: dict[str, float] = {}
     bins, samples_per_s = [], []

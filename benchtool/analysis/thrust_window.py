@@ -14,8 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from benchtool.analysis.line_fit import fit_line
+
 if TYPE_CHECKING:
-    from benchtool.analysis.thrust_fit import Plateau
+    from benchtool.analysis.thrust_plateaus import Plateau
 
 
 def _arrays(ps: list[Plateau]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -26,8 +28,6 @@ def _arrays(ps: list[Plateau]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def linearity(ps: list[Plateau], through_origin: bool) -> dict[str, Any]:
     """R², the largest residual (N and relative to the thrust there), the worst segment slope against c_T,
     and the tolerances the window would need to pass."""
-    from benchtool.analysis.thrust_fit import fit_line
-
     u, f, se = _arrays(ps)
     fit = fit_line(u, f, through_origin, np.array([p.weight for p in ps]))
     resid = f - (fit.intercept_N + fit.c_T * u)

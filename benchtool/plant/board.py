@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from benchtool.plant import commands
+from benchtool.plant.board_constants import MOTORS, MotorTest
 from benchtool.plant.faults import Fault
 from benchtool.plant.firmware import Firmware
 from benchtool.plant.physics import Physics
@@ -24,38 +26,10 @@ from benchtool.protocols import board_contract as bc
 from benchtool.protocols.attitude import euler_to_quat, quat_to_euler
 
 M = mavlink
-MOTORS = 4
-MOTOR_TEST_TIMEOUT_MAX_S = 600.0  # ArduCopter's MOTOR_TEST_TIMEOUT_SEC
-RC_MIN_LIMIT_PWM, RC_MAX_LIMIT_PWM = 800, 2200  # ArduPilot's sanity limits for motor-test PWM
 COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
-#: quad-X test order A, B, C, D (clockwise from front right) -> board outputs (MOTOR_TEST_ORDER_SEQUENCE)
-QUAD_X_SEQUENCE = (1, 4, 2, 3)
-
-#: message id -> the name of the stream it belongs to (what SET_MESSAGE_INTERVAL can change)
-STREAM_IDS: dict[int, str] = {
-    M.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
-    M.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: "SYSTEM_TIME",
-    M.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
-    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: "SERVO_OUTPUT_RAW",
-    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: "ATTITUDE_TARGET",
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
-}
 MAX_STREAM_HZ = 1000.0
 #: ArduCopter runs failsafe_gcs_check in its three_hz_loop (3.3 Hz)
 FS_GCS_CHECK_PERIOD_S = 0.3
-
-
-@dataclass
-class MotorTest:
-    seq: int  # 1-based board output under test
-    pwm_type: int
-    value: float
-    timeout_s: float
-    count: int
-    started_s: float
-    pause: bool = False  # between motors of a multi-motor test: output minimum
 
 
 @dataclass
@@ -459,13 +433,9 @@ class Board:
         self._param_changed(name)
 
     def _on_command_int(self, msg) -> None:
-        from benchtool.plant import commands
-
         self._on_command_long(commands.CommandIntAsLong(msg))
 
     def _on_command_long(self, msg) -> None:
-        from benchtool.plant import commands
-
         result = commands.dispatch(self, msg)
         if result is not None:
             self.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
@@ -531,9 +501,7 @@ class Board:
         return self.owner is None or self.owner == self.requester(msg)
 
     def _failsafe_gcs_check(self, t: float) -> None:
-        from benchtool.plant.commands import failsafe_gcs_check
-
-        failsafe_gcs_check(self, t)
+        commands.failsafe_gcs_check(self, t)
 
     # --- faults --------------------------------------------------------------------------------
     def _fault(self, fault: Fault, on: bool) -> None:

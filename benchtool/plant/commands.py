@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
-from benchtool.plant.board import (
+from benchtool.plant.board_constants import (
     MOTOR_TEST_TIMEOUT_MAX_S,
     MOTORS,
     QUAD_X_SEQUENCE,

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from benchtool.plant.commands import stop_outputs
 from benchtool.plant.mavftp import BoardFs, FtpServer
 from benchtool.protocols import board_contract as bc
 
@@ -151,8 +152,6 @@ class Firmware:
         return M.MAV_RESULT_ACCEPTED
 
     def _go_down(self) -> None:
-        from benchtool.plant.commands import stop_outputs
-
         board = self.board
         stop_outputs(board, "reboot")
         board.rc_override.clear()

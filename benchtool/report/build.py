@@ -181,7 +181,10 @@ def build_report(
 
     `response`: estimate the step response of bench step logs too (every flight log gets it);
     `infer_updates`: count updates from servo output changes in logs without ETC event messages."""
-    from benchtool.report import plots, render
+    # matplotlib on first use only; from the modules themselves, not the package (whose __init__ re-exports
+    # this module's build_report)
+    from benchtool.report.plots import campaign_chart, response_figure, run_figure
+    from benchtool.report.render import html, markdown
 
     if not paths:
         raise ReportInputError("no logs given")
@@ -217,7 +220,7 @@ def build_report(
     for a in analyses:
         title = f"{a.name}: {a.summary['rule']} {a.summary['rule_parameters']}".strip()
         png = (
-            plots.run_figure(a.run, a.axis, a.steps, a.triggers, title)
+            run_figure(a.run, a.axis, a.steps, a.triggers, title)
             if (a.run.attitude is not None or a.run.pwm is not None)
             else None
         )
@@ -229,7 +232,7 @@ def build_report(
         response_plot = None
         if any_estimate(a.responses):
             response_plot = f"plots/{a.name}-response.png"
-            png = plots.response_figure(a.responses, f"{a.name}: estimated step responses")
+            png = response_figure(a.responses, f"{a.name}: estimated step responses")
             (out / response_plot).write_bytes(png)
             figures[response_plot] = png
         runs_out.append(
@@ -247,7 +250,7 @@ def build_report(
     campaign_plot = None
     if len(analyses) > 1:
         campaign_plot = "plots/campaign.png"
-        png = plots.campaign_chart(rows)
+        png = campaign_chart(rows)
         (out / campaign_plot).write_bytes(png)
         figures[campaign_plot] = png
 
@@ -317,8 +320,8 @@ def build_report(
             for row in report["campaign"]
         ],
     )
-    (out / "report.html").write_text(render.html(report, figures), encoding="utf-8")
-    (out / "report.md").write_text(render.markdown(report), encoding="utf-8")
+    (out / "report.html").write_text(html(report, figures), encoding="utf-8")
+    (out / "report.md").write_text(markdown(report), encoding="utf-8")
     return {**report, "outputs": outputs}
 
 

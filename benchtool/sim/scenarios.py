@@ -346,10 +346,3 @@ def format_table(rows: list[dict[str, Any]], variants: tuple[str, ...] = ("thesi
                 cells += [f"{r[v]} ({100 * r[v] / base:.0f} %)", f"{r[f'{v}_diff_pct']:+.1f} %"]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def simulation_report(out_dir: Any, fast: bool = False, **kw: Any) -> dict[str, Any]:
-    """The section-3.3 report (figures 3.1-3.5, Table 3.2): see benchtool.sim.report.simulation_report."""
-    from benchtool.sim.report import simulation_report as _report
-
-    return _report(out_dir, fast, **kw)
