@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from benchtool.jsonsafe import finite_or_none, json_default
+from benchtool.out_folder import make_out_folder
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -57,15 +58,7 @@ def check_number(flag: str, value: float | None, *, gt: float | None = None, ge:
 def ensure_out_dir(path: str | os.PathLike, flag: str = "--out") -> list[Path]:
     """Create an output folder, or a UsageError saying why it cannot be (a file there, no such place).
     Returns the folders it created, deepest last (for `remove_empty_outputs` after a failed run)."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"{flag} {out} exists and is not a folder")
-    created = [p for p in (out, *out.parents) if not p.exists()][::-1]
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create {flag} {out}: {exc.strerror or exc}") from None
-    return created
+    return make_out_folder(path, flag=flag, error=UsageError)
 
 
 def remove_empty_outputs(created: list[Path], empty_files: tuple[Path, ...] = ()) -> list[str]:

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from benchtool.cli.common import UsageError, make_parser, print_json, run_verb
+from benchtool.cli.common import UsageError, ensure_out_dir, make_parser, print_json, run_verb
 
 RULE_CHOICES = ("periodic", "3.8", "3.12", "3.17", "3.18", "3.18-relative")
 SCENARIO_CHOICES = ("table3.2", "stand-step")
@@ -216,10 +216,7 @@ def main(argv: list[str] | None = None) -> int:
             result["table_markdown"] = format_table(rows)
         if args.out:
             out = Path(args.out)
-            try:
-                out.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+            ensure_out_dir(out)
             from benchtool.sim.figures import plot_run
 
             stem = f"{spec.scenario}_{spec.rule}_{spec.variant}_{int(spec.rate_hz)}Hz"

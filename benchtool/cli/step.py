@@ -15,6 +15,7 @@ from benchtool.cli.common import (
     remove_empty_outputs,
     run_verb,
 )
+from benchtool.out_folder import check_out_folder
 
 #: what the help and docs/step.md promise, counted from the fault (board time): detection + reaction
 STOP_BOUNDS = (
@@ -117,8 +118,7 @@ def _validate(args) -> bytes | None:
     """Every check of the options that the real run makes (the dry run makes the same); the signing key."""
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
     check_number("--gcs-failsafe-timeout", args.gcs_failsafe_timeout, ge=1, le=10, unit=" s")
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out} exists and is not a folder")
+    check_out_folder(args.out, error=UsageError)
     if args.signing_key is None:
         return None
     from benchtool.protocols.signing import signing_key_bytes  # the plant's key syntax

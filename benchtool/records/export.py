@@ -22,6 +22,7 @@ from typing import Literal
 import numpy as np
 
 from benchtool.jsonsafe import json_default
+from benchtool.out_folder import make_out_folder
 from benchtool.provenance import provenance
 from benchtool.records.csvtext import write_csv
 from benchtool.records.logdata import Columns, LogData, n_rows
@@ -87,10 +88,7 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
         raise ExportError(f"unknown format {fmt!r} (choose from {', '.join(FORMATS)})")
     chosen = resolve_types(log, types)
     out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ExportError(f"cannot create {out}: {exc.strerror or exc}") from None
+    make_out_folder(out, flag=None, error=ExportError)
     block = provenance("export", source=log.source, log_kind=log.kind, format=fmt, types=chosen)
     written: list[Path] = []
     counts: dict[str, int] = {}

@@ -19,6 +19,7 @@ from typing import Any
 from benchtool.analysis import response_estimate
 from benchtool.analysis.step_metrics import StepMetrics
 from benchtool.jsonsafe import finite_or_none
+from benchtool.out_folder import check_out_folder
 from benchtool.provenance import provenance
 from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's analysis API
     HOLD_TOL_DEG,
@@ -190,9 +191,7 @@ def build_report(
         raise ReportInputError("no logs given")
     if not (math.isfinite(window_s) and window_s > 0):
         raise ReportInputError(f"window must be a positive number of seconds, not {window_s!r}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ReportInputError(f"--out {out} exists and is not a directory")
+    out = check_out_folder(out_dir, error=ReportInputError)
     inputs = expand_inputs(paths)
     (out / "plots").mkdir(parents=True, exist_ok=True)
 
