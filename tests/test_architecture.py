@@ -57,11 +57,18 @@ def test_dependencies_point_one_way(layer, path):
     assert not bad, f"{path.relative_to(PKG)} ({layer}) imports {sorted(bad)}"
 
 
-def test_units_is_a_leaf():
-    """benchtool/units.py is importable from every layer (model included) because it imports nothing."""
-    tree = ast.parse((PKG / "units.py").read_text(encoding="utf-8"))
-    imported = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
-    assert all(isinstance(n, ast.ImportFrom) and n.module == "__future__" for n in imported)
+#: what the leaves importable from every layer may import: the standard library's, never benchtool's
+LEAF_IMPORTS = {"__future__", "re", "math", "os", "sys", "collections.abc", "functools", "pathlib", "typing"}
+
+
+@pytest.mark.parametrize("leaf", ["units.py", "jsonsafe.py", "out_folder.py"])
+def test_leaves_import_no_benchtool_module(leaf):
+    """benchtool/units.py (and the JSON and output-folder helpers) are importable from every layer, model
+    included, because they import nothing of benchtool (and nothing outside the standard library)."""
+    tree = ast.parse((PKG / leaf).read_text(encoding="utf-8"))
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    imported |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert imported <= LEAF_IMPORTS, f"{leaf} imports {sorted(imported - LEAF_IMPORTS)}"
 
 
 def test_standard_gravity_is_written_once():

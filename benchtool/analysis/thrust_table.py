@@ -21,11 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from benchtool.units import STANDARD_GRAVITY_M_S2
+from benchtool.units import STAND_FORCE_TO_N, STANDARD_GRAVITY_M_S2
 
 G0 = STANDARD_GRAVITY_M_S2
-THRUST_UNITS_TO_N = {"N": 1.0, "kgf": G0, "kg": G0, "gf": G0 / 1000.0, "g": G0 / 1000.0,
-                     "lbf": 4.4482216152605, "mN": 1e-3}
+THRUST_UNITS_TO_N = STAND_FORCE_TO_N
 MICROSECONDS = ("µs", "us", "μs", "usec")
 TIME_UNITS_TO_S = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "min": 60.0}
 SPEED_UNITS_TO_RAD_S = {"rpm": 2 * np.pi / 60.0, "rad/s": 1.0, "hz": 2 * np.pi}

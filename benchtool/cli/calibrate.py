@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,12 +23,8 @@ from benchtool.cli.common import (
     run_verb,
 )
 from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
-from benchtool.units import DURATION_TO_S, FORCE_TO_N
+from benchtool.units import DURATION_TO_S, FORCE_TO_N, QuantityError, parse_quantity
 
-_UNIT_S = DURATION_TO_S
-
-
-_NUMBER = r"([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)"
 #: the limit quantities a sweep feeds its guard: any other name would never be checked
 LIMIT_NAMES = ("thrust_N", "current_A", "voltage_V")
 #: steps a plan may hold (a 0.0001 us step would list 8 million)
@@ -55,10 +50,10 @@ STOP_BOUNDS = (
 
 
 def parse_duration(text: str, what: str, *, zero_ok: bool = False, min_s: float = 0.0) -> float:
-    m = re.fullmatch(rf"\s*{_NUMBER}\s*(ms|s|min)?\s*", text)
-    if not m:
-        raise UsageError(f"{what}: {text!r} is not a duration (e.g. 2s, 500ms)")
-    value = float(m.group(1)) * _UNIT_S[m.group(2) or "s"]
+    try:
+        value = parse_quantity(text, DURATION_TO_S, default="s")
+    except QuantityError:
+        raise UsageError(f"{what}: {text!r} is not a duration (e.g. 2s, 500ms)") from None
     if not (value >= 0 if zero_ok else value > 0) or value == float("inf"):
         raise UsageError(f"{what}: {text!r} must be a {'finite' if zero_ok else 'positive, finite'} duration")
     if value < min_s:
@@ -70,11 +65,10 @@ def parse_settle(text: str) -> float | None:
     """'auto', or a spread threshold with a unit: 0.02N, 2g, 0.002kgf (as newtons)."""
     if text == "auto":
         return None
-    m = re.fullmatch(rf"\s*{_NUMBER}\s*(N|g|kgf|gf)?\s*", text)
-    if not m:
-        raise UsageError(f"--settle: {text!r} is neither 'auto' nor a threshold like 0.02N or 2g")
-    factor = {None: 1.0, **FORCE_TO_N}[m.group(2)]
-    value = float(m.group(1)) * factor
+    try:
+        value = parse_quantity(text, FORCE_TO_N, default="N")
+    except QuantityError:
+        raise UsageError(f"--settle: {text!r} is neither 'auto' nor a threshold like 0.02N or 2g") from None
     if not 0 < value < float("inf"):  # 0: nothing ever settles; inf: everything does at once
         raise UsageError(f"--settle: {text!r} must be a positive, finite threshold")
     return value

@@ -3,20 +3,16 @@ step metrics and response estimates from logs."""
 
 from __future__ import annotations
 
-import re
-
 from benchtool.cli.common import UsageError, ensure_out_dir, make_parser, print_json, run_verb
-from benchtool.units import DURATION_TO_S
-
-_DURATION = re.compile(r"^\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(ms|s|min)?\s*$")
+from benchtool.units import DURATION_TO_S, QuantityError, parse_quantity
 
 
 def parse_duration_s(text: str) -> float:
     """'5', '5s', '500ms', '0.5 min' -> seconds (positive)."""
-    m = _DURATION.match(text)
-    if not m:
-        raise UsageError(f"--window {text!r}: expected a duration such as 5s or 500ms")
-    value = float(m.group(1)) * {None: 1.0, **DURATION_TO_S}[m.group(2)]
+    try:
+        value = parse_quantity(text, DURATION_TO_S, default="s")
+    except QuantityError:
+        raise UsageError(f"--window {text!r}: expected a duration such as 5s or 500ms") from None
     if not value > 0:
         raise UsageError(f"--window {text!r}: must be positive")
     return value

@@ -7,7 +7,7 @@ once and waits for a stable reading above a fifth of the mass (someone put it on
 
 from __future__ import annotations
 
-import re
+import math
 import sys
 import tempfile
 import time
@@ -15,16 +15,17 @@ from pathlib import Path
 
 from benchtool.cli.common import RunFailed, UsageError, check_number, make_parser, print_json, run_verb
 from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
-from benchtool.units import MASS_TO_G
-
-_MASS_UNITS = MASS_TO_G
+from benchtool.units import MASS_TO_G, QuantityError, split_quantity
 
 
 def parse_mass_g(text: str) -> float:
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][-+]?[0-9]+)?)\s*(g|kg|mg|lb|oz)?\s*", text)
-    if not m or not 0 < float(m.group(1)) < float("inf"):
+    try:
+        value, unit = split_quantity(text, MASS_TO_G, default="g")
+    except QuantityError:
+        value, unit = math.nan, "g"
+    if not 0 < value < math.inf:  # the number as written (a product may underflow: 1e-322 mg is not zero)
         raise UsageError(f"--mass: {text!r} is not a positive mass (e.g. 500g, 0.5kg)")
-    return float(m.group(1)) * _MASS_UNITS[m.group(2) or "g"]
+    return value * MASS_TO_G[unit]
 
 
 def build_parser():

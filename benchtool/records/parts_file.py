@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from benchtool.model.inertia import SHAPES, Part, Pattern, Tolerance
-from benchtool.units import STANDARD_GRAVITY_M_S2
+from benchtool.units import STANDARD_GRAVITY_M_S2, QuantityError
+from benchtool.units import parse_quantity as units_parse_quantity
 
 UNITS: dict[str, dict[str, float]] = {
     "mass": {"kg": 1.0, "g": 1e-3},
@@ -249,19 +250,17 @@ def load_parts(path: str | Path) -> PartsFile:
 
 
 # --- quantities on the command line, and pendulum files ----------------------------------------------------
-_QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-zA-Z]+)\s*$")
-
 
 def parse_quantity(text: str, dimension: str) -> float:
     """'1.2kg', '400 mm', '2.01s' -> SI float. A unit is required."""
-    m = _QUANTITY.match(text)
     units = UNITS[dimension]
-    if not m:
-        raise ValueError(f"{text!r} is not a number with a unit (e.g. 1.2{next(iter(units))})")
-    value, unit = float(m.group(1)), m.group(2)
-    if unit not in units:
-        raise ValueError(f"{text!r}: unit {unit!r} is not a {dimension} (use {', '.join(units)})")
-    return value * units[unit]
+    try:
+        return units_parse_quantity(text, units, signed=True)
+    except QuantityError as exc:
+        if exc.unit is None:
+            raise ValueError(f"{text!r} is not a number with a unit (e.g. 1.2{next(iter(units))})") from None
+        known = ", ".join(units)
+        raise ValueError(f"{text!r}: unit {exc.unit!r} is not a {dimension} (use {known})") from None
 
 
 @dataclass(frozen=True)
