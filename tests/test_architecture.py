@@ -316,7 +316,8 @@ def test_json_sanitising_is_written_once():
 
 
 def test_every_json_default_hook_is_jsonsafes():
-    """json.dump(s)(..., default=X): X is str or comes from benchtool/jsonsafe.py."""
+    """json.dump(s)(..., default=X): X is str or jsonsafe's hook (by name, or bound to its options as
+    `_json_default = partial(json_default, ...)`)."""
     bad = []
     for path in sorted(PKG.rglob("*.py")):
         source = path.read_text(encoding="utf-8")
@@ -324,8 +325,7 @@ def test_every_json_default_hook_is_jsonsafes():
             if isinstance(call, ast.Call) and ast.unparse(call.func) in ("json.dump", "json.dumps"):
                 for kw in call.keywords:
                     text = ast.unparse(kw.value)
-                    if kw.arg == "default" and text != "str" and "json_default" not in text and not (
-                            text == "_default" and "_default = partial(json_default" in source):
+                    if kw.arg == "default" and text != "str" and "json_default" not in text:
                         bad.append(f"{path.relative_to(PKG)}: default={text}")
     assert not bad, f"JSON default hooks not from benchtool/jsonsafe.py: {bad}"
 

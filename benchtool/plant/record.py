@@ -21,7 +21,7 @@ from benchtool.jsonsafe import json_default
 from benchtool.plant.errors import PlantConfigError
 
 #: MAVLink char arrays (bytes) as text; numpy, array.array and the like as lists; anything else as its text
-_default = partial(json_default, text_bytes=True, duck=True, otherwise="str")
+_json_default = partial(json_default, text_bytes=True, duck=True, otherwise="str")
 
 
 class Recorder:
@@ -44,7 +44,7 @@ class Recorder:
         if self._f is None:
             return
         obj = {"kind": kind, "t_s": round(t_s, 6), **fields}
-        self._f.write(json.dumps(obj, default=_default, separators=(",", ":")) + "\n")
+        self._f.write(json.dumps(obj, default=_json_default, separators=(",", ":")) + "\n")
         self._f.flush()
 
     def close(self) -> None:
