@@ -57,11 +57,18 @@ def test_dependencies_point_one_way(layer, path):
     assert not bad, f"{path.relative_to(PKG)} ({layer}) imports {sorted(bad)}"
 
 
-def test_units_is_a_leaf():
-    """benchtool/units.py is importable from every layer (model included) because it imports nothing."""
-    tree = ast.parse((PKG / "units.py").read_text(encoding="utf-8"))
-    imported = [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
-    assert all(isinstance(n, ast.ImportFrom) and n.module == "__future__" for n in imported)
+#: what the leaves importable from every layer may import: the standard library's, never benchtool's
+LEAF_IMPORTS = {"__future__", "re", "math", "os", "sys", "collections.abc", "functools", "pathlib", "typing"}
+
+
+@pytest.mark.parametrize("leaf", ["units.py", "jsonsafe.py", "out_folder.py"])
+def test_leaves_import_no_benchtool_module(leaf):
+    """benchtool/units.py (and the JSON and output-folder helpers) are importable from every layer, model
+    included, because they import nothing of benchtool (and nothing outside the standard library)."""
+    tree = ast.parse((PKG / leaf).read_text(encoding="utf-8"))
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    imported |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    assert imported <= LEAF_IMPORTS, f"{leaf} imports {sorted(imported - LEAF_IMPORTS)}"
 
 
 def test_standard_gravity_is_written_once():
@@ -193,16 +200,6 @@ ALLOWED_CIRCLES = {
                "benchtool.records.logdata", "benchtool.records.tlog", "benchtool.records.ulog"}):
         "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
         "types, byte access and dispatch (#17)",
-    frozenset({"benchtool.plant.board", "benchtool.plant.commands", "benchtool.plant.firmware"}):
-        "the command handlers (and the firmware's) act on the board, which dispatches to them; the shared "
-        "constants to move out",
-    frozenset({"benchtool.sim.report", "benchtool.sim.scenarios"}):
-        "the scenarios' report and the scenarios that name their report sections",
-    frozenset({"benchtool.report", "benchtool.report.build"}):
-        "the package re-exports build_report, which reads the package's helpers",
-    frozenset({"benchtool.analysis.thrust_fit", "benchtool.analysis.thrust_ramp",
-               "benchtool.analysis.thrust_window"}):
-        "the fit calls the ramp and window analyses, which reuse the fit's line fit",
 }
 
 
@@ -283,3 +280,59 @@ def _long_functions() -> dict[str, int]:
 def test_no_function_past_80_lines():
     new = {k: n for k, n in _long_functions().items() if k not in ALLOWED_LONG_FUNCTIONS}
     assert not new, f"functions past {MAX_FUNCTION_LINES} lines (split them): {new}"
+
+
+# --- one JSON sanitiser ------------------------------------------------------------------------------------
+
+def _json_hook_defs(path: Path) -> list[str]:
+    """Functions that turn numpy values into Python for JSON (isinstance of np.generic/np.ndarray, or a
+    duck-typed .item()/.tolist() under hasattr): their home is benchtool/jsonsafe.py."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            continue
+        for call in ast.walk(node):
+            if not (isinstance(call, ast.Call) and isinstance(call.func, ast.Name) and len(call.args) == 2):
+                continue
+            kind, arg = call.func.id, call.args[1]
+            numpy_type = isinstance(arg, ast.Attribute) and arg.attr in ("generic", "ndarray")
+            duck = isinstance(arg, ast.Constant) and arg.value in ("item", "tolist")
+            if (kind == "isinstance" and numpy_type and "json" in ast.unparse(node).lower()) or (
+                    kind == "hasattr" and duck):
+                where = path.relative_to(PKG) if path.is_relative_to(PKG) else path.name
+                found.append(f"{where}:{node.name}")
+                break
+    return found
+
+
+def test_json_sanitising_is_written_once():
+    copies = [f for p in sorted(PKG.rglob("*.py")) if p.name != "jsonsafe.py" for f in _json_hook_defs(p)]
+    assert not copies, f"numpy-to-JSON sanitisers outside benchtool/jsonsafe.py (use it): {copies}"
+
+
+def test_every_json_default_hook_is_jsonsafes():
+    """json.dump(s)(..., default=X): X is str or jsonsafe's hook (by name, or bound to its options as
+    `_json_default = partial(json_default, ...)`)."""
+    bad = []
+    for path in sorted(PKG.rglob("*.py")):
+        source = path.read_text(encoding="utf-8")
+        for call in ast.walk(ast.parse(source)):
+            if isinstance(call, ast.Call) and ast.unparse(call.func) in ("json.dump", "json.dumps"):
+                for kw in call.keywords:
+                    text = ast.unparse(kw.value)
+                    if kw.arg == "default" and text != "str" and "json_default" not in text:
+                        bad.append(f"{path.relative_to(PKG)}: default={text}")
+    assert not bad, f"JSON default hooks not from benchtool/jsonsafe.py: {bad}"
+
+
+def test_the_json_check_sees_a_copy(tmp_path):
+    copy = tmp_path / "copy.py"
+    copy.write_text("import json\ndef _jsonable(o):\n    if isinstance(o, np.generic):\n"
+                    "        return o.item()\n", encoding="utf-8")
+    duck = tmp_path / "duck.py"
+    duck.write_text("def _num(o):\n    if hasattr(o, 'item'):\n        return o.item()\n", encoding="utf-8")
+    other = tmp_path / "other.py"
+    other.write_text("def shape(o):\n    return isinstance(o, np.ndarray)\n", encoding="utf-8")
+    assert _json_hook_defs(copy) == ["copy.py:_jsonable"]
+    assert _json_hook_defs(duck) == ["duck.py:_num"]
+    assert _json_hook_defs(other) == []

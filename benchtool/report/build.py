@@ -16,10 +16,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from benchtool.analysis import response_estimate
 from benchtool.analysis.step_metrics import StepMetrics
+from benchtool.jsonsafe import finite_or_none
+from benchtool.out_folder import check_out_folder
 from benchtool.provenance import provenance
 from benchtool.report.analyse import (  # noqa: F401 - re-exported: the report's analysis API
     HOLD_TOL_DEG,
@@ -75,23 +75,6 @@ CAMPAIGN_CSV_FIELDS = (
     "predicted_settling_time_s",
 )
 
-
-
-def clean_json(obj: Any) -> Any:
-    """JSON-safe: NaN/inf -> None (the reasons say why), numpy scalars/arrays -> Python."""
-    if isinstance(obj, dict):
-        return {str(k): clean_json(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [clean_json(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return clean_json(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 def step_dict(m: StepMetrics, index: int) -> dict[str, Any]:
@@ -199,15 +182,16 @@ def build_report(
 
     `response`: estimate the step response of bench step logs too (every flight log gets it);
     `infer_updates`: count updates from servo output changes in logs without ETC event messages."""
-    from benchtool.report import plots, render
+    # matplotlib on first use only; from the modules themselves, not the package (whose __init__ re-exports
+    # this module's build_report)
+    from benchtool.report.plots import campaign_chart, response_figure, run_figure
+    from benchtool.report.render import html, markdown
 
     if not paths:
         raise ReportInputError("no logs given")
     if not (math.isfinite(window_s) and window_s > 0):
         raise ReportInputError(f"window must be a positive number of seconds, not {window_s!r}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise ReportInputError(f"--out {out} exists and is not a directory")
+    out = check_out_folder(out_dir, error=ReportInputError)
     inputs = expand_inputs(paths)
     (out / "plots").mkdir(parents=True, exist_ok=True)
 
@@ -235,7 +219,7 @@ def build_report(
     for a in analyses:
         title = f"{a.name}: {a.summary['rule']} {a.summary['rule_parameters']}".strip()
         png = (
-            plots.run_figure(a.run, a.axis, a.steps, a.triggers, title)
+            run_figure(a.run, a.axis, a.steps, a.triggers, title)
             if (a.run.attitude is not None or a.run.pwm is not None)
             else None
         )
@@ -247,7 +231,7 @@ def build_report(
         response_plot = None
         if any_estimate(a.responses):
             response_plot = f"plots/{a.name}-response.png"
-            png = plots.response_figure(a.responses, f"{a.name}: estimated step responses")
+            png = response_figure(a.responses, f"{a.name}: estimated step responses")
             (out / response_plot).write_bytes(png)
             figures[response_plot] = png
         runs_out.append(
@@ -265,7 +249,7 @@ def build_report(
     campaign_plot = None
     if len(analyses) > 1:
         campaign_plot = "plots/campaign.png"
-        png = plots.campaign_chart(rows)
+        png = campaign_chart(rows)
         (out / campaign_plot).write_bytes(png)
         figures[campaign_plot] = png
 
@@ -303,7 +287,7 @@ def build_report(
         "campaign_plot": campaign_plot,
         "skipped": skipped,
     }
-    report = clean_json(report)
+    report = finite_or_none(report)  # NaN/inf -> None (the reasons say why)
     outputs = {
         "html": str(out / "report.html"),
         "markdown": str(out / "report.md"),
@@ -335,8 +319,8 @@ def build_report(
             for row in report["campaign"]
         ],
     )
-    (out / "report.html").write_text(render.html(report, figures), encoding="utf-8")
-    (out / "report.md").write_text(render.markdown(report), encoding="utf-8")
+    (out / "report.html").write_text(html(report, figures), encoding="utf-8")
+    (out / "report.md").write_text(markdown(report), encoding="utf-8")
     return {**report, "outputs": outputs}
 
 
