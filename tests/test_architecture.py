@@ -189,10 +189,6 @@ def _strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
 #: The circles there were when this rule came in (#17), each broken by an import inside a function. A circle
 #: may shrink or go (no list change needed); a new one, or a module joining one, fails.
 ALLOWED_CIRCLES = {
-    frozenset({"benchtool.records", "benchtool.records.dataflash", "benchtool.records.export",
-               "benchtool.records.logdata", "benchtool.records.tlog", "benchtool.records.ulog"}):
-        "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
-        "types, byte access and dispatch (#17)",
     frozenset({"benchtool.plant.board", "benchtool.plant.commands", "benchtool.plant.firmware"}):
         "the command handlers (and the firmware's) act on the board, which dispatches to them; the shared "
         "constants to move out",

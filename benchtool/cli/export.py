@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
         # no linear algebra here: spare the start-up of BLAS threads (read when numpy loads)
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         from benchtool.records.export import FORMATS, ExportError, export
-        from benchtool.records.logdata import LogReadError, n_rows, read_log
+        from benchtool.records.logdata import LogReadError, read_log
 
         if args.format not in FORMATS:
             raise UsageError(f"unknown format {args.format!r} (choose from {', '.join(FORMATS)})")
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
             files = export(log, types, args.format, args.out)
         except ExportError as exc:
             raise UsageError(str(exc)) from None
-        counts = {p.stem: n_rows(log.messages[p.stem]) if p.stem in log.messages else 0 for p in files}
+        counts = {p.stem: log.counts().get(p.stem, 0) for p in files}
         if args.json:
             print_json({"log": args.log, "kind": log.kind, "format": args.format, "out": args.out,
                         "files": [str(p) for p in files], "counts": counts, "stats": log.stats.as_dict()})

@@ -2,14 +2,17 @@
 
 Public API (imported lazily, so `import benchtool.records.sidecar` does not pull in pandas):
 
-- `LogData`, `LogStats`, `read_log(source, types=None)`  (benchtool.records.logdata)
+- `read_log(source, types=None)`                         (benchtool.records.logdata: picks the reader)
+- `LogData`, `LogStats`, `LogReadError`                  (benchtool.records.logtypes: what readers return)
 - `read_tlog(source, types=None)`                        (benchtool.records.tlog)
 - `read_dataflash(source, types=None)`                   (benchtool.records.dataflash)
 - `read_ulog(source, types=None)`                        (benchtool.records.ulog, through pyulog)
 - `export(log, types, fmt, out_dir)`                     (benchtool.records.export)
 
 `export` is imported eagerly: it shares its name with its module, and a lazily imported submodule would
-otherwise shadow the function. That module and logdata import only numpy at import time.
+otherwise shadow the function. That module and logdata import only numpy at import time. No module of the
+package imports the package itself (each names the module it needs), so the package's re-exports close no
+circle.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import importlib
 from typing import Any
 
 from benchtool.records.export import ExportError, export
-from benchtool.records.logdata import LogData, LogReadError, LogStats, read_log
+from benchtool.records.logdata import read_log
+from benchtool.records.logtypes import LogData, LogReadError, LogStats
 
 _EXPORTS = {"read_tlog": "tlog", "read_dataflash": "dataflash", "read_ulog": "ulog"}
 

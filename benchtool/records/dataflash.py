@@ -17,16 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchtool.records.logdata import (
-    Columns,
-    LogData,
-    LogStats,
-    Source,
-    find_bytes,
-    load_padded,
-    source_name,
-    to_frame,
-)
+from benchtool.records.logbytes import find_bytes, load_padded, source_name
+from benchtool.records.logtypes import Columns, LogData, LogStats, Source, to_frame
 from benchtool.records.tlog import greedy
 
 HEAD = (0xA3, 0x95)

@@ -23,7 +23,7 @@ import numpy as np
 
 from benchtool.provenance import provenance
 from benchtool.records.csvtext import write_csv
-from benchtool.records.logdata import Columns, LogData, n_rows
+from benchtool.records.logtypes import Columns, LogData, n_rows
 
 Format = Literal["csv", "parquet", "feather", "json"]
 FORMATS: tuple[str, ...] = ("csv", "parquet", "feather", "json")
@@ -94,7 +94,7 @@ def export(log: LogData, types: list[str] | None, fmt: Format, out_dir: str | Pa
     written: list[Path] = []
     counts: dict[str, int] = {}
     def write_one(msg_type: str) -> tuple[Path, int]:
-        cols = _as_columns(log.messages.get(msg_type))
+        cols = log.columns(msg_type)
         if cols is None:
             cols = empty_columns(log, msg_type)
         cols = _bytes_to_hex(cols)
@@ -159,13 +159,6 @@ def _map_threads(func, items: list, workers: int) -> list:
 
 def _safe(name: str) -> str:
     return "".join(ch if ch.isalnum() or ch in "_-." else "_" for ch in name) or "_"
-
-
-def _as_columns(frame) -> Columns | None:
-    """A DataFrame or a dict of columns, as a dict of numpy arrays (no copies for numeric columns)."""
-    if frame is None or isinstance(frame, dict):
-        return frame
-    return {str(c): frame[c].to_numpy() for c in frame.columns}
 
 
 def _arrow_table(cols: Columns):

@@ -23,18 +23,9 @@ from functools import cache, lru_cache
 
 import numpy as np
 
-from benchtool.records import mavdialect
-from benchtool.records.logdata import (
-    Columns,
-    LogData,
-    LogStats,
-    Source,
-    find_bytes,
-    gather_rows,
-    load_mapped,
-    source_name,
-    to_frame,
-)
+import benchtool.records.mavdialect as mavdialect
+from benchtool.records.logbytes import find_bytes, gather_rows, load_mapped, source_name
+from benchtool.records.logtypes import Columns, LogData, LogStats, Source, to_frame
 from benchtool.records.x25 import x25_many
 
 _CTYPES = {

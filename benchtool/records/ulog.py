@@ -19,7 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from benchtool.records.logdata import LogData, LogReadError, LogStats, Source, source_name, to_frame
+from benchtool.records.logbytes import source_name
+from benchtool.records.logtypes import LogData, LogReadError, LogStats, Source, to_frame
 
 #: the first bytes of every ULog file: "ULog", then 0x01 0x12 0x35 (then the version byte)
 MAGIC = b"ULog\x01\x12\x35"

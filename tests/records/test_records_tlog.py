@@ -139,7 +139,7 @@ def test_dialect_cache_holds_what_the_dialect_has(tmp_path, monkeypatch):
 def test_a_big_file_is_mapped_and_reads_as_its_bytes_do(all_types_tlog, tmp_path):
     import mmap
 
-    from benchtool.records.logdata import _MAP_MIN, load_mapped
+    from benchtool.records.logbytes import _MAP_MIN, load_mapped
 
     one = all_types_tlog.read_bytes()
     big = (one * (_MAP_MIN // len(one) + 2))[:-7]  # over the mapping threshold, cut in the last packet

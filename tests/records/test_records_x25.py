@@ -45,7 +45,7 @@ def test_many_with_large_same_length_groups_takes_the_grouped_path():
 
 
 def test_find_bytes_chunked_scan_equals_whole_file_expression():
-    from benchtool.records.logdata import _CHUNK, find_bytes
+    from benchtool.records.logbytes import _CHUNK, find_bytes
 
     rng = np.random.default_rng(0)
     for n in (0, 1, 2, 1000, _CHUNK + 1, 3 * _CHUNK):
@@ -60,7 +60,7 @@ def test_find_bytes_chunked_scan_equals_whole_file_expression():
 
 
 def test_gather_rows_zero_fills_past_the_end():
-    from benchtool.records.logdata import gather_rows
+    from benchtool.records.logbytes import gather_rows
 
     rng = np.random.default_rng(1)
     for n, width in ((0, 4), (3, 10), (50, 10), (50, 1), (1000, 37)):
