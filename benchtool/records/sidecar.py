@@ -4,24 +4,9 @@ A sidecar is written when a run starts (outcome "running") and rewritten when it
 (temporary file then rename), so a crash leaves either the previous state or the new one, never half a file.
 A run is finished when its sidecar's outcome is "completed"; `benchtool step --resume` skips those.
 
-Fields (schema "benchtool/step-run", version benchtool.provenance.SCHEMA_VERSION):
-    provenance            provenance("step-run"): schema, versions, platform, created_utc
-    campaign              {name, source, sha256}
-    run                   {index, of, id, rule, rule_code, repeat}
-    board                 {url, ...} as the runner saw it
-    parameters_requested  {ETC_name: value} the run set
-    parameters_read_back  {ETC_name: value} the board answered after setting them
-    reference             {via, rate_hz, steps: [{roll_deg, pitch_deg, yaw_deg, hold_s, start_s,
-                          board_start_s}]}
-    files                 [{role, path, sha256, values}] calibration and inertia files used
-    safety                the limits in force
-    preflight             {heartbeat_age_s, battery_V, attitude_rate_hz, ...}
-    start, stop           {board_time_s, wall_utc}
-    outcome               "running" | "completed" | "aborted" | "failed"
-    cause                 null, or why the run ended early (limit, fault, signal)
-    armed_by_runner       whether benchtool armed the board (then it disarmed it)
-    tlog                  the tlog's file name, beside the sidecar
-    notes                 operator notes
+Fields (schema "benchtool/step-run", version benchtool.provenance.SCHEMA_VERSION): the `Sidecar` type of
+benchtool.records.sidecar_schema, each field documented there and rendered from it into docs/step.md
+(tests/test_schema_docs.py keeps the page equal to the render).
 """
 
 from __future__ import annotations
@@ -30,13 +15,15 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, cast, get_args
 
 from benchtool.provenance import SCHEMA_VERSION, provenance
+from benchtool.records.sidecar_schema import Outcome, Sidecar
 
 SIDECAR_KIND = "step-run"
 SIDECAR_SCHEMA = f"benchtool/{SIDECAR_KIND}"
-OUTCOMES = ("running", "completed", "aborted", "failed")
+OUTCOMES: tuple[Outcome, ...] = get_args(Outcome)
+#: the fields a reader can count on (Sidecar's Required ones), in the order a missing one is named
 REQUIRED_FIELDS = ("provenance", "campaign", "run", "outcome", "tlog")
 
 
@@ -49,14 +36,15 @@ def sidecar_path(tlog_path: str | Path) -> Path:
     return Path(tlog_path).with_suffix(".json")
 
 
-def new_sidecar(**fields: Any) -> dict[str, Any]:
-    """A sidecar dict with a fresh provenance block and outcome "running", updated with `fields`."""
-    data: dict[str, Any] = {"provenance": provenance(SIDECAR_KIND), "outcome": "running", "cause": None}
+def new_sidecar(**fields: Any) -> Sidecar:
+    """A sidecar with a fresh provenance block and outcome "running", updated with `fields` (the other
+    fields of `Sidecar`, in the order they are to be written)."""
+    data = cast(Sidecar, {"provenance": provenance(SIDECAR_KIND), "outcome": "running", "cause": None})
     data.update(fields)
     return data
 
 
-def write_sidecar(path: str | Path, data: dict[str, Any]) -> Path:
+def write_sidecar(path: str | Path, data: Sidecar) -> Path:
     """Write atomically (same-folder temporary file, fsync, rename)."""
     path = Path(path)
     missing = [k for k in REQUIRED_FIELDS if k not in data]
@@ -88,8 +76,9 @@ def _default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def read_sidecar(path: str | Path) -> dict[str, Any]:
-    """Read and check a sidecar; SidecarError names what is wrong."""
+def read_sidecar(path: str | Path) -> Sidecar:
+    """Read and check a sidecar (its required fields, schema and outcome); SidecarError names what is
+    wrong."""
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -108,7 +97,7 @@ def read_sidecar(path: str | Path) -> dict[str, Any]:
                            f"this benchtool reads ({SCHEMA_VERSION})")
     if data["outcome"] not in OUTCOMES:
         raise SidecarError(f"{path}: outcome: {data['outcome']!r} is not one of {', '.join(OUTCOMES)}")
-    return data
+    return cast(Sidecar, data)
 
 
 def is_finished(path: str | Path) -> bool:

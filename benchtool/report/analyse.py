@@ -19,6 +19,7 @@ from benchtool.analysis.runs import Run, run_from_log, step_axis
 from benchtool.analysis.step_metrics import StepMetrics, metrics_for_steps, segment_steps
 from benchtool.analysis.triggers import TriggerCounts, count_triggers
 from benchtool.protocols.board_contract import RULE_NAMES, RuleCode
+from benchtool.records.sidecar_schema import Sidecar
 from benchtool.report.logread import load_log
 from benchtool.report.response import any_estimate, estimate_run, response_json
 from benchtool.report.sidecars import load_sidecar, reference_from_sidecar, sidecar_summary
@@ -177,7 +178,7 @@ def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | No
 ECHO_TYPE_MASK = 7
 
 
-def _reference_from_sidecar(run: Any, log: Any, side: dict[str, Any] | None) -> None:
+def _reference_from_sidecar(run: Run, log: Any, side: Sidecar | None) -> None:
     """A tlog whose ATTITUDE_TARGET is not the contract's echo (stock ArduCopter sends its own attitude
     controller's target, type_mask 0) takes the reference from the step runner's sidecar: what was sent,
     from the board time of each step's first send. Nothing changes for the contract's boards."""

@@ -1,18 +1,23 @@
 """Reading the step runner's JSON sidecars tolerantly: any missing key is allowed, a bad file is a warning.
 
-The runner (records/sidecar.py) writes <run>.json beside <run>.tlog with campaign, run {id, rule, ...},
-parameters_requested / parameters_read_back, files, start/stop and outcome. A report must still work on a log
-with no sidecar, an old one, or a half-written one, so nothing here raises.
+The runner (records/sidecar.py) writes <run>.json beside <run>.tlog, a
+`benchtool.records.sidecar_schema.Sidecar` (campaign, run {id, rule, ...}, parameters_requested /
+parameters_read_back, files, start/stop, outcome, ...).
+A report must still work on a log with no sidecar, an old one, or a half-written one, so nothing here raises,
+and every field is read as possibly missing or malformed (what `load_sidecar` returns is the file's JSON
+object, unchecked: a Sidecar by intent only).
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
+
+from benchtool.records.sidecar_schema import Sidecar
 
 
-def load_sidecar(log_path: str | Path) -> tuple[dict[str, Any] | None, str | None]:
+def load_sidecar(log_path: str | Path) -> tuple[Sidecar | None, str | None]:
     """(sidecar dict or None, warning or None) for the <run>.json beside `log_path`."""
     path = Path(log_path).with_suffix(".json")
     if not path.is_file():
@@ -23,14 +28,14 @@ def load_sidecar(log_path: str | Path) -> tuple[dict[str, Any] | None, str | Non
         return None, f"sidecar {path.name} unreadable ({type(exc).__name__}): ignored"
     if not isinstance(data, dict):
         return None, f"sidecar {path.name} is not a JSON object: ignored"
-    return data, None
+    return cast(Sidecar, data), None
 
 
 def _dict(v: Any) -> dict[str, Any]:
     return v if isinstance(v, dict) else {}
 
 
-def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
+def sidecar_summary(data: Sidecar | None) -> dict[str, Any]:
     """The few things a report row shows: campaign, run id, rule, parameters (read back, else requested)."""
     if not data:
         return {}
@@ -65,7 +70,7 @@ def sidecar_summary(data: dict[str, Any] | None) -> dict[str, Any]:
     return {k: v for k, v in out.items() if v not in (None, {}, [])}
 
 
-def reference_from_sidecar(data: dict[str, Any] | None,
+def reference_from_sidecar(data: Sidecar | None,
                            board_to_run_s: float) -> list[tuple[float, float, float, float, float]]:
     """The references the step runner sent, as (start, end, roll, pitch, yaw) on the run's time axis (s, rad):
     each step from the board time of its first send (`board_start_s`) to `board_end_s`, shifted by
