@@ -238,7 +238,6 @@ ALLOWED_LONG_FUNCTIONS = {
     "analysis/identify.py:one_axis_from_log": "log to segments to identification in one piece; same",
     "analysis/runs.py:run_from_log": "every field of a Run from a LogData; to shrink with an honest LogData",
     "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
-    "analysis/thrust_fit.py:fit_thrust": "the fit and its dict result; to become a FitResult (#17)",
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
     "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "
                              "step's did (#17)",

@@ -25,7 +25,8 @@ def test_each_schema_block_is_the_render_of_its_type(page):
 
 def test_the_records_are_documented_where_the_issue_asks():
     named = {name for p in PAGES for name in schema_blocks(p.read_text(encoding="utf-8"))}
-    assert {"benchtool.records.sidecar_schema.Sidecar"} <= named
+    assert {"benchtool.records.sidecar_schema.Sidecar", "benchtool.analysis.fit_result.FitResult",
+            "benchtool.analysis.fit_result.FitSummary"} <= named
 
 
 class _Inner(TypedDict):

@@ -29,10 +29,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import cast
 
 import numpy as np
 from scipy import stats
 
+from benchtool.analysis.fit_result import FitLevel, FitResult, VoltageTrend
 from benchtool.analysis.thrust_input import G0, ThrustData
 from benchtool.analysis.thrust_plateaus import (  # noqa: F401 (find_plateaus: part of this module's API)
     Plateau,
@@ -324,7 +326,8 @@ def _speed_at(datas: list[ThrustData], pwm_us: float) -> float | None:
     return float(np.mean(speeds)) * 60 / (2 * math.pi) if speeds else None
 
 
-def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
+def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> FitResult:
+    """The fit (the module docstring's steps 1-6) over every file; FitError when the data cannot give it."""
     from benchtool.analysis.thrust_ramp import RampTooFast, ramp_report
 
     if opt.through_origin and opt.tare == "none":
@@ -355,39 +358,12 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
     else:
         window, window_how = opt.window, "given"
     lo, hi = window
-
-    levels = []
-    for k, ps in enumerate(by_level):
-        ins = [p for p in ps if lo - 1.0 <= p.u_us <= hi + 1.0]
-        if len(ins) < 2:
-            continue
-        u, f = np.array([p.u_us for p in ins]), np.array([p.thrust_N for p in ins])
-        fit = fit_line(u, f, opt.through_origin, np.array([p.weight for p in ins]))
-        lin = linearity(ins, opt.through_origin)
-        v_term = np.array([p.voltage_V for p in ins])
-        loaded = float((u ** 2 @ v_term) / (u @ u)) if np.isfinite(v_term).all() else math.nan
-        levels.append({
-            "level": k, "voltage_V": float(np.nanmean([p.resting_V for p in ps])),
-            "loaded_voltage_V": loaded, "c_T_N_per_us": fit.c_T, "ci95_N_per_us": fit.ci95,
-            "c_T_kgf_per_us": fit.c_T / G0, "intercept_N": fit.intercept_N, "r2": fit.r2,
-            "residual_rms_N": fit.rms_N, "n": fit.n, "n_samples": int(sum(p.n for p in ins)),
-            "tau_max_N_m": opt.arm_d_m * fit.c_T * (hi - lo),
-            "max_residual_N": lin["max_residual_N"], "max_residual_rel": lin["max_residual_rel"],
-            "worst_segment_slope_rel": lin["worst_segment_slope_rel"],
-            "linear_within_tolerance": passes(lin, opt.slope_tol, opt.resid_tol),
-        })
+    levels = [lv for k, ps in enumerate(by_level) if (lv := level_fit(k, ps, window, opt)) is not None]
     if not levels:
         raise FitError(f"no battery level has two plateaus inside the window [{lo:g}, {hi:g}] us")
-
-    vs = np.array([lv["voltage_V"] for lv in levels])
-    cs = np.array([lv["c_T_N_per_us"] for lv in levels])
-    vs_fit = None
-    if len(levels) >= 2 and np.isfinite(vs).all() and np.ptp(vs) > 0:
-        slope, icpt = np.polyfit(vs, cs, 1)
-        vs_fit = {"slope_N_per_us_per_V": float(slope), "intercept_N_per_us": float(icpt),
-                  "relative_per_V": float(slope / cs.mean())}
+    vs_fit = voltage_trend(levels)
     rec, reason = _recommend(levels, vs_fit, opt.voltage_range)
-    result = {
+    result = cast(FitResult, {
         "c_T_N_per_us": rec, "c_T_kgf_per_us": rec / G0, "recommendation_reason": reason,
         "window_us": [lo, hi], "window_how": window_how,
         "window_note": "pulse width above the PWM offset (offset_us), as the thesis's [100, 600] us",
@@ -400,7 +376,7 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
         "plateaus": [asdict(p) for p in plateaus],
         "test": kinds, "tare": tare,
         "read": [{"path": d.source, "format": d.fmt, "esc": d.esc, **d.read} for d in datas],
-    }
+    })
     if ramps:
         try:
             result["ramp"] = ramp_report(ramps, plateaus, window, opt.through_origin, tau_s=opt.motor_tau_s,
@@ -411,7 +387,41 @@ def fit_thrust(datas: list[ThrustData], opt: FitOptions) -> dict:
     return result
 
 
-def _recommend(levels: list[dict], vs_fit: dict | None, vrange: tuple[float, float] | None
+def level_fit(k: int, ps: list[Plateau], window: tuple[float, float], opt: FitOptions) -> FitLevel | None:
+    """Battery level `k`'s line over the window (step 4), or None with fewer than two plateaus inside."""
+    lo, hi = window
+    ins = [p for p in ps if lo - 1.0 <= p.u_us <= hi + 1.0]
+    if len(ins) < 2:
+        return None
+    u, f = np.array([p.u_us for p in ins]), np.array([p.thrust_N for p in ins])
+    fit = fit_line(u, f, opt.through_origin, np.array([p.weight for p in ins]))
+    lin = linearity(ins, opt.through_origin)
+    v_term = np.array([p.voltage_V for p in ins])
+    loaded = float((u ** 2 @ v_term) / (u @ u)) if np.isfinite(v_term).all() else math.nan
+    return {
+        "level": k, "voltage_V": float(np.nanmean([p.resting_V for p in ps])),
+        "loaded_voltage_V": loaded, "c_T_N_per_us": fit.c_T, "ci95_N_per_us": fit.ci95,
+        "c_T_kgf_per_us": fit.c_T / G0, "intercept_N": fit.intercept_N, "r2": fit.r2,
+        "residual_rms_N": fit.rms_N, "n": fit.n, "n_samples": int(sum(p.n for p in ins)),
+        "tau_max_N_m": opt.arm_d_m * fit.c_T * (hi - lo),
+        "max_residual_N": lin["max_residual_N"], "max_residual_rel": lin["max_residual_rel"],
+        "worst_segment_slope_rel": lin["worst_segment_slope_rel"],
+        "linear_within_tolerance": passes(lin, opt.slope_tol, opt.resid_tol),
+    }
+
+
+def voltage_trend(levels: list[FitLevel]) -> VoltageTrend | None:
+    """c_T against resting voltage, a line across two or more levels of distinct voltage (step 6)."""
+    vs = np.array([lv["voltage_V"] for lv in levels])
+    cs = np.array([lv["c_T_N_per_us"] for lv in levels])
+    if len(levels) >= 2 and np.isfinite(vs).all() and np.ptp(vs) > 0:
+        slope, icpt = np.polyfit(vs, cs, 1)
+        return {"slope_N_per_us_per_V": float(slope), "intercept_N_per_us": float(icpt),
+                "relative_per_V": float(slope / cs.mean())}
+    return None
+
+
+def _recommend(levels: list[FitLevel], vs_fit: VoltageTrend | None, vrange: tuple[float, float] | None
                ) -> tuple[float, str]:
     lowest = min(levels, key=lambda lv: lv["c_T_N_per_us"])
     why = ("an underestimate of c_T only makes the controller apply more torque than computed (oscillation "
@@ -427,7 +437,7 @@ def _recommend(levels: list[dict], vs_fit: dict | None, vrange: tuple[float, flo
 
 
 def ardupilot_params(ps: list[Plateau], window: tuple[float, float], opt: FitOptions,
-                     levels: list[dict]) -> dict:
+                     levels: list[FitLevel]) -> dict[str, float]:
     """ArduPilot's motor parameters from the plateaus (the fullest level's: set-ups use a charged pack).
 
     MOT_PWM_MIN/MAX: the ESC range, the offset and offset + 1000 us. MOT_SPIN_MIN ("where the thrust starts",

@@ -8,8 +8,10 @@ from typing import Any
 
 import numpy as np
 
+from benchtool.analysis.fit_result import FitResult
 
-def plot_all(r: dict[str, Any], out: Path) -> list[str]:
+
+def plot_all(r: FitResult, out: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from benchtool.cli.common import (
     UsageError,
@@ -21,6 +21,9 @@ from benchtool.cli.common import (
     run_verb,
 )
 from benchtool.units import STANDARD_GRAVITY_M_S2
+
+if TYPE_CHECKING:  # the analysis is imported when the verb runs, not with the CLI
+    from benchtool.analysis.fit_result import FitResult, FitSummary
 
 G0 = STANDARD_GRAVITY_M_S2
 
@@ -108,6 +111,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _body(args) -> int:
+    from benchtool.analysis.fit_result import fit_summary
     from benchtool.analysis.thrust_fit import FitError, FitOptions, fit_thrust
     from benchtool.analysis.thrust_input import TableOptions, ThrustInputError, load
 
@@ -156,7 +160,7 @@ def _body(args) -> int:
         raise UsageError(str(exc)) from None
     files = [{"path": d.source, "format": d.fmt, "sha256": d.sha256, "thrust_unit": d.thrust_unit}
              for d in datas]
-    summary = _summary(result)
+    summary = fit_summary(result)
     if args.out is not None:
         _write(args.out, result, files, vars(args), no_plots=args.no_plots)
         summary["out"] = str(args.out)
@@ -167,22 +171,7 @@ def _body(args) -> int:
     return 0
 
 
-def _summary(r: dict[str, Any]) -> dict[str, Any]:
-    keys = ("c_T_N_per_us", "c_T_kgf_per_us", "recommendation_reason", "window_us", "window_how", "model",
-            "c_T_vs_voltage", "sign", "zero_offset_N", "R_ohm", "hysteresis", "tau_max_N_m", "ardupilot",
-            "test", "tare", "read")
-    out = {k: r[k] for k in keys}
-    out["ramp"] = r.get("ramp")
-    out["levels"] = [{k: lv[k] for k in ("voltage_V", "loaded_voltage_V", "c_T_N_per_us", "ci95_N_per_us",
-                                          "c_T_kgf_per_us", "r2", "residual_rms_N", "n", "n_samples",
-                                          "tau_max_N_m", "max_residual_N", "max_residual_rel",
-                                          "worst_segment_slope_rel", "linear_within_tolerance")}
-                     for lv in r["levels"]]
-    out["plateaus"] = len(r["plateaus"])
-    return out
-
-
-def _text(s: dict[str, Any]) -> str:
+def _text(s: FitSummary) -> str:
     lo, hi = s["window_us"]
     lines = [f"c_T = {s['c_T_N_per_us']:.5g} N/us = {s['c_T_kgf_per_us']:.5g} kgf/us "
              f"({s['model']}, window [{lo:g}, {hi:g}] us {s['window_how']}, {s['plateaus']} plateaus)",
@@ -246,7 +235,7 @@ def ramp_text(ramp: dict[str, Any], hyst: dict[str, Any]) -> str:
     return f"{rates}, {ramp['bin_us']:g} us bins; {fits}; {tau_text} ({tau['how']}){lag}{hy}{band}"
 
 
-def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:
+def _write(out: Path, r: FitResult, files: list[dict], args: dict[str, Any], *, no_plots: bool) -> None:
     from benchtool.provenance import provenance
 
     ensure_out_dir(out)
@@ -268,7 +257,7 @@ def _write(out: Path, r: dict[str, Any], files: list[dict], args: dict[str, Any]
     (out / "summary.md").write_text(_markdown(r, files, pngs))
 
 
-def _linearity_text(r: dict[str, Any]) -> str:
+def _linearity_text(r: FitResult) -> str:
     return "; ".join(f"level {lv['level']}: R² {_fmt(lv['r2'], '.4f')}, max residual "
                      f"{_fmt(lv['max_residual_N'], '.3g')} N ({100 * lv['max_residual_rel']:.1f} % of the "
                      f"thrust there), " + ("within" if lv["linear_within_tolerance"] else "not within")
@@ -285,7 +274,7 @@ def _fmt(x: float, spec: str = ".5g") -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
-def _markdown(r: dict[str, Any], files: list[dict], pngs: list[str]) -> str:
+def _markdown(r: FitResult, files: list[dict], pngs: list[str]) -> str:
     lo, hi = r["window_us"]
     md = ["# Thrust calibration", "",
           f"Recommended **c_T = {r['c_T_N_per_us']:.5g} N/us** ({r['c_T_kgf_per_us']:.5g} kgf/us), "
