@@ -236,7 +236,6 @@ ALLOWED_LONG_FUNCTIONS = {
     "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
                                               "records of #17",
     "analysis/identify.py:one_axis_from_log": "log to segments to identification in one piece; same",
-    "analysis/runs.py:run_from_log": "every field of a Run from a LogData; to shrink with an honest LogData",
     "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
     "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "
@@ -246,7 +245,6 @@ ALLOWED_LONG_FUNCTIONS = {
                                                        "by stage",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
-    "report/analyse.py:analyse_log": "every analysis of one log; to shrink with an honest LogData (#17)",
     "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",

@@ -1,6 +1,6 @@
 """A run: what a report needs from one log, on one time axis.
 
-From a records.LogData (tlog, DataFlash or PX4 ULog; DataFlash and ULog layouts through
+From a records.LogData read with frames (tlog, DataFlash or PX4 ULog; DataFlash and ULog layouts through
 benchtool.records.layouts): time, roll/pitch/yaw and their rates, the reference being tracked,
 the torques (board contract's event message) or PWM (servo outputs), the event messages and the parameters.
 
@@ -17,8 +17,9 @@ Angles are in rad in the frames, as MAVLink sends them.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
@@ -33,6 +34,19 @@ from benchtool.protocols.board_contract import EVENT_INDEX, EVENT_LOG_NAME
 from benchtool.records.layouts import FlightSignals, LoopPair, flight_signals
 
 AXES = ("roll", "pitch", "yaw")
+
+
+class FrameLog(Protocol):
+    """What a Run is made from: a log whose tables are DataFrames. `records.LogData[pd.DataFrame]`
+    (records.read_log's default shape) is one, and so is another reader's log with the same frames (the
+    tests' pymavlink reference); `kind`, `params` and `path` are read where the log has them."""
+
+    @property
+    def messages(self) -> Mapping[str, pd.DataFrame]: ...
+
+    def get(self, msg_type: str) -> pd.DataFrame | None:
+        """The frame of `msg_type`; None or an empty frame when the log has none."""
+        ...
 
 
 @dataclass
@@ -69,8 +83,8 @@ def quaternion_to_euler(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarr
     return np.column_stack([roll, pitch, yaw])
 
 
-def _get(log: Any, name: str) -> pd.DataFrame | None:
-    df = log.get(name) if hasattr(log, "get") else log.messages.get(name)
+def _get(log: FrameLog, name: str) -> pd.DataFrame | None:
+    df = log.get(name)
     if df is None or len(df) == 0:
         return None
     return df
@@ -91,7 +105,7 @@ class _Clock:
     #: a message's own board time is used when it agrees with its mapped receive time within this (s)
     AGREE_S = 2.0
 
-    def __init__(self, log: Any, is_tlog: bool):
+    def __init__(self, log: FrameLog, is_tlog: bool):
         frames = [df for df in log.messages.values() if df is not None and len(df) and "timestamp" in df]
         # a message logged before any clock (a 3.1 DataFlash log's FMT, MSG) has no time: NaN
         firsts = [float(df["timestamp"].iloc[0]) for df in frames]
@@ -150,16 +164,58 @@ class _Clock:
         return mapped - self.shift
 
 
-def run_from_log(log: Any, path: str = "") -> Run:
-    """The Run of a LogData (records.read_log or report.logread)."""
+def run_from_log(log: FrameLog, path: str = "") -> Run:
+    """The Run of a log read with frames (records.read_log, report.logread)."""
     path = path or str(getattr(log, "path", ""))
     is_tlog = "ATTITUDE" in log.messages or "HEARTBEAT" in log.messages
     clock = _Clock(log, is_tlog)
     notes: list[str] = []
     counts = {k: int(len(v)) for k, v in log.messages.items() if v is not None}
+    # each part puts its messages on the clock in this order (clock.used_board lists them so)
+    attitude, rates = _attitude_and_rates(log, clock, notes)
+    reference, reference_source = _reference(log, clock)
+    events, torque = _events_and_torque(log, clock, notes)
+    kind = str(getattr(log, "kind", ""))
+    signals = flight_signals(log)
+    if kind == "ulog":
+        attitude, reference, rates, reference_source = _ulog_frames(signals, clock.origin)
+    pwm = _pwm(log, clock, signals)
+    loops = _loops(signals, clock.origin)
+    if is_tlog and attitude is not None and reference is not None:
+        loops["angle"] = {
+            a: LoopPair(reference["t_s"].to_numpy(float), reference[f"{a}_rad"].to_numpy(float),
+                        attitude["t_s"].to_numpy(float), attitude[f"{a}_rad"].to_numpy(float),
+                        "ATTITUDE_TARGET / ATTITUDE")
+            for a in AXES
+        }
+    notes += signals.notes
+    return Run(
+        kind=kind,
+        loops=loops,
+        batteries=[{**b, "t_s": b["t_s"] - clock.origin} for b in signals.batteries],
+        path=path,
+        duration_s=float(clock.duration_s),
+        time_base=_time_base(clock),
+        attitude=attitude,
+        rates=rates,
+        reference=reference,
+        reference_source=reference_source,
+        torque=torque,
+        pwm=pwm,
+        events=events,
+        params=dict(getattr(log, "params", {}) or {}),
+        clock_rate=float(clock.rate)
+        if clock.fitted and math.isfinite(clock.rate) and clock.rate > 0
+        else 1.0,
+        message_counts=counts,
+        notes=notes,
+    )
 
-    attitude = rates = reference = torque = pwm = events = None
-    reference_source = "none"
+
+def _attitude_and_rates(log: FrameLog, clock: _Clock, notes: list[str]
+                        ) -> tuple[pd.DataFrame | None, pd.DataFrame | None]:
+    """Attitude (ATTITUDE, else DataFlash ATT) and body rates (ATTITUDE's, else RATE, else IMU's gyro)."""
+    attitude = rates = None
     att = _get(log, "ATTITUDE")
     df_att = _get(log, "ATT")
     if att is not None:
@@ -200,8 +256,13 @@ def run_from_log(log: Any, path: str = "") -> Run:
                 }
             )
             notes.append("rates from IMU gyro (body rates)")
+    return attitude, rates
 
+
+def _reference(log: FrameLog, clock: _Clock) -> tuple[pd.DataFrame | None, str]:
+    """The tracked reference and where it comes from: ATTITUDE_TARGET's quaternion, else ATT.Des*."""
     tgt = _get(log, "ATTITUDE_TARGET")
+    df_att = _get(log, "ATT")
     if tgt is not None and all(f"q[{i}]" in tgt.columns for i in range(4)):
         q = [tgt[f"q[{i}]"].to_numpy(float) for i in range(4)]
         eul = quaternion_to_euler(*q)
@@ -211,13 +272,18 @@ def run_from_log(log: Any, path: str = "") -> Run:
             reference = pd.DataFrame(
                 {"t_s": t, "roll_rad": eul[ok, 0], "pitch_rad": eul[ok, 1], "yaw_rad": eul[ok, 2]}
             )
-            reference_source = "ATTITUDE_TARGET (the board's echo of the tracked reference)"
+            return reference, "ATTITUDE_TARGET (the board's echo of the tracked reference)"
     elif df_att is not None and {"DesRoll", "DesPitch", "DesYaw"} <= set(df_att.columns):
         t = clock.times("ATT", df_att)
         des = {f"{a}_rad": np.radians(df_att[f"Des{a.capitalize()}"].to_numpy(float)) for a in AXES}
-        reference = pd.DataFrame({"t_s": t, **des})
-        reference_source = "DataFlash ATT DesRoll/DesPitch/DesYaw"
+        return pd.DataFrame({"t_s": t, **des}), "DataFlash ATT DesRoll/DesPitch/DesYaw"
+    return None, "none"
 
+
+def _events_and_torque(log: FrameLog, clock: _Clock, notes: list[str]
+                       ) -> tuple[pd.DataFrame | None, pd.DataFrame | None]:
+    """The event messages on the run's time axis (the board contract's DEBUG_FLOAT_ARRAY, else the on-board
+    script's DataFlash ETC, else its NAMED_VALUE_FLOAT counter) and the held torques they carry."""
     ev, ev_name = event_rows(_get(log, "DEBUG_FLOAT_ARRAY")), "DEBUG_FLOAT_ARRAY"
     if ev is None:  # a board's own .bin: the on-board script's ETC messages
         ev, ev_name = event_rows_from_dataflash(_get(log, EVENT_LOG_NAME)), EVENT_LOG_NAME
@@ -228,67 +294,42 @@ def run_from_log(log: Any, path: str = "") -> Run:
         ev, ev_name = event_rows_from_named_float(_get(log, "NAMED_VALUE_FLOAT"), hz), "NAMED_VALUE_FLOAT"
         if ev is not None:
             notes.append("trigger counts from the script's NAMED_VALUE_FLOAT ETC_UPD (no V-dot, no torques)")
-    if ev is not None:
-        ev = ev.copy()
-        ev["t_s"] = clock.times(ev_name, ev)
-        events = ev
-        tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
-        if all(c in ev.columns for c in tau_cols.values()):
-            torque = pd.DataFrame(
-                {"t_s": ev["t_s"].to_numpy(float), **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}}
-            )
-    kind = str(getattr(log, "kind", ""))
-    signals = flight_signals(log)
-    if kind == "ulog":
-        attitude, reference, rates, reference_source = _ulog_frames(signals, clock.origin)
-    servo = _get(log, "SERVO_OUTPUT_RAW")
-    name = "SERVO_OUTPUT_RAW"
+    if ev is None:
+        return None, None
+    ev = ev.copy()
+    ev["t_s"] = clock.times(ev_name, ev)
+    tau_cols = {f"tau_{a}_Nm": f"data[{EVENT_INDEX[f'tau_{a}']}]" for a in "xyz"}
+    torque = None
+    if all(c in ev.columns for c in tau_cols.values()):
+        torque = pd.DataFrame(
+            {"t_s": ev["t_s"].to_numpy(float), **{k: ev[c].to_numpy(float) for k, c in tau_cols.items()}}
+        )
+    return ev, torque
+
+
+def _pwm(log: FrameLog, clock: _Clock, signals: FlightSignals) -> pd.DataFrame | None:
+    """The servo outputs (us): the layouts' (RCOU, actuator_outputs), else SERVO_OUTPUT_RAW's servo
+    columns."""
     if signals.servo is not None:  # RCOU Chan1/Ch1/C1 or actuator_outputs, as C1..
-        servo, name = None, ""
-        pwm = pd.DataFrame({**signals.servo, "t_s": signals.servo["t_s"] - clock.origin})
+        return pd.DataFrame({**signals.servo, "t_s": signals.servo["t_s"] - clock.origin})
+    servo = _get(log, "SERVO_OUTPUT_RAW")
     if servo is not None:
         cols = servo_columns(servo)
         if cols:
-            pwm = pd.DataFrame(
-                {"t_s": clock.times(name, servo), **{c: servo[c].to_numpy(float) for c in cols}}
+            return pd.DataFrame(
+                {"t_s": clock.times("SERVO_OUTPUT_RAW", servo), **{c: servo[c].to_numpy(float) for c in cols}}
             )
+    return None
 
-    time_base = "log timestamps"
-    if clock.fitted:
-        used = ", ".join(clock.used_board)
-        time_base = f"board time for {used}, receive time mapped to board time otherwise"
-        if abs(clock.rate - 1.0) > 0.05:
-            time_base += f" (the board clock ran {clock.rate:.3g}x the host clock)"
-    loops = _loops(signals, clock.origin)
-    if is_tlog and attitude is not None and reference is not None:
-        loops["angle"] = {
-            a: LoopPair(reference["t_s"].to_numpy(float), reference[f"{a}_rad"].to_numpy(float),
-                        attitude["t_s"].to_numpy(float), attitude[f"{a}_rad"].to_numpy(float),
-                        "ATTITUDE_TARGET / ATTITUDE")
-            for a in AXES
-        }
-    notes += signals.notes
-    return Run(
-        kind=kind,
-        loops=loops,
-        batteries=[{**b, "t_s": b["t_s"] - clock.origin} for b in signals.batteries],
-        path=path,
-        duration_s=float(clock.duration_s),
-        time_base=time_base,
-        attitude=attitude,
-        rates=rates,
-        reference=reference,
-        reference_source=reference_source,
-        torque=torque,
-        pwm=pwm,
-        events=events,
-        params=dict(getattr(log, "params", {}) or {}),
-        clock_rate=float(clock.rate)
-        if clock.fitted and math.isfinite(clock.rate) and clock.rate > 0
-        else 1.0,
-        message_counts=counts,
-        notes=notes,
-    )
+
+def _time_base(clock: _Clock) -> str:
+    if not clock.fitted:
+        return "log timestamps"
+    used = ", ".join(clock.used_board)
+    time_base = f"board time for {used}, receive time mapped to board time otherwise"
+    if abs(clock.rate - 1.0) > 0.05:
+        time_base += f" (the board clock ran {clock.rate:.3g}x the host clock)"
+    return time_base
 
 
 def _shifted(pair: LoopPair, origin: float) -> LoopPair:

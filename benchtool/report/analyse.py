@@ -11,11 +11,11 @@ import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from benchtool.analysis.runs import Run, run_from_log, step_axis
+from benchtool.analysis.runs import FrameLog, Run, run_from_log, step_axis
 from benchtool.analysis.step_metrics import StepMetrics, metrics_for_steps, segment_steps
 from benchtool.analysis.triggers import TriggerCounts, count_triggers
 from benchtool.protocols.board_contract import RULE_NAMES, RuleCode
@@ -23,6 +23,11 @@ from benchtool.records.sidecar_schema import Sidecar
 from benchtool.report.logread import load_log
 from benchtool.report.response import any_estimate, estimate_run, response_json
 from benchtool.report.sidecars import load_sidecar, reference_from_sidecar, sidecar_summary
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from benchtool.records.logtypes import LogData
 
 #: Segmentation thresholds (degrees): a step moves the reference by at least MIN_STEP_DEG between holds
 #: within HOLD_TOL_DEG of their value for at least MIN_HOLD_S.
@@ -90,7 +95,7 @@ def rule_label(params: dict[str, float], sidecar: dict[str, Any]) -> tuple[str, 
     return "(3.18) relative", p("ETC_DELTA_E", "delta_e")
 
 
-def _message_rates(log: Any, clock_rate: float = 1.0) -> dict[str, float]:
+def _message_rates(log: FrameLog, clock_rate: float = 1.0) -> dict[str, float]:
     """Messages per second of board time (the log's timestamps scaled by the board clock's rate)."""
     rates = {}
     for name, df in log.messages.items():
@@ -178,7 +183,7 @@ def window_start(steps: list[StepMetrics], window_from: str) -> tuple[float | No
 ECHO_TYPE_MASK = 7
 
 
-def _reference_from_sidecar(run: Run, log: Any, side: Sidecar | None) -> None:
+def _reference_from_sidecar(run: Run, log: FrameLog, side: Sidecar | None) -> None:
     """A tlog whose ATTITUDE_TARGET is not the contract's echo (stock ArduCopter sends its own attitude
     controller's target, type_mask 0) takes the reference from the step runner's sidecar: what was sent,
     from the board time of each step's first send. Nothing changes for the contract's boards."""
@@ -206,11 +211,8 @@ def _reference_from_sidecar(run: Run, log: Any, side: Sidecar | None) -> None:
                             "board's ATTITUDE_TARGET is its own target, not an echo")
 
 
-def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step", *,
-                response: bool = False, infer_updates: bool = False) -> RunAnalysis:
-    """Everything the report shows for one log (no files written). `response`: estimate the step response
-    of a step log too; `infer_updates`: count updates from servo outputs where the log has no ETC events."""
-    path = Path(path)
+def _read(path: Path) -> LogData[pd.DataFrame]:
+    """The log's frames; ReportInputError for a file that is not a log (FileNotFoundError as it is)."""
     try:
         log = load_log(path)
     except (ValueError, OSError, EOFError, IndexError, KeyError) as exc:
@@ -219,6 +221,36 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
         raise ReportInputError(f"{path}: cannot be read as a log ({exc})") from exc
     if not any(df is not None and len(df) for df in log.messages.values()):
         raise ReportInputError(f"{path}: no MAVLink or DataFlash messages found (not a log?)")
+    return log
+
+
+def _steps(run: Run, axis: str) -> tuple[list[StepMetrics], str]:
+    """The reference's steps on `axis` with their metrics (degrees), and how they were found (or why not)."""
+    if run.attitude is None:
+        return [], "no step metrics: the log has no attitude (ATTITUDE or ATT)"
+    if run.reference is None:
+        return [], "no step metrics: the log has no reference (ATTITUDE_TARGET or ATT.DesRoll)"
+    ref = _degrees(run.reference[f"{axis}_rad"].to_numpy(float), axis)
+    segs, note = segment_steps(
+        run.reference["t_s"].to_numpy(float),
+        ref,
+        min_step=MIN_STEP_DEG,
+        tol=HOLD_TOL_DEG,
+        min_hold_s=MIN_HOLD_S,
+        unit=" deg",
+    )
+    if not segs:
+        return [], f"no step metrics: {note}"
+    y = _degrees(run.attitude[f"{axis}_rad"].to_numpy(float), axis)
+    return metrics_for_steps(run.attitude["t_s"].to_numpy(float), y, segs), f"{axis}: {note}"
+
+
+def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "main-step", *,
+                response: bool = False, infer_updates: bool = False) -> RunAnalysis:
+    """Everything the report shows for one log (no files written). `response`: estimate the step response
+    of a step log too; `infer_updates`: count updates from servo outputs where the log has no ETC events."""
+    path = Path(path)
+    log = _read(path)
     warnings: list[str] = []
     side, warn = load_sidecar(path)
     if warn:
@@ -227,28 +259,7 @@ def analyse_log(path: str | Path, window_s: float = 5.0, window_from: str = "mai
     run = run_from_log(log, str(path))
     _reference_from_sidecar(run, log, side)
     axis = step_axis(run, math.radians(MIN_STEP_DEG))
-
-    steps: list[StepMetrics] = []
-    if run.attitude is None:
-        step_status = "no step metrics: the log has no attitude (ATTITUDE or ATT)"
-    elif run.reference is None:
-        step_status = "no step metrics: the log has no reference (ATTITUDE_TARGET or ATT.DesRoll)"
-    else:
-        ref = _degrees(run.reference[f"{axis}_rad"].to_numpy(float), axis)
-        segs, note = segment_steps(
-            run.reference["t_s"].to_numpy(float),
-            ref,
-            min_step=MIN_STEP_DEG,
-            tol=HOLD_TOL_DEG,
-            min_hold_s=MIN_HOLD_S,
-            unit=" deg",
-        )
-        if segs:
-            y = _degrees(run.attitude[f"{axis}_rad"].to_numpy(float), axis)
-            steps = metrics_for_steps(run.attitude["t_s"].to_numpy(float), y, segs)
-            step_status = f"{axis}: {note}"
-        else:
-            step_status = f"no step metrics: {note}"
+    steps, step_status = _steps(run, axis)
 
     start_s, window_note = window_start(steps, window_from)
     trig = count_triggers(

@@ -4,10 +4,15 @@ path is a file (the report says "no such file" for a path that is not there)."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from benchtool.records.logtypes import LogData
 
 
-def load_log(path: str | Path) -> Any:
+def load_log(path: str | Path) -> LogData[pd.DataFrame]:
     """A LogData for `path` (tlog or DataFlash .bin). Raises FileNotFoundError / ValueError for bad input."""
     path = Path(path)
     if not path.is_file():
