@@ -77,3 +77,16 @@ def test_the_sidecar_type_matches_what_its_reader_checks():
 
     assert set(sidecar.REQUIRED_FIELDS) == Sidecar.__required_keys__
     assert sidecar.OUTCOMES == get_args(Outcome) == ("running", "completed", "aborted", "failed")
+
+
+def test_the_module_rewrites_a_stale_page(tmp_path, capsys):
+    from benchtool.records import schema
+
+    page = tmp_path / "page.md"
+    page.write_text("# x\n<!-- schema: test_schema_docs._Outer -->\nstale\n<!-- /schema -->\n",
+                    encoding="utf-8")
+    assert schema.main([str(page)]) == 0
+    assert "schema blocks rewritten" in capsys.readouterr().out
+    text = page.read_text(encoding="utf-8")
+    assert "stale" not in text and "| `inner.x_m` | number | always | a length |" in text
+    assert schema.main([str(page)]) == 0 and capsys.readouterr().out == ""  # nothing to do the second time
