@@ -235,7 +235,6 @@ MAX_FUNCTION_LINES = 80
 ALLOWED_LONG_FUNCTIONS = {
     "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
                                               "records of #17",
-    "analysis/identify.py:one_axis_from_log": "log to segments to identification in one piece; same",
     "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
     "cli/calibrate.py:_run": "orchestrates devices, guard and outputs in the CLI; to move into procedures as "

@@ -360,23 +360,7 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
     c_T = c_T_N_per_us if c_T_N_per_us is not None else params.get("ETC_CT")
     arm = arm_d_m if arm_d_m is not None else params.get("ETC_ARM_D")
     cols = [f"servo{m}_raw" for m in motors]
-    missing = None
-    if servo is None:
-        missing = "SERVO_OUTPUT_RAW"
-    elif not all(c in servo.columns for c in cols):
-        missing = ", ".join(cols)
-    elif c_T is None:
-        missing = "c_T (ETC_CT)"
-    elif arm is None:
-        missing = "d (ETC_ARM_D)"
-    if torque == "auto":
-        torque = "event" if missing else "pwm"
-    if torque == "pwm" and missing:
-        raise ValueError(f"a torque from PWM needs {missing}, which the log does not give")
-    if torque == "event" and etc is None:
-        raise ValueError("the log has no ETC event messages (DEBUG_FLOAT_ARRAY name ETC) to take torque from")
-    if torque not in ("pwm", "event"):
-        raise ValueError(f"torque must be auto, pwm or event, got {torque!r}")
+    torque = _torque_kind(torque, servo, cols, c_T, arm, etc)
     tq_frame = servo if torque == "pwm" else etc
     board = "time_boot_ms" in att.columns and "time_usec" in tq_frame.columns
     if clock == "board" and not board:
@@ -400,19 +384,8 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
         if axis == "pitch":
             source += " (pitch: check the motor pair's sign)"
     else:
-        from benchtool.protocols.board_contract import EVENT_INDEX
-
-        key = f"data[{EVENT_INDEX['tau_x' if axis == 'roll' else 'tau_y']}]"
-        t_tau = etc["time_usec"].to_numpy(float) / 1e6 if use_board else etc["timestamp"].to_numpy(float)
-        tau = etc[key].to_numpy(float)
-        source = f"held torque {'tau_x' if axis == 'roll' else 'tau_y'} of the ETC event"
-        if c_T_per_volt or c_T_N_per_us is not None:
-            # the board computed this torque with its own ETC_CT: rescale to the calibrated c_T
-            board_ct = params.get("ETC_CT")
-            if board_ct is None:
-                raise ValueError("rescaling the event torque to a calibrated c_T needs ETC_CT in the log")
-            tau = tau * (float(c_T) / float(board_ct))
-            source += f" x c_T {float(c_T):.6g} / ETC_CT {float(board_ct):.6g}"
+        t_tau, tau, source = _event_torque(etc, axis, use_board, params.get("ETC_CT"), c_T,
+                                           rescale=bool(c_T_per_volt or c_T_N_per_us is not None))
     if c_T_per_volt:
         tau, note = _voltage_scaled(log, tau, t_tau, c_T_per_volt, c_T_ref_voltage_V, to_clock)
         source += note
@@ -426,6 +399,47 @@ def one_axis_from_log(log: Any, *, torque: str = "auto", axis: str = "roll",
     rate = att[rate_col].to_numpy(float)[first] if rate_col in att.columns else None
     return OneAxisSeries(t_att, att[axis].to_numpy(float)[first], rate, t_tau, tau, source,
                          "board" if use_board else "host")
+
+
+def _torque_kind(torque: str, servo: Any, cols: list[str], c_T: float | None, arm: float | None,
+                 etc: Any) -> str:
+    """"pwm" or "event": the torque asked for ("auto": pwm when the log gives all it needs), checked."""
+    missing = None
+    if servo is None:
+        missing = "SERVO_OUTPUT_RAW"
+    elif not all(c in servo.columns for c in cols):
+        missing = ", ".join(cols)
+    elif c_T is None:
+        missing = "c_T (ETC_CT)"
+    elif arm is None:
+        missing = "d (ETC_ARM_D)"
+    if torque == "auto":
+        torque = "event" if missing else "pwm"
+    if torque == "pwm" and missing:
+        raise ValueError(f"a torque from PWM needs {missing}, which the log does not give")
+    if torque == "event" and etc is None:
+        raise ValueError("the log has no ETC event messages (DEBUG_FLOAT_ARRAY name ETC) to take torque from")
+    if torque not in ("pwm", "event"):
+        raise ValueError(f"torque must be auto, pwm or event, got {torque!r}")
+    return torque
+
+
+def _event_torque(etc: Any, axis: str, use_board: bool, board_ct: float | None, c_T: float | None, *,
+                  rescale: bool) -> tuple[np.ndarray, np.ndarray, str]:
+    """(time, torque, its source) of the held torque in the ETC events; with `rescale`, from the board's
+    ETC_CT to `c_T` (the board computed the torque with its own)."""
+    from benchtool.protocols.board_contract import EVENT_INDEX
+
+    key = f"data[{EVENT_INDEX['tau_x' if axis == 'roll' else 'tau_y']}]"
+    t_tau = etc["time_usec"].to_numpy(float) / 1e6 if use_board else etc["timestamp"].to_numpy(float)
+    tau = etc[key].to_numpy(float)
+    source = f"held torque {'tau_x' if axis == 'roll' else 'tau_y'} of the ETC event"
+    if rescale:
+        if board_ct is None:
+            raise ValueError("rescaling the event torque to a calibrated c_T needs ETC_CT in the log")
+        tau = tau * (float(c_T) / float(board_ct))
+        source += f" x c_T {float(c_T):.6g} / ETC_CT {float(board_ct):.6g}"
+    return t_tau, tau, source
 
 
 @dataclass

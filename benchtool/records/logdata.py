@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING, Any, Literal, overload
 import numpy as np
 
 from benchtool.records.logbytes import load_bytes, source_name
-from benchtool.records.logtypes import Columns, LogData, LogKind, LogReadError, LogStats, Source, as_columns
+from benchtool.records.logtypes import Columns, LogData, LogKind, LogReadError, Source, as_columns
 
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["LogData", "LogReadError", "LogStats", "read_log", "sniff_kind"]
+__all__ = ["LogData", "LogReadError", "read_log", "sniff_kind"]
 
 
 def sniff_kind(data: np.ndarray, name: str = "") -> LogKind:
