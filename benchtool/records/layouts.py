@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from benchtool.records.logtypes import n_rows
+
 AXES = ("roll", "pitch", "yaw")
 _ATT_COLUMNS = {"roll": ("DesRoll", "Roll"), "pitch": ("DesPitch", "Pitch"), "yaw": ("DesYaw", "Yaw")}
 _RATE_COLUMNS = {"roll": ("RDes", "R"), "pitch": ("PDes", "P"), "yaw": ("YDes", "Y")}
@@ -69,15 +71,9 @@ class FlightSignals:
 
 def _frame(log: Any, name: str):
     frame = log.messages.get(name)
-    if frame is None or _rows(frame) == 0:
+    if frame is None or n_rows(frame) == 0:
         return None
     return frame
-
-
-def _rows(frame: Any) -> int:
-    if isinstance(frame, dict):
-        return len(next(iter(frame.values()))) if frame else 0
-    return len(frame)
 
 
 def _cols(frame: Any) -> list[str]:
@@ -106,7 +102,7 @@ def fill_time_ms(log: Any) -> None:
     untimed = []
     for name, frame in log.messages.items():
         cols = _cols(frame)
-        if "TimeUS" in cols or _rows(frame) == 0:
+        if "TimeUS" in cols or n_rows(frame) == 0:
             continue
         if "TimeMS" in cols:
             t = _col(frame, "TimeMS") / 1e3
