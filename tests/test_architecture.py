@@ -194,13 +194,8 @@ def _strongly_connected(graph: dict[str, set[str]]) -> list[frozenset[str]]:
 
 
 #: The circles there were when this rule came in (#17), each broken by an import inside a function. A circle
-#: may shrink or go (no list change needed); a new one, or a module joining one, fails.
-ALLOWED_CIRCLES = {
-    frozenset({"benchtool.records", "benchtool.records.dataflash", "benchtool.records.export",
-               "benchtool.records.logdata", "benchtool.records.tlog", "benchtool.records.ulog"}):
-        "read_log dispatches to the tlog and DataFlash readers, which return LogData; to be split into "
-        "types, byte access and dispatch (#17)",
-}
+#: may shrink or go (no list change needed); a new one, or a module joining one, fails. All five are gone.
+ALLOWED_CIRCLES: dict[frozenset[str], str] = {}
 
 
 def test_no_import_circle_at_module_level():
@@ -236,16 +231,12 @@ MAX_FUNCTION_LINES = 80
 ALLOWED_LONG_FUNCTIONS = {
     "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
                                               "records of #17",
-    "analysis/identify.py:one_axis_from_log": "log to segments to identification in one piece; same",
-    "analysis/runs.py:run_from_log": "every field of a Run from a LogData; to shrink with an honest LogData",
     "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
-    "analysis/thrust_fit.py:fit_thrust": "the fit and its dict result; to become a FitResult (#17)",
     "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
     "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
                                                        "by stage",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
-    "report/analyse.py:analyse_log": "every analysis of one log; to shrink with an honest LogData (#17)",
     "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",
