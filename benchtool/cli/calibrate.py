@@ -10,6 +10,7 @@ import json
 import math
 import re
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -115,7 +116,11 @@ def build_parser():
                    help="HX711 lines: which number on the line is the reading (default the last)")
     p.add_argument("--scale-id", help="identity under which the scale's calibration is stored (HX711)")
     p.add_argument("--scale-store", type=Path, help="scale calibration store (default ~/.config/benchtool)")
-    p.add_argument("--motor", type=int, default=1, help="board output of the motor (1-based)")
+    p.add_argument("--motor", type=int, default=1,
+                   help="the motor on the thrust stand, numbered as ArduCopter's motor test numbers it: its "
+                        "test order, 1 = A, 2 = B, ... as in Mission Planner's motor test (quad X: A front "
+                        "right = output 1, B rear right = output 4, C rear left = output 2, D front left = "
+                        "output 3); with --servo, the board output (servo N)")
     p.add_argument("--servo", action="store_true", help="drive it with DO_SET_SERVO instead of a motor test")
     p.add_argument("--pwm", default="1100:1900:25", help="LO:HI:STEP in us (default 1100:1900:25)")
     p.add_argument("--sweep", default="up", choices=("up", "down", "updown", "random", "ramp"),
@@ -173,7 +178,7 @@ def _plan(args):
     if args.repeat < 1:
         raise UsageError("--repeat must be at least 1")
     if not 1 <= args.motor <= 16:
-        raise UsageError(f"--motor must be a board output 1-16, got {args.motor}")
+        raise UsageError(f"--motor must be a motor-test number (--servo: an output) 1-16, got {args.motor}")
     check_number("--lever-ratio", args.lever_ratio, gt=0)
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
     check_number("--scale-timeout", args.scale_timeout, gt=0, unit=" s")
@@ -290,8 +295,10 @@ def _run_in(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
             print(f"benchtool calibrate: warning: no stored calibration for scale {scale.identity!r}: its "
                   "numbers are taken as grams (benchtool scale-cal stores one)", file=sys.stderr)
         params = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        target = None if args.servo else asdict(board.motor_test_target(args.motor))
         meta = provenance(
             "raw-thrust", board={"url": args.board, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
+                                 "motor_test": target,
                                  "stream_rates": rates, "stream_rates_before": session.streams_before,
                                  "gcs_failsafe": session.failsafe,
                                  "other_ground_stations": session.other_gcs},

@@ -52,7 +52,9 @@ def _parser():
     )
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (noise, biases, asymmetry)")
     p.add_argument("--airframe", help="airframe TOML (default calibrations/thesis-stand.toml)")
-    p.add_argument("--stand-motor", type=int, help="which motor output (1-4) is on the thrust stand")
+    p.add_argument("--stand-motor", type=int,
+                   help="which board output (1-4, servo N) drives the motor on the thrust stand (not the "
+                        "motor-test number: on quad X outputs 1-4 are test motors 1, 3, 4, 2)")
     p.add_argument("--com-offset", type=float, help="centre-of-mass offset below the roll axis (m)")
     p.add_argument("--soc", type=float, help="initial battery state of charge (0-1)")
     p.add_argument("--scale-pty", action="store_true", help="serve the thrust stand's scale on a pty")

@@ -31,7 +31,9 @@ against the ports they use):
   "interval" or the SRn_/MAVn_ parameter it fell back to (rate_hz None: the board's default rate);
   get_message_intervals(messages) -> {msg: Hz, 0 off, None unanswered} (MAV_CMD_GET_MESSAGE_INTERVAL);
   many streams at once, and putting back what a tool changed: `benchtool.devices.streams`.
-- motor_test(motor, pwm_us, timeout_s) (MAV_CMD_DO_MOTOR_TEST, PWM type, board order), set_servo(ch, pwm),
+- motor_test(motor, pwm_us, timeout_s) (MAV_CMD_DO_MOTOR_TEST, PWM type, `motor` in ArduCopter's test
+  order A = 1, B = 2, ...; motor_test_target(motor) names the output it spins on the board's frame),
+  set_servo(ch, pwm),
   pwm_min() (MOT_PWM_MIN, read once), stop_motors() -> problems (never raises), arm(), disarm().
 - battery() -> (voltage_V, current_A), attitude() -> Attitude, output_pwm(ch) -> (pwm_us, t_s) from
   SERVO_OUTPUT_RAW, send_attitude_target(q_xyzw | roll/pitch/yaw), rc_override({ch: pwm}), rc_release().
@@ -67,6 +69,7 @@ from benchtool.devices.board_watch import mav_cmd_name, mav_result_name
 from benchtool.devices.ports import BenchBoard
 from benchtool.protocols.attitude import euler_to_quat
 from benchtool.protocols.board_contract import FORCE_ARM_DISARM  # param2: force (COMMAND_LONG floats it)
+from benchtool.protocols.motor_order import MotorTestTarget, motor_test_target
 
 __all__ = ["Attitude", "Board", "BoardError", "CommandRejected", "MavlinkBoard", "NoHeartbeat", "ParamError"]
 
@@ -115,6 +118,7 @@ class MavlinkBoard(BoardLink, BoardParams):
         self._motors_used: set[int] = set()
         self._servos_used: set[int] = set()
         self._pwm_min: float | None = None
+        self._frame: tuple[float | None, float | None] | None = None
 
     # -- commands -------------------------------------------------------------------------------------
     def command_long(self, command: int, *params: float, wait_ack: bool = True,
@@ -211,14 +215,27 @@ class MavlinkBoard(BoardLink, BoardParams):
 
     def motor_test(self, motor: int, pwm_us: float, timeout_s: float = 1.0, *, wait_ack: bool = False,
                    order: int | None = None) -> int | None:
-        """MAV_CMD_DO_MOTOR_TEST, PWM throttle type, motor numbered as on the board (1-based).
-        The board stops the motor after `timeout_s`: re-send well before that to keep it running."""
+        """MAV_CMD_DO_MOTOR_TEST, PWM throttle type, `motor` numbered as ArduCopter numbers it: the motor's
+        test order (A = 1; `motor_test_target` says which output that is). Param 6 says so
+        (MOTOR_TEST_ORDER_SEQUENCE), though ArduCopter never reads it. The board stops the motor after
+        `timeout_s`: re-send well before that to keep it running."""
         mav = self._mavlink
         self._require()
         self._motors_used.add(int(motor))
-        order = mav.MOTOR_TEST_ORDER_BOARD if order is None else order
+        order = mav.MOTOR_TEST_ORDER_SEQUENCE if order is None else order
         return self.command_long(mav.MAV_CMD_DO_MOTOR_TEST, motor, mav.MOTOR_TEST_THROTTLE_PWM, pwm_us,
                                  timeout_s, 1, order, wait_ack=wait_ack)
+
+    def motor_test_target(self, motor: int) -> MotorTestTarget:
+        """What motor-test number `motor` spins on this board's frame (FRAME_CLASS/FRAME_TYPE, read once;
+        a board without them gives a target whose outputs are unknown)."""
+        if self._frame is None:
+            try:
+                got = self.get_params(["FRAME_CLASS", "FRAME_TYPE"], timeout_s=0.6, rounds=2)
+                self._frame = (got["FRAME_CLASS"], got["FRAME_TYPE"])
+            except BoardError:
+                self._frame = (None, None)
+        return motor_test_target(*self._frame, motor)
 
     def set_servo(self, channel: int, pwm_us: float, *, wait_ack: bool = False) -> int | None:
         """MAV_CMD_DO_SET_SERVO: the alternative to a motor test (needs a servo function that allows it)."""
@@ -249,7 +266,7 @@ class MavlinkBoard(BoardLink, BoardParams):
             for m in motors:
                 try:
                     self.command_long(mav.MAV_CMD_DO_MOTOR_TEST, m, mav.MOTOR_TEST_THROTTLE_PWM, pwm, 0.5, 1,
-                                      mav.MOTOR_TEST_ORDER_BOARD, wait_ack=False)
+                                      mav.MOTOR_TEST_ORDER_SEQUENCE, wait_ack=False)
                 except Exception as exc:
                     problems.append(f"motor {m}: {exc}")
             for ch in sorted(self._servos_used):
@@ -262,7 +279,7 @@ class MavlinkBoard(BoardLink, BoardParams):
         # motor of the latest command, so a burst of per-motor stops can leave the running one where it was
         try:
             self.command_long(mav.MAV_CMD_DO_MOTOR_TEST, motors[0], mav.MOTOR_TEST_THROTTLE_PWM, 0, 0, 1,
-                              mav.MOTOR_TEST_ORDER_BOARD, wait_ack=False)
+                              mav.MOTOR_TEST_ORDER_SEQUENCE, wait_ack=False)
         except Exception as exc:
             problems.append(f"motor test stop: {exc}")
         try:

@@ -294,7 +294,7 @@ end
 
 -- the reference moved by more than REFERENCE_STEP_DEG since the one of the last update (ref_k): the
 -- rule's stored state is about the old error, and (3.8)/(3.17) cannot fire on a stand at rest whose gyro
--- bias points the favourable way (board_contract.REFERENCE_STEP_DEG)
+-- bias points the favourable way (benchtool.model.rules.REFERENCE_STEP_DEG; ReferenceForced there)
 local function reference_moved(ref, ref_k)
   if ref_k == nil then return false end
   return abs(ref[1] * ref_k[1] + ref[2] * ref_k[2] + ref[3] * ref_k[3] + ref[4] * ref_k[4]) < REF_STEP_COS

@@ -10,13 +10,13 @@ the ETC_ defaults. See docs/onboard-lua.md.
 
 from __future__ import annotations
 
-import math
 import re
 from functools import cache
 from importlib import resources
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from benchtool.model import rules
 from benchtool.model.params import BOARD_NAMES, VARIANTS
 from benchtool.protocols import board_contract as bc
 
@@ -145,8 +145,9 @@ def _generated(variant: str) -> str:
     for code in bc.RuleCode:
         lines.append(f"local RULE_{code.name} = {int(code)}")
     lines.append(f"local HB_TIMEOUT_MS = {HOST_TIMEOUT_MS}")
-    # |q_ref_k . q_ref| below this: the reference moved more than REFERENCE_STEP_DEG since the last update
-    lines.append(f"local REF_STEP_COS = {math.cos(math.radians(bc.REFERENCE_STEP_DEG) / 2.0)!r}")
+    # |q_ref_k . q_ref| below this: the reference moved more than the model's REFERENCE_STEP_DEG since the
+    # last update (benchtool.model.rules: the plant's Python controller uses the same number)
+    lines.append(f"local REF_STEP_COS = {rules.REFERENCE_STEP_COS!r}")
     # DataFlash
     lines += [
         f"local LOG_NAME = {_lua_str(bc.EVENT_LOG_NAME)}",

@@ -17,6 +17,7 @@ here, as in the controller), w the body rate (rad/s).
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -58,8 +59,72 @@ class TriggerRule(Protocol):
     ) -> None: ...
 
 
+#: A reference that has moved by more than this (the angle between the reference attitudes) since the
+#: reference of the last control update forces an update, whatever the rule says. The rules' stored state
+#: (T(q_k), the (3.17) Jacobian at q_k) is about the error to the old reference, and the Lyapunov rules (3.8)
+#: and (3.17) cannot fire on a stand at rest: their left side is linear in the body rate, so a gyro whose
+#: residual bias points the favourable way keeps it below zero for ever (real ArduCopter SITL, table5_2's
+#: 3.17-0.1: ahrs:get_gyro() read +0.0003 rad/s at rest and the stand never left -45 deg). 1 deg is 11 us
+#: of RC stick at ANGLE_MAX 45 deg: receiver jitter does not force updates. The thesis's references are
+#: steps at t = 0, which the first update after reset covers, so its numbers (Tables 3.2, 5.2) are the
+#: same with it and without it (tests/model/test_reference_forced.py).
+REFERENCE_STEP_DEG = 1.0
+#: |q_ref . q_ref_k| below this: the references differ by more than REFERENCE_STEP_DEG (the angle between
+#: two attitudes is 2 acos|a . b|). The on-board Lua script is rendered with this number.
+REFERENCE_STEP_COS = math.cos(math.radians(REFERENCE_STEP_DEG) / 2.0)
+
+
 def _dot(a: Array, b: Array) -> Array:
     return np.sum(a * b, axis=-1)
+
+
+def reference_moved(q_ref: ArrayLike, q_ref_k: ArrayLike | None) -> bool | NDArray[np.bool_]:
+    """Whether the reference attitude q_ref has turned by more than REFERENCE_STEP_DEG from q_ref_k, the
+    reference of the last update (unit quaternions, any sign; None or NaN: no update yet, so False: the
+    first sample after reset updates anyway)."""
+    if q_ref_k is None:
+        return False
+    with np.errstate(invalid="ignore"):
+        cos = np.abs(_dot(np.asarray(q_ref, dtype=float), np.asarray(q_ref_k, dtype=float)))
+        moved = cos < REFERENCE_STEP_COS
+    return bool(moved) if np.ndim(moved) == 0 else moved
+
+
+class ReferenceForced:
+    """A rule with the reference-move forced update: what the on-board controllers evaluate (the plant's
+    Python one and the Lua script alike). decide(q, w, q_ref) is the rule's decision or'ed with
+    `reference_moved(q_ref, reference of the last update)`; commit(q, w, out, mask, q_ref) stores q_ref with
+    the rule's state. Without q_ref (a reference that does not move, as the simulator's) it is the rule."""
+
+    def __init__(self, rule: TriggerRule) -> None:
+        self.rule = rule
+        self.name = rule.name
+        self.q_ref_k: Array | None = None
+
+    def reset(self) -> None:
+        self.rule.reset()
+        self.q_ref_k = None
+
+    def decide(self, q: ArrayLike, w: ArrayLike, q_ref: ArrayLike | None = None) -> bool | NDArray[np.bool_]:
+        fires = self.rule.decide(q, w)
+        if q_ref is None:
+            return fires
+        moved = reference_moved(q_ref, self.q_ref_k)
+        return (bool(fires) or bool(moved)) if np.ndim(fires) == 0 else np.logical_or(fires, moved)
+
+    def commit(self, q: ArrayLike, w: ArrayLike, out: ControlOutput, mask: ArrayLike | None = None,
+               q_ref: ArrayLike | None = None) -> None:
+        self.rule.commit(q, w, out, mask)
+        if q_ref is None:
+            return
+        ref = np.asarray(q_ref, dtype=float)
+        if mask is None:
+            self.q_ref_k = ref.copy()
+            return
+        m = np.asarray(mask, dtype=bool)[..., None]
+        if self.q_ref_k is None:  # NaN: no update yet (reference_moved is False there)
+            self.q_ref_k = np.full(np.broadcast_shapes(ref.shape, m.shape[:-1] + (4,)), np.nan)
+        self.q_ref_k = np.where(m, ref, self.q_ref_k)
 
 
 class _Rule:

@@ -21,6 +21,7 @@ from benchtool.plant.record import Recorder
 from benchtool.plant.sched import Scheduler
 from benchtool.plant.signing_state import shared_signing_state
 from benchtool.protocols import board_contract as bc
+from benchtool.protocols import motor_order
 from benchtool.protocols.attitude import euler_to_quat, quat_to_euler
 
 M = mavlink
@@ -28,8 +29,6 @@ MOTORS = 4
 MOTOR_TEST_TIMEOUT_MAX_S = 600.0  # ArduCopter's MOTOR_TEST_TIMEOUT_SEC
 RC_MIN_LIMIT_PWM, RC_MAX_LIMIT_PWM = 800, 2200  # ArduPilot's sanity limits for motor-test PWM
 COMPONENT = M.MAV_COMP_ID_AUTOPILOT1
-#: quad-X test order A, B, C, D (clockwise from front right) -> board outputs (MOTOR_TEST_ORDER_SEQUENCE)
-QUAD_X_SEQUENCE = (1, 4, 2, 3)
 
 #: message id -> the name of the stream it belongs to (what SET_MESSAGE_INTERVAL can change)
 STREAM_IDS: dict[int, str] = {
@@ -49,7 +48,7 @@ FS_GCS_CHECK_PERIOD_S = 0.3
 
 @dataclass
 class MotorTest:
-    seq: int  # 1-based board output under test
+    seq: int  # the motor's test order (A = 1), as ArduCopter numbers MAV_CMD_DO_MOTOR_TEST; never an output
     pwm_type: int
     value: float
     timeout_s: float
@@ -477,9 +476,13 @@ class Board:
         pmin = int(self.params["MOT_PWM_MIN"])
         mt = self.motor_test
         if mt is not None:
-            motors = [pmin] * MOTORS
-            if not mt.pause and 1 <= mt.seq <= MOTORS:
-                motors[mt.seq - 1] = self._motor_test_pwm(mt)
+            # as ArduCopter's output_test_seq: only the motor under test is written, the others keep what they
+            # had (all at minimum when the test starts and during a pause; a switch to another motor leaves
+            # the previous one running)
+            motors = [pmin] * MOTORS if mt.pause else list(self.outputs[:MOTORS])
+            if not mt.pause:
+                for out in self.motor_test_outputs(mt.seq):
+                    motors[out - 1] = self._motor_test_pwm(mt)
         elif self.armed:
             motors = [int(round(v)) for v in self.held_pwm]
         else:
@@ -490,6 +493,10 @@ class Board:
             self.rec.write("outputs", self.t, pwm_us=list(new), reason=reason)
         for i in range(MOTORS):
             self.physics.set_pwm(i, float(self.outputs[i]))
+
+    def motor_test_outputs(self, test_number: int) -> tuple[int, ...]:
+        """The outputs motor-test number `test_number` spins on the frame FRAME_CLASS/FRAME_TYPE set."""
+        return motor_order.outputs_of_test(self.params["FRAME_CLASS"], self.params["FRAME_TYPE"], test_number)
 
     def _motor_test_pwm(self, mt: MotorTest) -> int:
         pmin, pmax = self.params["MOT_PWM_MIN"], self.params["MOT_PWM_MAX"]

@@ -14,7 +14,6 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 from benchtool.plant.board import (
     MOTOR_TEST_TIMEOUT_MAX_S,
     MOTORS,
-    QUAD_X_SEQUENCE,
     RC_MAX_LIMIT_PWM,
     RC_MIN_LIMIT_PWM,
     STREAM_IDS,
@@ -87,21 +86,15 @@ def stop_outputs(board: Board, reason: str) -> None:
 
 
 def motor_test(board: Board, msg) -> int:
-    """MAV_CMD_DO_MOTOR_TEST as ArduCopter: a re-send while a test runs updates the value and restarts
-    the timer; at the timeout the output stops (or, with a motor count > 1, pauses for half the timeout
-    and moves on to the next motor). Deviation: refused while armed (the controller owns the motors)."""
-    seq, ptype, value, timeout, count, order = (
-        msg.param1,
-        msg.param2,
-        msg.param3,
-        msg.param4,
-        msg.param5,
-        msg.param6,
-    )
+    """MAV_CMD_DO_MOTOR_TEST as ArduCopter: param 1 is the motor's test order (A = 1; param 6, the order,
+    is never read), mapped to outputs by FRAME_CLASS/FRAME_TYPE (benchtool.protocols.motor_order); a
+    re-send while a test runs updates the value and restarts the timer; at the timeout the output stops
+    (or, with a motor count > 1, pauses for half the timeout and moves on to the next motor in test order).
+    Deviations: refused while armed (the controller owns the motors), and DENIED for a number the frame does
+    not have (ArduCopter accepts it and spins nothing)."""
+    seq, ptype, value, timeout, count = msg.param1, msg.param2, msg.param3, msg.param4, msg.param5
     seq = int(seq)
-    if int(order) == M.MOTOR_TEST_ORDER_SEQUENCE and 1 <= seq <= len(QUAD_X_SEQUENCE):
-        seq = QUAD_X_SEQUENCE[seq - 1]
-    if not 1 <= seq <= MOTORS:
+    if not board.motor_test_outputs(seq):
         return M.MAV_RESULT_DENIED
     count = max(1, int(count))
     if board.motor_test is None:
@@ -151,7 +144,7 @@ def _motor_test_timeout(board: Board) -> None:
         mt.seq += 1
         mt.count -= 1
         mt.started_s = board.t
-        if mt.seq > MOTORS or not _motor_test_output(board, "motor-test"):
+        if not board.motor_test_outputs(mt.seq) or not _motor_test_output(board, "motor-test"):
             stop_outputs(board, "motor-test-timeout")
             return
         board.sched.at(board.t + mt.timeout_s, lambda t: _motor_test_timeout(board), "motor-test")

@@ -7,7 +7,6 @@ held torque to PWM in the linear window. The math is benchtool.model's, the same
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -16,12 +15,11 @@ import numpy as np
 from benchtool.model import controller as ctl
 from benchtool.model import mixer, quaternion
 from benchtool.model.params import ControllerParams
-from benchtool.model.rules import make_rule
+from benchtool.model.rules import ReferenceForced, make_rule
 from benchtool.protocols import board_contract as bc
 
 RULE_BY_CODE: dict[int, str] = {int(code): name for name, code in bc.RULE_NAMES.items()}
 _N_DATA = 58  # DEBUG_FLOAT_ARRAY.data length
-_REF_STEP_COS = math.cos(math.radians(bc.REFERENCE_STEP_DEG) / 2.0)
 
 
 @dataclass
@@ -38,7 +36,6 @@ class Onboard:
         self.tau = np.zeros(3)
         self._ref_key: tuple[float, float, float] | None = None
         self._q_d = None
-        self._ref_k: np.ndarray | None = None  # the reference of the last update
         # the PWM depends on the held torque and a few parameters only: recomputed at updates (and when
         # one of those parameters changes), not at every sample of the hold
         self._tau_version = 0
@@ -68,13 +65,14 @@ class Onboard:
         self.cp_exact = cp if cp.variant == "corrected" else cp.replace(variant="corrected")
         self.J_hat = np.asarray(cp.J_hat, dtype=float)
         if key != old:  # a new rule (or new constants) starts from a fresh update
-            self.rule = rule
+            # with the model's forced update when the reference moves (rules.REFERENCE_STEP_DEG), as the Lua
+            # script has it
+            self.rule = ReferenceForced(rule)
             self._key = key
         return None
 
     def reset(self) -> None:
         self.rule.reset()
-        self._ref_k = None
         self.tau = np.zeros(3)
         self._tau_version += 1
 
@@ -92,14 +90,11 @@ class Onboard:
         q = quaternion.error_quaternion(q_b, q_d)
         w = np.array([p, q_rate, r])
         self.samples += 1
-        # a reference moved since the last update forces one, as the Lua script (bc.REFERENCE_STEP_DEG)
-        moved = self._ref_k is not None and abs(float(np.dot(q_d, self._ref_k))) < _REF_STEP_COS
-        updated = bool(self.rule.decide(q, w)) or moved
+        updated = bool(self.rule.decide(q, w, q_d))  # the rule, or the reference moved since the last update
         out = None
         if updated:
-            self._ref_k = q_d
             out = ctl.control(q, w, self.cp)
-            self.rule.commit(q, w, out)
+            self.rule.commit(q, w, out, q_ref=q_d)
             self.tau = np.asarray(out.tau, dtype=float)
             self._tau_version += 1
             self.updates += 1

@@ -167,7 +167,7 @@ def _settled(win: list[tuple[float, float]], spec: SettleSpec, noise_N: float) -
 
 @dataclass
 class SweepConfig:
-    motor: int = 1
+    motor: int = 1  # MAV_CMD_DO_MOTOR_TEST's number (the test order, A = 1); with use_servo, the output
     lever_ratio: float = 1.0  # thrust per unit of force on the scale (stand geometry)
     motor_timeout_s: float = 1.0  # the board stops the motor by itself this long after the last command
     keepalive_s: float = 0.25  # re-send the motor test this often (board time; at most a quarter timeout)
@@ -192,6 +192,9 @@ def run_sweep(
                              "direction": "idle", "tared": False}
 
     keepalive_s = min(config.keepalive_s, config.motor_timeout_s / 4)
+    # the output SERVO_OUTPUT_RAW shows the motor on: a servo is its own output, a motor test's number is the
+    # motor's test order, which the board's frame maps to an output (quad X: motor 2 is output 4)
+    watched = config.motor if config.use_servo else board.motor_test_target(config.motor).output
     mav = board.mavlink
     cmd_id = mav.MAV_CMD_DO_SET_SERVO if config.use_servo else mav.MAV_CMD_DO_MOTOR_TEST
 
@@ -252,7 +255,7 @@ def run_sweep(
             continue
         # time the step from when the board reports driving the new PWM (SERVO_OUTPUT_RAW), when it does:
         # a command can reach the board late, and samples from before the change must not count as settled
-        t_start = _wait_output(board, config.motor, step.pwm_us, t_start, lambda: sample("settle", False))
+        t_start = _wait_output(board, watched, step.pwm_us, t_start, lambda: sample("settle", False))
         win: list[tuple[float, float]] = []
         settled = False
         while True:
@@ -324,10 +327,11 @@ def _ramp(board: Clock, state: dict[str, Any], step: Step, command: Callable[[fl
             return
 
 
-def _wait_output(board: Telemetry, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
-                 timeout_s: float = 1.0) -> float:
-    """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it."""
-    if board.output_pwm(channel) is None:
+def _wait_output(board: Telemetry, channel: int | None, pwm_us: float, t_cmd: float,
+                 sample: Callable[[], object], timeout_s: float = 1.0) -> float:
+    """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it (or
+    which output it drives is not known)."""
+    if channel is None or board.output_pwm(channel) is None:
         return t_cmd
     while True:
         echo = board.output_pwm(channel)

@@ -114,6 +114,13 @@ STOCK_PARAMS: tuple[Param, ...] = (
        0.0, 120.0),
     _p("SYSID_MYGCS", 255, "1", "system id of the ground station whose heartbeat the failsafe watches",
        1, 255, integer=True),
+    # the frame: on ArduCopter it sets the mixer and the motor test's numbering; on the stand the contract's
+    # controller drives outputs 1-4 by their roles (below), so here it sets the motor test's numbering only
+    # (benchtool.protocols.motor_order: test order, clockwise from front right on X frames)
+    _p("FRAME_CLASS", 1, "enum", "frame class: 1 quad (the only class with the stand's four outputs)", 1, 1,
+       integer=True),
+    _p("FRAME_TYPE", 1, "enum", "quad frame type (0 PLUS, 1 X, 12 BF_X, 13 DJI_X, 14 CW_X, ...): the motor "
+       "test's order", 0, 18, integer=True),
     _p("ANGLE_MAX", 4500, "cdeg", "roll/pitch reference at full stick of RC_CHANNELS_OVERRIDE (ArduCopter's "
        "default is 3000; 4500 gives the thesis's +-45 deg steps)", 1000, 8000, integer=True),
 )
@@ -128,14 +135,9 @@ FORCE_ARM_DISARM = 21196
 ENABLE_PARAM = _p("ETC_ENABLE", 0, "1", "on-board script: 1 lets it drive the motors while armed, 0 stops it",
                   0, 1, integer=True)
 
-#: A reference that has moved by more than this (the angle between the reference attitudes) since the last
-#: control update forces an update, in both on-board controllers (the Lua script and the plant's Python one).
-#: The rules' stored state (T(q_k), the (3.17) Jacobian at q_k) is about the error to the old reference, and
-#: the Lyapunov rules (3.8) and (3.17) cannot fire on a stand at rest: their left side is linear in the body
-#: rate, so a gyro whose residual bias points the favourable way keeps it below zero for ever (real
-#: ArduCopter SITL, table5_2's 3.17-0.1: ahrs:get_gyro() read +0.0003 rad/s at rest and the stand never left
-#: -45 deg). 1 deg is 11 us of RC stick at ANGLE_MAX 45 deg: receiver jitter does not force updates.
-REFERENCE_STEP_DEG = 1.0
+#: The forced update when the reference moves (REFERENCE_STEP_DEG) is the model's, not the wire's: see
+#: benchtool.model.rules, which both on-board controllers (the Lua script and the plant's Python one) use.
+
 
 ALL_PARAMS: tuple[Param, ...] = ETC_PARAMS + STOCK_PARAMS
 PARAMS_BY_NAME: dict[str, Param] = {p.name: p for p in ALL_PARAMS}

@@ -4,7 +4,7 @@ What real ArduCopter SITL showed (docs/sitl.md): after the -45 deg hold of table
 at rest, ahrs:get_gyro() reads a residual bias of a few 1e-4 rad/s, and (3.17)'s left side is linear in the
 rate: with the bias pointing the favourable way it stays below zero, no update ever came and the stand held
 -45 deg. The rule's stored state is about the error to the old reference, so a reference moved by more
-than board_contract.REFERENCE_STEP_DEG forces an update in both on-board controllers.
+than benchtool.model.rules.REFERENCE_STEP_DEG forces an update in both on-board controllers.
 """
 
 from __future__ import annotations

@@ -107,18 +107,19 @@ def test_do_set_servo_drives_aux_outputs_and_refuses_motors(conn):
 def test_motor_test_stops_at_its_timeout_and_a_resend_restarts_the_timer():
     with start_plant(speed=10.0) as plant:
         conn = connect(plant.mavlink_url)
+        # motor 2 is test motor B: output 4 on the default quad X, as on ArduCopter
         ack = command(conn, M.MAV_CMD_DO_MOTOR_TEST, 2, M.MOTOR_TEST_THROTTLE_PWM, 1300, 2.0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        on = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1300)
-        assert (on.servo1_raw, on.servo3_raw, on.servo4_raw) == (1000, 1000, 1000)
+        on = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo4_raw == 1300)
+        assert (on.servo1_raw, on.servo2_raw, on.servo3_raw) == (1000, 1000, 1000)
         hb = recv(conn, "HEARTBEAT")
         assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED  # ArduCopter: a motor test arms the motors
         # re-send after ~1 s of board time with a new value: the 2 s restart from there
         wait_board(conn, board_ms(on) + 1000)
         ack = command(conn, M.MAV_CMD_DO_MOTOR_TEST, 2, M.MOTOR_TEST_THROTTLE_PWM, 1400, 2.0)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1400)
-        off = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1000, timeout_s=20)
+        recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo4_raw == 1400)
+        off = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo4_raw == 1000, timeout_s=20)
         records = plant.records()
         conn.close()
     cmds = [

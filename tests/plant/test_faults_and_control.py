@@ -186,7 +186,8 @@ def test_motor_test_thrust_reaches_the_scale_as_the_declared_truth_says():
         conn = connect(plant.mavlink_url)
         port = serial.serial_for_url(plant.scale_port, baudrate=9600, timeout=0.5)
         try:
-            ack = command(conn, M.MAV_CMD_DO_MOTOR_TEST, 2, M.MOTOR_TEST_THROTTLE_PWM, 1400, 10.0)
+            # output 2 (--stand-motor) is test motor C (3) of the default quad X
+            ack = command(conn, M.MAV_CMD_DO_MOTOR_TEST, 3, M.MOTOR_TEST_THROTTLE_PWM, 1400, 10.0)
             assert ack.result == M.MAV_RESULT_ACCEPTED
             on = recv(conn, "SERVO_OUTPUT_RAW", cond=lambda m: m.servo2_raw == 1400)
             wait_board(conn, board_ms(on) + 1000)  # 33 motor lag constants

@@ -44,13 +44,16 @@ def outputs(record: Path) -> list[tuple[float, list[int]]]:
 
 
 def test_calibrate_and_fit_against_arducopter(sitl_binary, work):
-    """ArduCopter's own MAV_CMD_DO_MOTOR_TEST drives the stand motor; fit recovers the plant's c_T."""
-    with start_plant("--firmware", f"sitl:{sitl_binary}", speed=10.0, scale_protocol="mt-sics") as plant:
+    """ArduCopter's own MAV_CMD_DO_MOTOR_TEST drives the stand motor; fit recovers the plant's c_T. The stand
+    motor is on output 4, which is motor-test motor 2 (B) of the quad X: calibrate --motor 2 sweeps it and
+    watches output 4 (the numbering mix-up of an output-numbered tool would sweep output 2, off the scale)."""
+    with start_plant("--firmware", f"sitl:{sitl_binary}", "--stand-motor", "4", speed=10.0,
+                     scale_protocol="mt-sics") as plant:
         assert plant.ready["firmware"]["kind"] == "sitl"
         assert plant.mavlink_url.startswith("tcp:127.0.0.1:")
         truth = plant.describe()
         cal = benchtool("calibrate", "--board", plant.mavlink_url, "--scale", plant.scale_port,
-                        "--scale-protocol", "mt-sics", "--motor", "1", "--pwm", "1200:1500:100",
+                        "--scale-protocol", "mt-sics", "--motor", "2", "--pwm", "1200:1500:100",
                         "--dwell", "1s", "--limit", "thrust_N<=12", "--yes", "--json", "--out", str(work))
         assert cal.returncode == 0, cal.stderr
         changes = outputs(plant.record_path)
@@ -58,14 +61,19 @@ def test_calibrate_and_fit_against_arducopter(sitl_binary, work):
                     "--json")
     assert fit.returncode == 0, fit.stderr
     result = json.loads((work / "calibration.json").read_text())
-    # a full pack under a light load: c_T between its 12.6 V and 12.0 V values, times motor 1's gain
+    # a full pack under a light load: c_T between its 12.6 V and 12.0 V values, times motor 4's gain
     by_volt = {row["voltage_V"]: row["c_T_N_per_us"] for row in truth["c_T_vs_voltage"]}
-    gain = truth["motor_gain"][0]
+    gain = truth["motor_gain"][3]
     assert gain * by_volt[12.0] * 0.98 <= result["c_T_N_per_us"] <= gain * by_volt[12.6] * 1.02
-    # the firmware drove output 1 (test order A of quad X) through the sweep, and nothing else
-    driven = {pwm[0] for _, pwm in changes}
+    # the firmware drove output 4 (test order B of quad X) through the sweep, and nothing else
+    driven = {pwm[3] for _, pwm in changes}
     assert {1200, 1300, 1400, 1500} <= driven
-    assert all(pwm[1:4] == [PWM_MIN] * 3 for _, pwm in changes if pwm[0] > PWM_MIN)
+    assert all(pwm[0:3] == [PWM_MIN] * 3 for _, pwm in changes if pwm[3] > PWM_MIN)
+    # the record says which motor that was, read from the firmware's own FRAME_CLASS/FRAME_TYPE
+    from benchtool.records.rawcsv import read_rawcsv
+
+    assert read_rawcsv(work / "raw.csv").meta["board"]["motor_test"] == {
+        "number": 2, "letter": "B", "frame": "QUAD/X", "outputs": [4]}
 
 
 @pytest.fixture(scope="module")
@@ -137,21 +145,32 @@ def test_a_crossed_limit_stops_the_motor(slow_sitl, work):
 
 
 def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
-    """ArduCopter ignores param 6: motor 2 is test order B, which on quad X is output 4 (not output 2)."""
+    """ArduCopter ignores param 6: motor 2 is test order B, which on quad X is output 4 (not output 2).
+    Each of A-D drives the output benchtool's table says (benchtool.protocols.motor_order: the plant's)."""
     from pymavlink import mavutil
+
+    from benchtool.protocols.motor_order import motor_test_target
 
     plant = slow_sitl
     conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{plant.mavlink_port}", source_system=255)
     try:
         assert conn.wait_heartbeat(timeout=30) is not None
-        t0 = plant.physics.t_s
-        conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST, 0, 2,
-                                   mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM, 1250, 0.3, 1,
-                                   mavutil.mavlink.MOTOR_TEST_ORDER_BOARD, 0)
-        wait_for(lambda: any(t >= t0 and pwm[3] == 1250 for t, pwm in plant.backend.servo.changes),
-                 "output 4 at 1250 us", 30)
-        assert not any(t >= t0 and pwm[1] != PWM_MIN for t, pwm in plant.backend.servo.changes)
-        wait_for(lambda: plant.backend.servo.last[3] == PWM_MIN, "the test's timeout", 30)
+        for motor in (2, 1, 3, 4):
+            output = motor_test_target(1, 1, motor).output  # the bench file's FRAME_CLASS 1, FRAME_TYPE 1
+            assert output is not None
+            t0 = plant.physics.t_s
+            conn.mav.command_long_send(1, 1, mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST, 0, motor,
+                                       mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM, 1250, 0.3, 1,
+                                       mavutil.mavlink.MOTOR_TEST_ORDER_BOARD, 0)
+            i_out = output - 1
+
+            def driven(t0=t0, i_out=i_out) -> bool:
+                return any(t >= t0 and pwm[i_out] == 1250 for t, pwm in plant.backend.servo.changes)
+
+            wait_for(driven, f"output {output} at 1250 us for motor {motor}", 30)
+            assert not any(t >= t0 and pwm[i] != PWM_MIN for t, pwm in plant.backend.servo.changes
+                           for i in range(4) if i != i_out), motor
+            wait_for(lambda i_out=i_out: plant.backend.servo.last[i_out] == PWM_MIN, "the test's timeout", 30)
     finally:
         conn.close()
 

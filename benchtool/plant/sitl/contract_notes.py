@@ -12,14 +12,16 @@ What stock ArduCopter (checked against its SITL build, V4.5.0-dev, with benchtoo
 tools do about it. The firmware is the truth; where the plant differs, it says so here.
 
 **Motor test (MAV_CMD_DO_MOTOR_TEST).**
-- ArduCopter ignores p6: p1 is always the motor's *test order* (quad X: A-D = outputs 1, 4, 2, 3). With
-  p6 = 0 the plant numbers by output, so motor 1 is output 1 on both, but `calibrate --motor 2` spins
-  output 4 on ArduCopter and output 2 on the plant. On a quad X, give calibrate the test-order number of
-  the motor on the thrust stand (output 1 = 1, output 2 = 3, output 3 = 4, output 4 = 2).
+- ArduCopter ignores p6: p1 is always the motor's *test order* (`output_test_seq` spins the motor whose
+  `add_motor` testing order matches; quad X: A-D = outputs 1, 4, 2, 3), so `calibrate --motor 2` spins
+  output 4. The plant numbers its motor test the same way for its `FRAME_CLASS`/`FRAME_TYPE` (it numbered
+  by output before), and benchtool's host sends p6 = 1 (MOTOR_TEST_ORDER_SEQUENCE, the order it means) and
+  reads the frame to know which output to watch. On a quad X, give calibrate the test-order number of the
+  motor on the thrust stand (output 1 = 1 (A), output 2 = 3 (C), output 3 = 4 (D), output 4 = 2 (B)).
 - One motor at a time: each command replaces the motor under test, and ArduCopter writes only that
-  motor, so a burst of per-motor "PWM = minimum" commands can leave the running motor where it was. A pulse
-  outside 800-2200 us ends the test at once with every output at minimum (the plant agrees):
-  `stop_motors` ends with such a command.
+  motor, so a burst of per-motor "PWM = minimum" commands can leave the running motor where it was (the
+  plant does the same). A pulse outside 800-2200 us ends the test at once with every output at minimum
+  (the plant agrees): `stop_motors` ends with such a command.
 - DISARM is ACCEPTED during a motor test but does not end it (the test arms the outputs, not the
   vehicle); the test runs to its timeout. The host's stop is the out-of-range pulse above.
 - A motor test while armed is ACCEPTED and runs (the plant refuses it: a deliberate deviation, the
