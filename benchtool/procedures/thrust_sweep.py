@@ -194,7 +194,12 @@ def run_sweep(
     keepalive_s = min(config.keepalive_s, config.motor_timeout_s / 4)
     # the output SERVO_OUTPUT_RAW shows the motor on: a servo is its own output, a motor test's number is the
     # motor's test order, which the board's frame maps to an output (quad X: motor 2 is output 4)
-    watched = config.motor if config.use_servo else board.motor_test_target(config.motor).output
+    target = None if config.use_servo else board.motor_test_target(config.motor)
+    watched = config.motor if target is None else target.output
+    missing = None if target is None else target.missing()
+    if missing is not None:  # before anything moves: ArduCopter would accept it and spin nothing
+        guard.trip(missing)
+        raise SafetyStop(missing)
     mav = board.mavlink
     cmd_id = mav.MAV_CMD_DO_SET_SERVO if config.use_servo else mav.MAV_CMD_DO_MOTOR_TEST
 

@@ -85,11 +85,21 @@ class MotorTestTarget:
     letter: str  # the ground station's name for it ("A")
     frame: str | None  # "QUAD/X"; None when the board does not say (no FRAME_CLASS/FRAME_TYPE)
     outputs: tuple[int, ...]  # the board outputs it spins; empty: none on this frame, or the frame unknown
+    frame_motors: int = 0  # how many motors the frame has (0: a frame this table does not know)
 
     @property
     def output(self) -> int | None:
         """The one output it spins (the one SERVO_OUTPUT_RAW echoes), None if not exactly one is known."""
         return self.outputs[0] if len(self.outputs) == 1 else None
+
+    def missing(self) -> str | None:
+        """One line when the frame is known and has no motor of this number (ArduCopter would accept the
+        test and spin nothing), else None."""
+        if self.frame_motors == 0 or self.outputs:
+            return None
+        last = self.frame_motors
+        return (f"motor {self.number}: {self.frame} has motor-test numbers 1-{last} "
+                f"(A-{letter_of_test(last)}), no motor {self.number}")
 
 
 def motor_test_target(frame_class: float | None, frame_type: float | None, number: int) -> MotorTestTarget:
@@ -97,5 +107,6 @@ def motor_test_target(frame_class: float | None, frame_type: float | None, numbe
     if frame_class is None or frame_type is None:
         return MotorTestTarget(int(number), letter_of_test(number), None, ())
     fc, ft = int(frame_class), int(frame_type)
+    orders = _orders(fc, ft)
     return MotorTestTarget(int(number), letter_of_test(number), frame_name(fc, ft),
-                           outputs_of_test(fc, ft, number))
+                           outputs_of_test(fc, ft, number), 0 if orders is None else len(orders))

@@ -78,13 +78,20 @@ def test_failsafe_is_enabled_for_the_run_and_the_user_s_setting_restored(tmp_pat
     assert json.loads(proc.stdout.strip().splitlines()[-1])["gcs_failsafe_restored"] == "ok"
 
 
-def test_a_refused_motor_test_stops_the_run_naming_command_and_result(tmp_path):
+def test_a_motor_the_frame_lacks_stops_the_run_before_anything_moves(tmp_path):
+    """calibrate reads the board's FRAME_CLASS/FRAME_TYPE: motor 9 of a quad X is refused by the host before
+    any motor test (ArduCopter would accept it and spin nothing). A board's refusal of a motor test (DENIED)
+    stopping the run is tests/simboard/test_sim_motor_numbering.py's."""
     with start_plant(*SCALE, *PLANT_ARGS, speed=SPEED) as plant:
         proc = run_calibrate(plant, tmp_path / "m9", "--motor", "9", "--pwm", "1100:1300:100",
                              "--dwell", "0.5s")
         assert proc.returncode == 1
         line = proc.stderr.strip()
-        assert line.count("\n") == 0 and "MAV_CMD_DO_MOTOR_TEST (motor 9 at 1,100 µs): DENIED" in line, line
+        assert line.count("\n") == 0, line
+        assert "motor 9: QUAD/X has motor-test numbers 1-4 (A-D), no motor 9" in line, line
+        spins = [r for r in plant.records() if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"
+                 and r["fields"]["command"] == mav.MAV_CMD_DO_MOTOR_TEST and r["fields"]["param3"] > PWM_MIN]
+        assert spins == []  # nothing but the stops (PWM at minimum, then the out-of-range end)
         assert json.loads(proc.stdout.strip().splitlines()[-1])["steps"] == 0
         assert not any(p > PWM_MIN for _, p in motor1_outputs(plant))
 

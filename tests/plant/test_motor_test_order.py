@@ -101,3 +101,11 @@ def test_the_table_is_a_permutation_of_the_four_outputs_for_every_frame_type():
     assert (target.letter, target.frame, target.output) == ("B", "QUAD/X", 4)
     assert motor_order.motor_test_target(None, None, 2).output is None
     assert motor_order.motor_test_target(2, 1, 1).outputs == ()  # a hexa: not the stand's four outputs
+
+
+def test_a_number_beyond_a_known_frame_is_named_and_an_unknown_frame_is_not_judged():
+    assert motor_order.motor_test_target(1, 1, 5).missing() == (
+        "motor 5: QUAD/X has motor-test numbers 1-4 (A-D), no motor 5")
+    assert motor_order.motor_test_target(1, 1, 4).missing() is None
+    assert motor_order.motor_test_target(1, 7, 5).missing() is None  # FRAME_TYPE 7: not in the table
+    assert motor_order.motor_test_target(None, None, 5).missing() is None  # the board does not say

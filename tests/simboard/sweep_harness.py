@@ -27,7 +27,7 @@ class SweepRun:
 
 def run_sim_sweep(bench: SimBench, plan: list[Step], tmp_path: Path, *, limits: tuple[str, ...] = (),
                   heartbeat_limit_s: float = 2.0, progress: Any = None,
-                  settle: SettleSpec | None = None) -> SweepRun:
+                  settle: SettleSpec | None = None, config: SweepConfig | None = None) -> SweepRun:
     board, scale = bench.board, bench.scale
     session = BoardSession(board, heartbeat_timeout_s=5.0)
     session.open()
@@ -48,8 +48,8 @@ def run_sim_sweep(bench: SimBench, plan: list[Step], tmp_path: Path, *, limits: 
     error = None
     try:
         with guard:
-            result = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(), SweepConfig(),
-                               progress=progress)
+            result = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(),
+                               config or SweepConfig(), progress=progress)
     except SafetyStop:
         pass
     except Exception as exc:  # as calibrate does: the guard has stopped the motors and kept the reason
