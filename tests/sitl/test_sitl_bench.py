@@ -73,7 +73,7 @@ def test_calibrate_and_fit_against_arducopter(sitl_binary, work):
     from benchtool.records.rawcsv import read_rawcsv
 
     assert read_rawcsv(work / "raw.csv").meta["board"]["motor_test"] == {
-        "number": 2, "letter": "B", "frame": "QUAD/X", "outputs": [4]}
+        "number": 2, "letter": "B", "frame": "QUAD/X", "outputs": [4], "frame_motors": 4}
 
 
 @pytest.fixture(scope="module")
