@@ -175,6 +175,45 @@ def test_the_motor_test_numbers_motors_in_test_order(slow_sitl):
         conn.close()
 
 
+def test_the_firmwares_battery_follows_the_physics(slow_sitl):
+    """The JSON interface has no battery: the plant writes the physics' pack into SIM_BATT_VOLTAGE and
+    BATT_AMP_OFFSET (benchtool.plant.sitl.battery_link), so the firmware's own monitor reports the sag and
+    the current of a motor test, integrates the consumed charge, and returns to idle after it."""
+    from pymavlink import mavutil
+
+    plant = slow_sitl
+    m = mavutil.mavlink
+    conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{plant.mavlink_port}", source_system=255)
+
+    def latest(mtype: str):
+        msg = None
+        while (x := conn.recv_match(type=mtype, blocking=False)) is not None:
+            msg = x
+        return msg or conn.recv_match(type=mtype, blocking=True, timeout=10)
+
+    def board_matches_physics() -> bool:
+        s = latest("SYS_STATUS")
+        return (s is not None and abs(s.voltage_battery / 1000 - plant.physics.voltage_V) < 0.03
+                and abs(s.current_battery / 100 - plant.physics.current_A) < 0.2)
+
+    try:
+        assert conn.wait_heartbeat(timeout=30) is not None
+        conn.mav.request_data_stream_send(1, 1, m.MAV_DATA_STREAM_EXTENDED_STATUS, 10, 1)
+        wait_for(board_matches_physics, "the idle pack on the board", 30)
+        idle_V, consumed0 = plant.physics.voltage_V, latest("BATTERY_STATUS").current_consumed
+        conn.mav.command_long_send(1, 1, m.MAV_CMD_DO_MOTOR_TEST, 0, 1, m.MOTOR_TEST_THROTTLE_PWM, 1700, 3.0,
+                                   1, 0, 0)
+        wait_for(lambda: plant.physics.current_A > 3.0 and board_matches_physics(), "the loaded pack", 30)
+        loaded = latest("SYS_STATUS")
+        assert loaded.current_battery > 300 and loaded.voltage_battery / 1000 < idle_V - 0.1  # amps, sag
+        wait_for(lambda: plant.backend.servo.last[0] == PWM_MIN, "the test's timeout", 30)
+        wait_for(lambda: plant.physics.current_A < 1.0 and board_matches_physics(), "the pack at rest", 30)
+        assert latest("BATTERY_STATUS").current_consumed > consumed0  # the firmware integrated the current
+    finally:
+        conn.close()
+    assert plant.battery is not None and plant.battery.updates >= 3
+
+
 def test_a_silent_board_is_stopped_by_the_tool(slow_sitl, work):
     """The board falls silent (the firmware frozen: no heartbeat, board time stands still); the tool's
     watchdog stops the motor, and the firmware acts on it as soon as it runs again; if the host has closed

@@ -100,8 +100,11 @@ def bench_params(
         BenchParam("BATT_MONITOR", 4, "analog voltage and current: SITL simulates the pack it reads"),
         BenchParam("BATT_CAPACITY", round(battery_capacity_mAh), "the airframe's pack capacity, mAh"),
         BenchParam("SIM_BATT_VOLTAGE", round(battery_voltage_V, 3),
-                   "the simulated pack's voltage: the physics' terminal voltage at start (SITL's battery "
-                   "monitor reads its own pack, constant: docs/board-contract.md, On ArduPilot)"),
+                   "the simulated pack's voltage: the physics' terminal voltage at start; the plant then "
+                   "writes the physics' voltage here as it changes (SITL reads it at every frame)"),
+        BenchParam("BATT_AMP_PERVLT", 17.0, "SITL's current sensor scale (A per volt on the current pin)"),
+        BenchParam("BATT_AMP_OFFSET", 0.0, "0 A at start; the plant then writes -I / BATT_AMP_PERVLT here, "
+                   "the physics' current I (the JSON interface has no current: the pin reads 0 V)"),
         BenchParam("SIM_RATE_HZ", round(frame_hz), "JSON exchanges per board second, each advancing "
                    "benchtool's physics by its fixed 1 ms steps: above ArduCopter's 400 Hz loop, and half "
                    "the lockstep round trips of 1000 Hz (on a busy host the round trip sets the speed)"),

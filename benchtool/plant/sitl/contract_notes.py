@@ -79,9 +79,9 @@ tools do about it. The firmware is the truth; where the plant differs, it says s
 - A reboot (`firmware install`) re-executes the firmware: time_boot_ms starts again at 0.
 
 **Battery.** SITL's battery monitor reads its own simulated pack (SIM_BATT_VOLTAGE, and a current of 0
-with a JSON physics backend): the board reports the physics' start voltage throughout and 0 A, so a
-current limit cannot trip on SITL and `fit --battery-bins` sees one level. The physics' battery (sag,
-c_T falling with voltage) still shapes the thrust the scale reads. SIM_BATT_VOLTAGE takes effect at run
-time, and a negative BATT_AMP_OFFSET makes the analog monitor report a current: how the firmware's battery
-could follow the physics is in docs/sitl.md ("The battery the firmware sees").
+with a JSON physics backend): left alone, the board reports the start voltage throughout and 0 A.
+SIM_BATT_VOLTAGE takes effect at run time, and a negative BATT_AMP_OFFSET makes the analog monitor
+report a current, so the SITL plant writes the physics' pack into both (docs/sitl.md, "The battery the
+firmware sees"): the board's SYS_STATUS and BATTERY_STATUS then follow the physics within about 0.1 s of
+board time, and current and voltage limits trip as on the plant.
 """

@@ -33,6 +33,7 @@ from benchtool.plant.link import Pty
 from benchtool.plant.physics import Physics
 from benchtool.plant.record import Recorder
 from benchtool.plant.server import PlantConfig, _jsonable_cfg, _make_scale, build_truth, scale_settings
+from benchtool.plant.sitl.battery_link import BatteryLink
 from benchtool.plant.sitl.bench_params import bench_params, write_param_file
 from benchtool.plant.sitl.firmware import (
     Firmware,
@@ -68,6 +69,8 @@ class SitlOptions:
     instance: int | None = None  # -I N; None = a free one
     workdir: str | None = None  # kept when given; a temporary folder removed at exit otherwise
     frame_hz: float = FRAME_HZ  # SIM_RATE_HZ: JSON exchanges per board second (the physics steps at 1 kHz)
+    #: the firmware's battery monitor follows the physics' pack (battery_link); False: SITL's constant pack
+    follow_battery: bool = True
 
 
 class SitlPlant:
@@ -88,6 +91,7 @@ class SitlPlant:
         self.sock: socket.socket | None = None
         self.scale_link: Pty | None = None
         self.firmware: Firmware | None = None
+        self.battery: BatteryLink | None = None
         self.rec = Recorder(cfg.record)
         self._wake_r, self._wake_w = socket.socketpair()
         try:
@@ -175,6 +179,21 @@ class SitlPlant:
         self.firmware.start()
         self.firmware.wait_listening(LISTEN_TIMEOUT_S, self.pump)
         self._boot()
+        if self.opts.follow_battery:
+            self._connect_battery()
+
+    def _connect_battery(self) -> None:
+        """The link that makes the firmware's battery monitor read the physics' pack (battery_link)."""
+        # the last TCP serial port (5763 + 10 N): SITL takes one client per port, and 5762 stays free for a
+        # second tool (a ground station beside benchtool, tests/sitl's side link)
+        link = BatteryLink(instance_ports(self.instance)["serial3_tcp"], self.physics, self.rec)
+        try:
+            link.connect()
+        except OSError as exc:  # the board then reports SITL's constant pack, as without the link
+            self.rec.write("event", self.physics.t_s, what="battery-link-failed", error=str(exc))
+            return
+        self.battery = link
+        link.update()
 
     def _boot(self) -> None:
         """Be the firmware's first MAVLink client (it starts its main loop then) until it has booted.
@@ -237,6 +256,8 @@ class SitlPlant:
         """Answer whatever has arrived (waiting up to timeout_s wall seconds for something)."""
         for key, mask in self.sel.select(timeout_s):
             key.data(mask)
+        if self.battery is not None:
+            self.battery.update()
 
     def request_stop(self, *_: object) -> None:
         self._stop = True
@@ -286,7 +307,8 @@ class SitlPlant:
         """Firmware first (it needs its physics to act on SIGTERM), then the physics. Idempotent."""
         code = self.firmware.stop(self.pump) if self.firmware is not None else None
         summary = {"t_s": self.physics.t_s, "reason": self.exit_reason, "firmware_returncode": code,
-                   "firmware_killed": bool(self.firmware and self.firmware.killed), **self.backend.summary()}
+                   "firmware_killed": bool(self.firmware and self.firmware.killed), **self.backend.summary(),
+                   "battery_updates": self.battery.updates if self.battery else None}
         if not self.closed:
             self.rec.write("end", self.physics.t_s, **{k: v for k, v in summary.items() if k != "t_s"})
         self.close()
@@ -306,6 +328,8 @@ class SitlPlant:
             atexit.unregister(self._atexit)
         if self.scale_link is not None:
             self.scale_link.close()
+        if self.battery is not None:
+            self.battery.close()
         for s in (self.sock, self._wake_r, self._wake_w):
             if s is not None:
                 with contextlib.suppress(OSError):
