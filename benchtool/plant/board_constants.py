@@ -11,8 +11,6 @@ from pymavlink.dialects.v20 import ardupilotmega as M
 MOTORS = 4
 MOTOR_TEST_TIMEOUT_MAX_S = 600.0  # ArduCopter's MOTOR_TEST_TIMEOUT_SEC
 RC_MIN_LIMIT_PWM, RC_MAX_LIMIT_PWM = 800, 2200  # ArduPilot's sanity limits for motor-test PWM
-#: quad-X test order A, B, C, D (clockwise from front right) -> board outputs (MOTOR_TEST_ORDER_SEQUENCE)
-QUAD_X_SEQUENCE = (1, 4, 2, 3)
 
 #: message id -> the name of the stream it belongs to (what SET_MESSAGE_INTERVAL can change)
 STREAM_IDS: dict[int, str] = {
@@ -29,7 +27,7 @@ STREAM_IDS: dict[int, str] = {
 
 @dataclass
 class MotorTest:
-    seq: int  # 1-based board output under test
+    seq: int  # the motor's test order (A = 1), as ArduCopter numbers MAV_CMD_DO_MOTOR_TEST; never an output
     pwm_type: int
     value: float
     timeout_s: float

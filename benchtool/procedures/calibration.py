@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -156,8 +156,11 @@ class _Calibration:
             # an HX711 line is whatever the sketch prints (often raw counts): say it is read as grams
             self.warn(f"no stored calibration for scale {scale.identity!r}: its numbers are taken as grams "
                       "(benchtool scale-cal stores one)")
+        # which output the motor test drives (the number is the motor's test order; the frame maps it)
+        target = None if setup.use_servo else asdict(board.motor_test_target(setup.motor))
         meta = provenance(
             "raw-thrust", board={"url": setup.board_url, "sysid": board.target_system, "MOT_PWM_MIN": pwm_min,
+                                 "motor_test": target,
                                  "stream_rates": rates, "stream_rates_before": session.streams_before,
                                  "gcs_failsafe": session.failsafe,
                                  "other_ground_stations": session.other_gcs},

@@ -191,7 +191,7 @@ def _settled(win: list[tuple[float, float]], spec: SettleSpec, noise_N: float) -
 
 @dataclass
 class SweepConfig:
-    motor: int = 1
+    motor: int = 1  # MAV_CMD_DO_MOTOR_TEST's number (the test order, A = 1); with use_servo, the output
     lever_ratio: float = 1.0  # thrust per unit of force on the scale (stand geometry)
     motor_timeout_s: float = 1.0  # the board stops the motor by itself this long after the last command
     keepalive_s: float = 0.25  # re-send the motor test this often (board time; at most a quarter timeout)
@@ -226,10 +226,21 @@ class SweepContext(ExecutionContext):
     results: list[StepResult] = field(default_factory=list)
     dead_levels: list[float] = field(default_factory=list)  # PWM levels well above idle that made no thrust
     finished: bool = False  # every step ran, back to idle at the end
+    watched: int | None = None  # the output whose SERVO_OUTPUT_RAW echo times a step (None: not known)
 
     def begin(self) -> None:
-        """Read MOT_PWM_MIN (1000 us when the board does not say) and start there."""
+        """Read MOT_PWM_MIN (1000 us when the board does not say) and start there; find the output that
+        SERVO_OUTPUT_RAW shows the motor on, and stop before anything moves if the frame has no such motor
+        (ArduCopter would accept it and spin nothing)."""
         self.idle = self.pwm = self.board.pwm_min()
+        # a servo is its own output; a motor test's number is the motor's test order, which the board's
+        # frame maps to an output (quad X: motor 2 is output 4)
+        target = None if self.config.use_servo else self.board.motor_test_target(self.config.motor)
+        self.watched = self.config.motor if target is None else target.output
+        missing = None if target is None else target.missing()
+        if missing is not None:
+            self.guard.trip(missing)
+            raise SafetyStop(missing)
 
     @property
     def factor(self) -> float:
@@ -311,7 +322,7 @@ class LevelStep(SweepStep):
         ctx.command(self.pwm_us, confirm=True)
         # time the step from when the board reports driving the new PWM (SERVO_OUTPUT_RAW), when it does:
         # a command can reach the board late, and samples from before the change must not count as settled
-        t_start = _wait_output(ctx.board, ctx.config.motor, self.pwm_us, ctx.board.board_time_s,
+        t_start = _wait_output(ctx.board, ctx.watched, self.pwm_us, ctx.board.board_time_s,
                                lambda: ctx.sample("settle", False))
         settled = self._settle(ctx, t_start)
         t_settle = ctx.board.board_time_s - t_start
@@ -434,10 +445,11 @@ def run_sweep(
     return (ctx.result() if ctx.finished else {}), outcome
 
 
-def _wait_output(board: Telemetry, channel: int, pwm_us: float, t_cmd: float, sample: Callable[[], object],
-                 timeout_s: float = 1.0) -> float:
-    """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it."""
-    if board.output_pwm(channel) is None:
+def _wait_output(board: Telemetry, channel: int | None, pwm_us: float, t_cmd: float,
+                 sample: Callable[[], object], timeout_s: float = 1.0) -> float:
+    """Board time at which output `channel` was seen at `pwm_us`; `t_cmd` if the board does not echo it (or
+    which output it drives is not known)."""
+    if channel is None or board.output_pwm(channel) is None:
         return t_cmd
     while True:
         echo = board.output_pwm(channel)

@@ -32,7 +32,7 @@ class SweepRun:
 
 def run_sim_sweep(bench: SimBench, plan: list[SweepStep], tmp_path: Path, *, limits: tuple[str, ...] = (),
                   heartbeat_limit_s: float = 2.0, progress: Any = None,
-                  settle: SettleSpec | None = None) -> SweepRun:
+                  settle: SettleSpec | None = None, config: SweepConfig | None = None) -> SweepRun:
     board, scale = bench.board, bench.scale
     session = BoardSession(board, heartbeat_timeout_s=5.0)
     session.open()
@@ -49,8 +49,8 @@ def run_sim_sweep(bench: SimBench, plan: list[SweepStep], tmp_path: Path, *, lim
                 heartbeat_limit_s)
     guard.watch("scale", scale.age_s, 1.0)
     guard.add_limits(limits)
-    result, outcome = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(), SweepConfig(),
-                                progress=progress)
+    result, outcome = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(),
+                                config or SweepConfig(), progress=progress)
     # as calibrate does: an exception is the run's error (the guard has stopped the motors, kept the reason)
     error = f"{type(outcome.error).__name__}: {outcome.error}" if outcome.error is not None else None
     if outcome.interrupted is not None:
