@@ -90,12 +90,11 @@ def motor_test(board: Board, msg) -> int:
     is never read), mapped to outputs by FRAME_CLASS/FRAME_TYPE (benchtool.protocols.motor_order); a
     re-send while a test runs updates the value and restarts the timer; at the timeout the output stops
     (or, with a motor count > 1, pauses for half the timeout and moves on to the next motor in test order).
-    Deviations: refused while armed (the controller owns the motors), and DENIED for a number the frame does
-    not have (ArduCopter accepts it and spins nothing)."""
+    Refused (FAILED) while armed, as ArduCopter's mavlink_motor_test_check. A number the frame does not
+    have is ACCEPTED and spins nothing until its timeout, as on ArduCopter (seen on SITL): a host that
+    wants to know must read FRAME_CLASS/FRAME_TYPE itself (benchtool calibrate does)."""
     seq, ptype, value, timeout, count = msg.param1, msg.param2, msg.param3, msg.param4, msg.param5
     seq = int(seq)
-    if not board.motor_test_outputs(seq):
-        return M.MAV_RESULT_DENIED
     count = max(1, int(count))
     if board.motor_test is None:
         if board.armed:

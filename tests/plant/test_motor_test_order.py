@@ -80,15 +80,17 @@ def test_a_multi_motor_test_walks_the_test_order():
     assert b.motor_outputs() == [1000] * 4 and b.board.motor_test is None
 
 
-def test_a_number_the_frame_lacks_is_denied():
-    """The plant's deviation (kept so a host sees a refusal): ArduCopter ACCEPTS motor 5 of a quad and spins
-    nothing until its timeout."""
+def test_a_number_the_frame_lacks_is_accepted_and_spins_nothing():
+    """As ArduCopter (seen on SITL: motor 9 of a quad is ACCEPTED): motor 5 of a quad spins nothing until
+    its timeout, and the test then ends as any other."""
     b = Bench()
     host = gcs()
-    b.send(1, host, _motor_test(host, 5))
-    b.run_to(0.1)
-    assert b.acks(M.MAV_CMD_DO_MOTOR_TEST) == [M.MAV_RESULT_DENIED]
-    assert b.motor_outputs() == [1000] * 4
+    b.send(1, host, _motor_test(host, 5, timeout_s=1.0))
+    b.run_to(0.5)
+    assert b.acks(M.MAV_CMD_DO_MOTOR_TEST) == [M.MAV_RESULT_ACCEPTED]
+    assert b.motor_outputs() == [1000] * 4 and b.board.motor_test is not None
+    b.run_to(1.5)
+    assert b.motor_outputs() == [1000] * 4 and b.board.motor_test is None
 
 
 def test_the_table_is_a_permutation_of_the_four_outputs_for_every_frame_type():

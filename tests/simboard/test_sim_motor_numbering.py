@@ -36,10 +36,11 @@ def test_a_motor_the_frame_lacks_stops_before_anything_moves(tmp_path):
 
 
 def test_a_refused_motor_test_stops_the_sweep_naming_command_and_result(tmp_path):
-    """A frame the host's table does not know (FRAME_TYPE 7): it cannot check the number, sends the test,
-    and the plant's DENIED stops the run at the first step with one line."""
+    """A board that refuses the motor test (armed: ArduCopter answers FAILED, "Motor Test: vehicle armed")
+    stops the run at the first step with one line naming the command and the result."""
     bench = SimBench(seed=2)
-    bench.plant.params["FRAME_TYPE"] = 7.0
+    bench.board.connect()
+    bench.board.arm(force=True)
     run = run_sim_sweep(bench, PLAN, tmp_path, config=SweepConfig(motor=1))
-    assert run.guard.reason == "MAV_CMD_DO_MOTOR_TEST (motor 1 at 1,100 µs): DENIED"
+    assert run.guard.reason == "MAV_CMD_DO_MOTOR_TEST (motor 1 at 1,100 µs): FAILED"
     assert max(max(o) for _, o in run.at_stops) == 1000
