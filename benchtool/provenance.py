@@ -15,7 +15,7 @@ from benchtool import __version__
 #: Bumped whenever the layout of a benchtool output (CSV header, JSON sidecar, calibration) changes.
 SCHEMA_VERSION = 1
 
-_PACKAGES = ("numpy", "scipy", "pandas", "matplotlib", "pymavlink", "pyserial")
+_PACKAGES = ("numpy", "scipy", "pandas", "matplotlib", "pymavlink", "pyserial", "numba")
 
 
 def package_versions() -> dict[str, str]:

@@ -288,7 +288,8 @@ def _run_batch(spec, args, show: bool):
     result["inertia_spread"] = spec.inertia_spread
     result["stats"] = batch.stats.result()
     result["chunks"] = {"runs_per_chunk": batch.chunk_size, "count": batch.chunks,
-                        "memory_budget_bytes": args.memory_bytes, "kept_series": series.phi.shape[1]}
+                        "memory_budget_bytes": args.memory_bytes, "kept_series": series.phi.shape[1],
+                        "engine": batch.extra["engine"]}
     if spec.runs <= MAX_PER_RUN_LISTED:
         result["per_run"] = {
             k: [None if not np.isfinite(v) else (int(v) if k == "updates" else float(v))

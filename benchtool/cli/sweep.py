@@ -214,10 +214,13 @@ def _check_sizes(points, memory_bytes: int, workers: int) -> None:
 def _run(args, points, out: Path, memory_bytes: int, map_fn, workers: int, execution: dict) -> dict:
     from benchtool.provenance import provenance
     from benchtool.sim import pareto
+    from benchtool.sim.chunks import engine_for
     from benchtool.sim.scenarios import STAND_J1, STAND_J2
     from benchtool.sim.sweep import clean, points_table, run_sweep, runs_frame
     from benchtool.sim.sweep_output import fronts_frame, plot_fronts, plot_update_share, write_table
 
+    # the engine this process would use; the workers of a remote cluster pick their own the same way
+    execution = {**execution, "engine": "+".join(sorted({engine_for(p) for p in points}))}
     show = sys.stderr.isatty() and not args.json
     bar = None
     if show:

@@ -16,7 +16,9 @@ of a metric's statistics and counted separately.
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 import re
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -108,12 +110,46 @@ class ChunkResult:
     series: SimResult | None = None  # runs start..start+K-1 (only the first chunk keeps any)
 
 
+#: Which engine runs a chunk: "auto" (the compiled one of benchtool.sim.fast when numba is installed and
+#: it covers the spec, else numpy), "numpy", or "numba" (an error without numba).
+ENGINE_ENV = "BENCHTOOL_SIM_ENGINE"
+ENGINES = ("auto", "numpy", "numba")
+
+
+def engine_for(spec: RunSpec) -> str:
+    """The engine (numpy or numba) that runs this resolved spec's chunks, after BENCHTOOL_SIM_ENGINE."""
+    choice = os.environ.get(ENGINE_ENV, "auto").strip().lower() or "auto"
+    if choice not in ENGINES:
+        raise ValueError(f"{ENGINE_ENV}: must be one of {', '.join(ENGINES)}, got {choice!r}")
+    if choice == "numpy":
+        return "numpy"
+    if importlib.util.find_spec("numba") is None:
+        if choice == "numba":
+            raise ValueError(f"{ENGINE_ENV}=numba: numba is not installed (pip install 'benchtool[fast]')")
+        return "numpy"
+    from benchtool.sim import fast
+
+    return "numba" if fast.supports(spec) else "numpy"
+
+
 def run_chunk(spec: RunSpec, start: int, J: np.ndarray, keep: int = 0, **per_run: np.ndarray) -> ChunkResult:
     """Simulate runs start..start+len(J)-1 of a resolved spec (J: their inertias, (n, 3, 3)); per_run
     alpha= or delta_e= arrays (n,) replace the spec's value run by run.
 
-    A pure function of its arguments: what a Dask worker runs (nothing but numbers travel)."""
-    res = run_inertias(spec, np.asarray(J, dtype=float), full=keep > 0, keep=keep, metrics=True, **per_run)
+    A pure function of its arguments: what a Dask worker runs (nothing but numbers travel). The compiled
+    engine, where engine_for picks it, computes the metrics; the kept series (runs 0..keep-1) come from
+    the numpy engine."""
+    J = np.asarray(J, dtype=float)
+    if engine_for(spec) == "numba":
+        from benchtool.sim import fast
+
+        metrics = fast.run_metrics(spec, J, **per_run)
+        series = None
+        if keep > 0:
+            head = {k: v[:keep] for k, v in per_run.items()}
+            series = run_inertias(spec, J[:keep], full=True, keep=keep, metrics=False, **head)
+        return ChunkResult(start, start + len(J), metrics, series)
+    res = run_inertias(spec, J, full=keep > 0, keep=keep, metrics=True, **per_run)
     metrics = res.metrics
     assert metrics is not None
     res.metrics = None  # the series travel without a second copy of the metrics
@@ -236,4 +272,4 @@ def run_batched(
         if progress is not None:
             progress(r.stop - r.start)
     sub = spec.substeps or default_substeps(spec.rate_hz)
-    return BatchResult(spec, stats, series, size, count, sub)
+    return BatchResult(spec, stats, series, size, count, sub, {"engine": engine_for(spec)})

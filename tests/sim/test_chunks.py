@@ -110,3 +110,19 @@ def test_simulate_memory_and_keep_series_errors(capsys):
     assert "--keep-series" in capsys.readouterr().err
     assert main(["--runs", "400", "--memory", "210MB", "--rate", "1000", "--keep-series", "400"]) == 2
     assert "memory" in capsys.readouterr().err
+
+
+def test_engine_without_numba_is_numpy(monkeypatch):
+    import importlib.util
+
+    from benchtool.sim import chunks
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "numba" else real(name, *a))
+    spec = RunSpec("table3.2", "3.17", runs=4).resolved()
+    monkeypatch.delenv(chunks.ENGINE_ENV, raising=False)
+    assert chunks.engine_for(spec) == "numpy"
+    monkeypatch.setenv(chunks.ENGINE_ENV, "numba")
+    with pytest.raises(ValueError, match="numba is not installed"):
+        chunks.engine_for(spec)
