@@ -89,10 +89,39 @@ def _deriv(
     )
 
 
+#: the rows of a cross product a x b = a[_NEXT] * b[_PREV] - a[_PREV] * b[_NEXT] (component i: i+1, i+2)
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
+def _deriv_stacked(x: Array, tau: Array, Jc: tuple[Array, ...], Jic: tuple[Array, ...], gyroscopic: bool,
+                   out: Array) -> Array:
+    """_deriv on the stacked state x (7, ...) into out (7, ...): the same products and sums in the same
+    order, element by element, done on the three components of a vector at once (a third of numpy's calls).
+
+    Jc[j], Jic[j]: column j of J and J^-1, (3, ...), so that J w = Jc[0] w1 + Jc[1] w2 + Jc[2] w3 row by row
+    as _deriv's h1, h2, h3.
+    """
+    q, w, q4 = x[:3], x[4:], x[3]
+    w1, w2, w3 = x[4], x[5], x[6]
+    w_next, w_prev = w[_NEXT], w[_PREV]
+    t = tau
+    if gyroscopic:
+        h = Jc[0] * w1 + Jc[1] * w2 + Jc[2] * w3
+        t = h[_NEXT] * w_prev - h[_PREV] * w_next + t
+    # q-dot 1..3: 0.5 (q4 w_i + q_{i+1} w_{i+2} - q_{i+2} w_{i+1}); q-dot 4: -0.5 q.w
+    np.multiply(0.5, q4 * w + q[_NEXT] * w_prev - q[_PREV] * w_next, out=out[:3])
+    np.multiply(-0.5, x[0] * w1 + x[1] * w2 + x[2] * w3, out=out[3, ...])
+    t1, t2, t3 = t[0], t[1], t[2]
+    np.add(Jic[0] * t1 + Jic[1] * t2, Jic[2] * t3, out=out[4:])
+    return out
+
+
 class RigidBodyRK4:
     """RK4 of eq. (2.9) for one inertia J (3, 3) or a batch (..., 3, 3), with J's entries unpacked once.
 
-    The simulator keeps one per plant; `rk4_step` builds one per call. Same arithmetic either way.
+    The simulator keeps one per plant; `rk4_step` builds one per call. Same arithmetic either way. The step
+    works on the stacked state (7, ...) with _deriv_stacked: _deriv's arithmetic in a third of the calls.
     """
 
     def __init__(self, J: ArrayLike, gyroscopic: bool = True, J_inv: ArrayLike | None = None) -> None:
@@ -100,7 +129,17 @@ class RigidBodyRK4:
         Ji = np.linalg.inv(J) if J_inv is None else np.asarray(J_inv, dtype=float)
         self.J = _rows(J)
         self.Ji = _rows(Ji)
+        # column j of J as (3, ...): rows J[0, j], J[1, j], J[2, j], contiguous
+        self.Jc = tuple(np.ascontiguousarray(np.moveaxis(J[..., :, j], -1, 0)) for j in range(3))
+        self.Jic = tuple(np.ascontiguousarray(np.moveaxis(Ji[..., :, j], -1, 0)) for j in range(3))
         self.gyroscopic = gyroscopic
+
+    def _columns(self, ndim: int) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
+        """Jc, Jic with the batch axes of a state of ndim batch axes (an unbatched J broadcasts)."""
+        def fit(c: Array) -> Array:
+            return c.reshape((3,) + (1,) * (ndim - (c.ndim - 1)) + c.shape[1:])
+
+        return tuple(fit(c) for c in self.Jc), tuple(fit(c) for c in self.Jic)
 
     def step(self, state: ArrayLike, tau: ArrayLike, dt: float, substeps: int = 1,
              normalize: bool = True) -> Array:
@@ -110,33 +149,28 @@ class RigidBodyRK4:
         tau = np.asarray(tau, dtype=float)
         shape = np.broadcast_shapes(x0.shape[:-1], tau.shape[:-1])
         # components first and contiguous: one copy (none when the state is a step's own output)
-        xb = np.ascontiguousarray(np.moveaxis(np.broadcast_to(x0, shape + (7,)), -1, 0))
-        tb = np.ascontiguousarray(np.moveaxis(np.broadcast_to(tau, shape + (3,)), -1, 0))
-        x = tuple(xb[i] for i in range(7))
-        t = tuple(tb[i] for i in range(3))
-        J, Ji, g = self.J, self.Ji, self.gyroscopic
+        x = np.ascontiguousarray(np.moveaxis(np.broadcast_to(x0, shape + (7,)), -1, 0))
+        t = np.ascontiguousarray(np.moveaxis(np.broadcast_to(tau, shape + (3,)), -1, 0))
+        Jc, Jic = self._columns(len(shape))
+        g = self.gyroscopic
         h = dt / substeps
         hh = 0.5 * h
         h6 = h / 6.0
+        k1, k2, k3, k4 = (np.empty((7,) + shape) for _ in range(4))
         for _ in range(substeps):
-            k1 = _deriv(x, t, J, Ji, g)
-            k2 = _deriv(tuple(a + hh * b for a, b in zip(x, k1)), t, J, Ji, g)
-            k3 = _deriv(tuple(a + hh * b for a, b in zip(x, k2)), t, J, Ji, g)
-            k4 = _deriv(tuple(a + h * b for a, b in zip(x, k3)), t, J, Ji, g)
-            x = tuple(
-                a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)
-            )
+            _deriv_stacked(x, t, Jc, Jic, g, k1)
+            _deriv_stacked(x + hh * k1, t, Jc, Jic, g, k2)
+            _deriv_stacked(x + hh * k2, t, Jc, Jic, g, k3)
+            _deriv_stacked(x + h * k3, t, Jc, Jic, g, k4)
+            x = x + h6 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         out = np.empty((7,) + shape)
         if normalize:
-            q1, q2, q3, q4 = x[:4]
+            q1, q2, q3, q4 = x[0], x[1], x[2], x[3]
             n = np.sqrt(q1 * q1 + q2 * q2 + q3 * q3 + q4 * q4)
-            for i in range(4):
-                np.divide(x[i], n, out=out[i, ...])
+            np.divide(x[:4], n, out=out[:4])
         else:
-            for i in range(4):
-                out[i, ...] = x[i]
-        for i in range(4, 7):
-            out[i, ...] = x[i]
+            out[:4] = x[:4]
+        out[4:] = x[4:]
         # (..., 7) as a view of the component-first buffer: its columns stay contiguous for the next step
         # and for the measurement
         return np.moveaxis(out, 0, -1)

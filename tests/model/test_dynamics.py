@@ -77,3 +77,40 @@ def test_stand_coulomb_opposes_motion_and_validation():
     assert stand.accel(0.0, 1.0, 0.0) < 0 < stand.accel(0.0, -1.0, 0.0)
     with pytest.raises(ValueError, match="J_roll"):
         dyn.OneAxisStand(J_roll=0.0)
+
+
+def _rk4_by_components(x, tau, J, Ji, gyroscopic, dt, substeps):
+    """RK4 with _deriv on tuples of components (the form the compiled engine runs), normalised."""
+    from benchtool.model.dynamics import _deriv, _rows
+
+    s = tuple(x[..., i].copy() for i in range(7))
+    t = tuple(tau[..., i] for i in range(3))
+    Jr, Jir = _rows(J), _rows(Ji)
+    h = dt / substeps
+    for _ in range(substeps):
+        k1 = _deriv(s, t, Jr, Jir, gyroscopic)
+        k2 = _deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k1)), t, Jr, Jir, gyroscopic)
+        k3 = _deriv(tuple(a + 0.5 * h * b for a, b in zip(s, k2)), t, Jr, Jir, gyroscopic)
+        k4 = _deriv(tuple(a + h * b for a, b in zip(s, k3)), t, Jr, Jir, gyroscopic)
+        s = tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                  for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+    n = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3])
+    return np.stack([c / n for c in s[:4]] + list(s[4:]), axis=-1)
+
+
+@pytest.mark.parametrize("gyroscopic", [True, False])
+def test_stacked_step_is_the_component_derivative_to_the_last_bit(gyroscopic):
+    rng = np.random.default_rng(4)
+    n = 64
+    J = np.diag([0.02, 0.02, 0.03]) + rng.uniform(-0.002, 0.002, (n, 3, 3))
+    J = 0.5 * (J + np.swapaxes(J, 1, 2))
+    x = rng.normal(size=(n, 7))
+    x[:, :4] /= np.linalg.norm(x[:, :4], axis=1, keepdims=True)
+    tau = 0.1 * rng.normal(size=(n, 3))
+    for substeps in (1, 10):
+        ref = _rk4_by_components(x, tau, J, np.linalg.inv(J), gyroscopic, 0.01, substeps)
+        got = dyn.RigidBodyRK4(J, gyroscopic).step(x, tau, 0.01, substeps)
+        assert np.array_equal(got, ref)
+        one = dyn.RigidBodyRK4(J[5], gyroscopic, np.linalg.inv(J)[5])  # unbatched
+        one = one.step(x[5], tau[5], 0.01, substeps)
+        assert np.array_equal(one, ref[5])
