@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -63,11 +64,13 @@ def _child_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def thousand_run_check(rule: str, before: str, memory: str) -> dict:
+def thousand_run_check(rule: str, before: str, memory: str, engine: str = "numpy") -> dict:
     args = ["--rule", rule, "--runs", "1000", "--rate", "1000", "--duration", "2.5", "--seed", "0"]
     t0 = _child_cpu()
+    env = {**os.environ, "BENCHTOOL_SIM_ENGINE": engine}
     new = json.loads(subprocess.run([sys.executable, "-m", "benchtool", "simulate", *args, "--memory", memory,
-                                     "--json"], capture_output=True, text=True, check=True, cwd=ROOT).stdout)
+                                     "--json"], capture_output=True, text=True, check=True, cwd=ROOT,
+                                    env=env).stdout)
     t_new = _child_cpu() - t0
     with tempfile.TemporaryDirectory() as tmp:
         archive = subprocess.run(["git", "-C", str(ROOT), "archive", before, "benchtool"],
@@ -112,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rule", default="3.17")
     ap.add_argument("--before", default="7bc4bb6")
     ap.add_argument("--chunk-memory", default="203MB", help="--memory of the 1,000-run check (forces chunks)")
+    ap.add_argument("--engine", default="numpy",
+                    help="BENCHTOOL_SIM_ENGINE of the 1,000-run check (numpy; numba needs --chunk-memory "
+                         "363MB for the same chunks)")
     ap.add_argument("--big-runs", type=int, default=100_000)
     ap.add_argument("--big-duration", type=float, default=2.5)
     ap.add_argument("--big-memory", default="1GB")
@@ -136,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"chunk memory: {measured:.0f} bytes a run measured (tracemalloc), {BYTES_PER_RUN} assumed")
     if "thousand" not in skip:
-        r = thousand_run_check(args.rule, args.before, args.chunk_memory)
+        r = thousand_run_check(args.rule, args.before, args.chunk_memory, args.engine)
         result["thousand_runs"] = r
         if not args.json:
             print(f"1000 runs, rule {r['rule']}, 1 kHz, 2.5 s in {r['chunks']['count']} chunks of "

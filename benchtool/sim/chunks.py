@@ -46,6 +46,9 @@ QUANTILES: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
 #: Memory of the interpreter with numpy, pandas and matplotlib imported (measured ~150 MB), kept out of
 #: the budget a chunk may use.
 BASE_BYTES = 200 * 2**20
+#: What the compiled engine adds to that: numba and LLVM imported (benchmarks/bench_sim_speed.py: a
+#: process's peak RSS ~150 MB above the numpy engine's at the same chunk).
+COMPILED_ENGINE_BYTES = 160 * 2**20
 #: Working memory of one run in a chunk: the plant and rule state and the temporaries of one closed-loop
 #: step. benchmarks/bench_chunks.py measures ~1.5 KB with tracemalloc (rule 3.17, the costliest); 4 KB
 #: leaves room for the allocator's overhead and fragmentation, which tracemalloc does not see.
@@ -82,8 +85,11 @@ def samples_of(spec: RunSpec) -> int:
 
 def chunk_runs(spec: RunSpec, memory_bytes: int, keep_series: int = 1, workers: int = 1) -> int:
     """Runs per chunk for a resolved spec: what fits in memory_bytes / workers after the interpreter and
-    the kept series, at most MAX_CHUNK_RUNS. Raises ValueError when not even one run fits."""
+    the kept series (and numba, for the compiled engine), at most MAX_CHUNK_RUNS. Raises ValueError when
+    not even one run fits."""
     per_worker = memory_bytes / max(1, workers) - BASE_BYTES
+    if engine_for(spec) == "numba":
+        per_worker -= COMPILED_ENGINE_BYTES
     per_worker -= keep_series * samples_of(spec) * BYTES_PER_SERIES_SAMPLE
     per_worker -= spec.runs * len(METRICS) * 8  # the kept per-run values (exact quantiles)
     n = int(per_worker // BYTES_PER_RUN)
