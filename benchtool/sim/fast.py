@@ -243,6 +243,8 @@ def run_metrics(spec: Any, J: np.ndarray, alpha: np.ndarray | None = None,
     runs = len(J)
     params = scenarios._params(spec)
     rule = RULE_CODES[spec.rule]
+    if rule == HEURISTIC and spec.relative:  # make_rule(relative=True) turns 3.18 into 3.18-relative
+        rule = HEURISTIC_RELATIVE
     if rule == LINEARISED:
         par = np.broadcast_to(np.asarray(spec.alpha if alpha is None else alpha, dtype=float), (runs,))
     else:  # the rule compares with delta_e ** 2, computed as the rule computes it

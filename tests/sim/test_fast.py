@@ -21,6 +21,8 @@ CASES = [
     ("stand-step", "3.17", 50.0, 5.0, "corrected", {"alpha": 0.3}),
     ("stand-step", "3.18", 50.0, 5.0, "thesis", {}),
     ("stand-step", "periodic", 50.0, 2.0, "corrected", {}),
+    ("table3.2", "3.18", 100.0, 1.5, "corrected", {"relative": True, "delta_e": 0.2}),
+    ("table3.2", "3.17", 200.0, 1.0, "corrected", {"initial_state": "angles", "substeps": 3}),
 ]
 
 
