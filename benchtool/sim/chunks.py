@@ -16,7 +16,9 @@ of a metric's statistics and counted separately.
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 import re
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -44,6 +46,9 @@ QUANTILES: tuple[float, ...] = (0.05, 0.25, 0.5, 0.75, 0.95)
 #: Memory of the interpreter with numpy, pandas and matplotlib imported (measured ~150 MB), kept out of
 #: the budget a chunk may use.
 BASE_BYTES = 200 * 2**20
+#: What the compiled engine adds to that: numba and LLVM imported (benchmarks/bench_sim_speed.py: a
+#: process's peak RSS ~150 MB above the numpy engine's at the same chunk).
+COMPILED_ENGINE_BYTES = 160 * 2**20
 #: Working memory of one run in a chunk: the plant and rule state and the temporaries of one closed-loop
 #: step. benchmarks/bench_chunks.py measures ~1.5 KB with tracemalloc (rule 3.17, the costliest); 4 KB
 #: leaves room for the allocator's overhead and fragmentation, which tracemalloc does not see.
@@ -80,8 +85,11 @@ def samples_of(spec: RunSpec) -> int:
 
 def chunk_runs(spec: RunSpec, memory_bytes: int, keep_series: int = 1, workers: int = 1) -> int:
     """Runs per chunk for a resolved spec: what fits in memory_bytes / workers after the interpreter and
-    the kept series, at most MAX_CHUNK_RUNS. Raises ValueError when not even one run fits."""
+    the kept series (and numba, for the compiled engine), at most MAX_CHUNK_RUNS. Raises ValueError when
+    not even one run fits."""
     per_worker = memory_bytes / max(1, workers) - BASE_BYTES
+    if engine_for(spec) == "numba":
+        per_worker -= COMPILED_ENGINE_BYTES
     per_worker -= keep_series * samples_of(spec) * BYTES_PER_SERIES_SAMPLE
     per_worker -= spec.runs * len(METRICS) * 8  # the kept per-run values (exact quantiles)
     n = int(per_worker // BYTES_PER_RUN)
@@ -108,12 +116,46 @@ class ChunkResult:
     series: SimResult | None = None  # runs start..start+K-1 (only the first chunk keeps any)
 
 
+#: Which engine runs a chunk: "auto" (the compiled one of benchtool.sim.fast when numba is installed and
+#: it covers the spec, else numpy), "numpy", or "numba" (an error without numba).
+ENGINE_ENV = "BENCHTOOL_SIM_ENGINE"
+ENGINES = ("auto", "numpy", "numba")
+
+
+def engine_for(spec: RunSpec) -> str:
+    """The engine (numpy or numba) that runs this resolved spec's chunks, after BENCHTOOL_SIM_ENGINE."""
+    choice = os.environ.get(ENGINE_ENV, "auto").strip().lower() or "auto"
+    if choice not in ENGINES:
+        raise ValueError(f"{ENGINE_ENV}: must be one of {', '.join(ENGINES)}, got {choice!r}")
+    if choice == "numpy":
+        return "numpy"
+    if importlib.util.find_spec("numba") is None:
+        if choice == "numba":
+            raise ValueError(f"{ENGINE_ENV}=numba: numba is not installed (pip install 'benchtool[fast]')")
+        return "numpy"
+    from benchtool.sim import fast
+
+    return "numba" if fast.supports(spec) else "numpy"
+
+
 def run_chunk(spec: RunSpec, start: int, J: np.ndarray, keep: int = 0, **per_run: np.ndarray) -> ChunkResult:
     """Simulate runs start..start+len(J)-1 of a resolved spec (J: their inertias, (n, 3, 3)); per_run
     alpha= or delta_e= arrays (n,) replace the spec's value run by run.
 
-    A pure function of its arguments: what a Dask worker runs (nothing but numbers travel)."""
-    res = run_inertias(spec, np.asarray(J, dtype=float), full=keep > 0, keep=keep, metrics=True, **per_run)
+    A pure function of its arguments: what a Dask worker runs (nothing but numbers travel). The compiled
+    engine, where engine_for picks it, computes the metrics; the kept series (runs 0..keep-1) come from
+    the numpy engine."""
+    J = np.asarray(J, dtype=float)
+    if engine_for(spec) == "numba":
+        from benchtool.sim import fast
+
+        metrics = fast.run_metrics(spec, J, **per_run)
+        series = None
+        if keep > 0:
+            head = {k: v[:keep] for k, v in per_run.items()}
+            series = run_inertias(spec, J[:keep], full=True, keep=keep, metrics=False, **head)
+        return ChunkResult(start, start + len(J), metrics, series)
+    res = run_inertias(spec, J, full=keep > 0, keep=keep, metrics=True, **per_run)
     metrics = res.metrics
     assert metrics is not None
     res.metrics = None  # the series travel without a second copy of the metrics
@@ -236,4 +278,4 @@ def run_batched(
         if progress is not None:
             progress(r.stop - r.start)
     sub = spec.substeps or default_substeps(spec.rate_hz)
-    return BatchResult(spec, stats, series, size, count, sub)
+    return BatchResult(spec, stats, series, size, count, sub, {"engine": engine_for(spec)})
