@@ -219,16 +219,18 @@ def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys
         assert step["levels"][0]["n"] == (11 if args[1] == "100:600" else (hi - lo) / 50 + 1)
         ramp = fit_json(capsys, tmp_path / "ramp", *args, "--ramp-bin", "50")
         r = ramp["ramp"]
-        assert ramp["hysteresis"]["mean_down_minus_up_N"] > 0, r  # the down ramp reads high: the lag
+        # the hysteresis's sign is the host's: on the wire its command latency puts the down ramp above the
+        # up ramp; with none (tests/simboard/test_sim_ramp_vs_steps.py) the down ramp reads 0.1 % low
+        assert ramp["hysteresis"]["pairs"] >= 10, r
         band = r["c_T_hysteresis_N_per_us"]  # the most the reported hysteresis can move c_T
         # within the hysteresis, plus 0.3 % for the host: on a busy machine its command latency shifts the
         # ramp's PWM against the scale's readings by a few board-time ticks (seen: 0.28 % against a band of
         # 0.24 % under load 8, never more than the band on an idle machine)
         slack = 0.003 * step["c_T_N_per_us"]
         assert abs(ramp["c_T_N_per_us"] - step["c_T_N_per_us"]) <= band + slack, (step["c_T_N_per_us"], r)
-        assert band < 0.05 * step["c_T_N_per_us"]  # a band that says something (0.5-3 % in the runs seen)
-        if args[1] == "100:600":  # through the origin the lag splits the two ramps' c_T too
-            assert r["down"]["c_T_N_per_us"] > r["up"]["c_T_N_per_us"]
+        # a band that says something: 0.5-3 % in the runs seen idle, 7.7 % once at load average 7; the
+        # tight bound (2 %) is the in-process test's
+        assert band < 0.15 * step["c_T_N_per_us"]
         if args[1] == "100:600":  # the truth: the curve's through-origin slope at the 50 us levels
             table = truth["c_T_vs_voltage"]
             v = step["levels"][0]["loaded_voltage_V"]
