@@ -158,56 +158,71 @@ def step_info(
     m.iae = float(np.trapezoid(np.abs(y_final - y), t))
 
     u = (y - y_init) / dy
-    # Peak and overshoot in the direction of the step.
+    k = _peak_and_overshoot(m, t, u)
+    _rise_time(m, t, u, k, rise_limits)
+    _settling_time(m, t, y, settling_band, min_hold_samples, min_hold_fraction)
+    return m
+
+
+def _peak_and_overshoot(m: StepMetrics, t: np.ndarray, u: np.ndarray) -> int:
+    """Peak and overshoot in the direction of the step (u: the response as a fraction of the step); returns
+    the index of the largest sample."""
     k = int(np.argmax(u))
     t_pk, u_pk = _refine_peak(t, u, k)
-    m.peak_time_s = t_pk - t0
-    m.peak = float(y_init + u_pk * dy)
+    m.peak_time_s = t_pk - m.t0_s
+    m.peak = float(m.y_init + u_pk * m.step_size)
     m.overshoot_pct = float(100.0 * max(0.0, u_pk - 1.0))
     m.undershoot_pct = float(100.0 * max(0.0, -float(np.min(u))))
+    return k
 
-    # Rise time.
+
+def _rise_time(m: StepMetrics, t: np.ndarray, u: np.ndarray, k: int, rise_limits: tuple[float, float]
+               ) -> None:
+    """Rise time from the last crossing of the low limit before the first reach of the high one."""
     lo, hi = rise_limits
     above_hi = np.nonzero(u >= hi)[0]
     if len(above_hi) == 0:
         m.reasons["rise_time_s"] = f"never reached {hi:.0%} of the step (max {100 * u[k]:.1f} %)"
-    else:
-        j = int(above_hi[0])
-        t_hi = float(t[0]) if j == 0 else _crossing_time(t, u, j - 1, hi)
-        below_lo = np.nonzero(u[:j] < lo)[0]
-        if len(below_lo) == 0:
-            m.reasons["rise_time_s"] = f"the response started above {lo:.0%} of the step"
-        else:
-            i = int(below_lo[-1])
-            t_lo = _crossing_time(t, u, i, lo)
-            m.rise_time_s = t_hi - t_lo
-            m.rise_start_s = t_lo - t0
+        return
+    j = int(above_hi[0])
+    t_hi = float(t[0]) if j == 0 else _crossing_time(t, u, j - 1, hi)
+    below_lo = np.nonzero(u[:j] < lo)[0]
+    if len(below_lo) == 0:
+        m.reasons["rise_time_s"] = f"the response started above {lo:.0%} of the step"
+        return
+    i = int(below_lo[-1])
+    t_lo = _crossing_time(t, u, i, lo)
+    m.rise_time_s = t_hi - t_lo
+    m.rise_start_s = t_lo - m.t0_s
 
-    # Settling time: the last sample outside the band, then the crossing into it.
-    band = settling_band * abs(dy)
+
+def _settling_time(m: StepMetrics, t: np.ndarray, y: np.ndarray, settling_band: float, min_hold_samples: int,
+                   min_hold_fraction: float) -> None:
+    """Settling time: the last sample outside the band, then the crossing into it (held long enough)."""
+    y_final, t0 = m.ref_end, m.t0_s
+    band = settling_band * abs(m.step_size)
     err = np.abs(y - y_final)
     outside = np.nonzero(err > band)[0]
     if len(outside) == 0:
         m.settling_time_s = 0.0
+        return
+    last = int(outside[-1])
+    left = len(t) - 1 - last
+    if left == 0:
+        m.reasons["settling_time_s"] = (
+            f"never settled: |error| {err[-1]:.3g} at the end of the step exceeds the "
+            f"{settling_band:.0%} band ({band:.3g})"
+        )
+        return
+    t_in = _crossing_time(t, err, last, band)
+    held = float(t[-1] - t_in)
+    if left < min_hold_samples or held < min_hold_fraction * float(t[-1] - t0):
+        m.reasons["settling_time_s"] = (
+            f"entered the {settling_band:.0%} band only {left} sample(s) ({held:.3g} s) before "
+            "the end of the step: cannot tell that it settled"
+        )
     else:
-        last = int(outside[-1])
-        left = len(t) - 1 - last
-        if left == 0:
-            m.reasons["settling_time_s"] = (
-                f"never settled: |error| {err[-1]:.3g} at the end of the step exceeds the "
-                f"{settling_band:.0%} band ({band:.3g})"
-            )
-        else:
-            t_in = _crossing_time(t, err, last, band)
-            held = float(t[-1] - t_in)
-            if left < min_hold_samples or held < min_hold_fraction * float(t[-1] - t0):
-                m.reasons["settling_time_s"] = (
-                    f"entered the {settling_band:.0%} band only {left} sample(s) ({held:.3g} s) before "
-                    "the end of the step: cannot tell that it settled"
-                )
-            else:
-                m.settling_time_s = t_in - t0
-    return m
+        m.settling_time_s = t_in - t0
 
 
 # --- Segmentation ---------------------------------------------------------------------------------------
