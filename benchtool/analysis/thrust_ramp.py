@@ -64,31 +64,9 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
                 ) -> dict[str, Any]:
     """The ramp's numbers; raises RampTooFast when a known tau makes it too fast for a quasi-static fit."""
     lo, hi = window
-    rates: dict[str, float] = {}
-    bins, samples_per_s = [], []
-    tau_info: dict[str, Any] = {"tau_s": tau_s, "how": "given (--motor-tau)"} if tau_s else {}
-    for d, info in datas:
-        for k, v in ramp_rates(d, info["directions"], info["sweeps"]).items():
-            rates[k] = max(rates.get(k, 0.0), v)
-        bins.append(info["bin_us"])
-        dt = np.diff(d.t_s[np.isfinite(d.t_s)])
-        if len(dt) and np.median(dt) > 0:
-            samples_per_s.append(1.0 / float(np.median(dt)))
-        if not tau_info:
-            tau_info = motor_tau(d)
+    rates, bins, samples_per_s, tau_info = _ramp_timing(datas, tau_s)
     rate = max(rates.values()) if rates else math.nan
-    fits: dict[str, Any] = {}
-    for direction in ("up", "down"):
-        ins = [p for p in plateaus
-               if p.direction == direction and lo - 1 <= p.u_us <= hi + 1 and p.level == 0]
-        if len({round(p.u_us) for p in ins}) >= 2:
-            u = np.array([p.u_us for p in ins])
-            f = np.array([p.thrust_N for p in ins])
-            try:
-                fit = fit_line(u, f, through_origin)
-            except FitError:
-                continue
-            fits[direction] = {"c_T_N_per_us": fit.c_T, "ci95_N_per_us": fit.ci95, "r2": fit.r2, "n": fit.n}
+    fits = _direction_fits(plateaus, window, through_origin)
     window_u = np.array([p.u_us for p in plateaus if lo - 1 <= p.u_us <= hi + 1] or [lo, hi])
     shape = float(window_u.mean() / (window_u ** 2).mean()) if (window_u ** 2).mean() > 0 else math.nan
     out: dict[str, Any] = {
@@ -108,13 +86,60 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
         cu, cd = fits["up"]["c_T_N_per_us"], fits["down"]["c_T_N_per_us"]
         out["c_T_down_minus_up_N_per_us"] = cd - cu
         out["c_T_down_minus_up_rel"] = (cd - cu) / ((cu + cd) / 2) if cu + cd else math.nan
+    _bound_tau_by_hysteresis(tau_info, hysteresis, fits, rate, out["samples_per_s"])
+    out["motor_tau"] = tau_info
+    _lag_and_bias(out, tau_info, rate, shape, window, resid_tol)
+    return out
+
+
+def _ramp_timing(datas: list[tuple[ThrustData, dict]], tau_s: float | None
+                 ) -> tuple[dict[str, float], list, list[float], dict[str, Any]]:
+    """Over the ramps: the fastest PWM rate per direction, the bins, the sampling rates and the motor's tau
+    (given, or estimated from the first log)."""
+    rates: dict[str, float] = {}
+    bins, samples_per_s = [], []
+    tau_info: dict[str, Any] = {"tau_s": tau_s, "how": "given (--motor-tau)"} if tau_s else {}
+    for d, info in datas:
+        for k, v in ramp_rates(d, info["directions"], info["sweeps"]).items():
+            rates[k] = max(rates.get(k, 0.0), v)
+        bins.append(info["bin_us"])
+        dt = np.diff(d.t_s[np.isfinite(d.t_s)])
+        if len(dt) and np.median(dt) > 0:
+            samples_per_s.append(1.0 / float(np.median(dt)))
+        if not tau_info:
+            tau_info = motor_tau(d)
+    return rates, bins, samples_per_s, tau_info
+
+
+def _direction_fits(plateaus: list[Plateau], window: tuple[float, float], through_origin: bool
+                    ) -> dict[str, Any]:
+    """c_T fitted to the up and to the down ramp's bins in the window, each on its own."""
+    lo, hi = window
+    fits: dict[str, Any] = {}
+    for direction in ("up", "down"):
+        ins = [p for p in plateaus
+               if p.direction == direction and lo - 1 <= p.u_us <= hi + 1 and p.level == 0]
+        if len({round(p.u_us) for p in ins}) >= 2:
+            u = np.array([p.u_us for p in ins])
+            f = np.array([p.thrust_N for p in ins])
+            try:
+                fit = fit_line(u, f, through_origin)
+            except FitError:
+                continue
+            fits[direction] = {"c_T_N_per_us": fit.c_T, "ci95_N_per_us": fit.ci95, "r2": fit.r2, "n": fit.n}
+    return fits
+
+
+def _bound_tau_by_hysteresis(tau_info: dict[str, Any], hysteresis: dict[str, Any], fits: dict[str, Any],
+                             rate: float, samples_per_s: float | None) -> None:
+    """Without a known tau, the up/down hysteresis bounds it (as if all of it were lag): sets tau_upper_s."""
     tau = tau_info.get("tau_s")
     bound = tau_info.get("tau_upper_s")
     hyst = hysteresis.get("mean_down_minus_up_N")
     c_mean = np.mean([f["c_T_N_per_us"] for f in fits.values()]) if fits else math.nan
     if tau is None and hyst is not None and rate > 0 and c_mean > 0:
         if hyst > 0:
-            lag_bound = hysteresis_tau_bound(hyst / (2 * c_mean), rate, out["samples_per_s"])
+            lag_bound = hysteresis_tau_bound(hyst / (2 * c_mean), rate, samples_per_s)
             bound = lag_bound if bound is None else min(bound, lag_bound)
             tau_info["how"] += ("; bounded by the hysteresis (as if all of it were lag, the PWM held "
                                 "between readings)")
@@ -122,7 +147,14 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
             tau_info["how"] += ("; the hysteresis has the opposite sign to a lag (down below up: the battery "
                                 "sagging or the motor warming), so it bounds nothing")
     tau_info["tau_upper_s"] = bound
-    out["motor_tau"] = tau_info
+
+
+def _lag_and_bias(out: dict[str, Any], tau_info: dict[str, Any], rate: float, shape: float,
+                  window: tuple[float, float], resid_tol: float) -> None:
+    """The ramp's lag and the bias it puts in c_T into `out`; RampTooFast past the tolerance."""
+    lo, hi = window
+    tau = tau_info.get("tau_s")
+    bound = tau_info["tau_upper_s"]
     used = tau if tau is not None else bound
     if used is not None and rate > 0:
         lag = rate * used
@@ -147,4 +179,3 @@ def ramp_report(datas: list[tuple[ThrustData, dict]], plateaus: list[Plateau], w
     else:
         out["quasi_static"] = None
         out["lag_us"] = None
-    return out
