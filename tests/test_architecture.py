@@ -231,8 +231,6 @@ MAX_FUNCTION_LINES = 80
 ALLOWED_LONG_FUNCTIONS = {
     "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
                                               "records of #17",
-    "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
-                                                       "by stage",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
     "report/render.py:html": "the HTML page, section by section; to split per section",

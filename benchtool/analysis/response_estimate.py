@@ -321,6 +321,22 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
     if n_win < 8 or n_resp < 4:
         est.reason = f"{seg.fs_hz:.3g} Hz is too slow for {window_s:g} s windows"
         return est
+    used = _excited_windows(est, seg, n_win, n_resp, unit, min_excitation)
+    if not used:
+        return est
+    chunks = _deconvolve(seg, used, n_win, n_resp)
+    if not chunks:
+        est.reason = "the deconvolution is singular in every window"
+        return est
+    t, values = _mean_step(est, chunks, n_resp, seg.fs_hz, len(used))
+    _judge_metrics(est, t, values, seg.fs_hz)
+    return est
+
+
+def _excited_windows(est: ResponseEstimate, seg: Segments, n_win: int, n_resp: int, unit: str,
+                     min_excitation: float | None) -> list[tuple[int, int]]:
+    """The windows (piece, start) with enough excitation, at most MAX_WINDOWS of them; counts them into
+    `est`, and sets its reason when there are none."""
     hop = max(1, int(round(n_win * HOP_FRACTION)))
     # a window needs n_resp - 1 target samples before it (the inputs its first outputs answer)
     windows = [(k, s) for k, (_, x, _) in enumerate(seg.pieces)
@@ -328,9 +344,9 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
     est.windows_total = len(windows)
     if not windows:
         longest = max((p[0][-1] - p[0][0] for p in seg.pieces), default=0.0)
-        need = window_s + (n_resp - 1) / seg.fs_hz
+        need = est.window_s + (n_resp - 1) / seg.fs_hz
         est.reason = f"no {need:.3g} s stretch without a gap (longest {longest:.3g} s)"
-        return est
+        return []
     excitation = np.array([float(np.std(seg.pieces[k][1][s:s + n_win])) for k, s in windows])
     floor = min_excitation if min_excitation is not None else MIN_EXCITATION.get(unit)
     if floor is None:
@@ -347,7 +363,11 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
         shown = f"{math.degrees(floor):.3g} {unit.replace('rad', 'deg')}" if unit.startswith("rad") \
             else f"{floor:.3g} {unit}"
         est.reason = f"all {est.windows_total} windows have too little excitation (target std below {shown})"
-        return est
+    return used
+
+
+def _deconvolve(seg: Segments, used: list[tuple[int, int]], n_win: int, n_resp: int) -> list[np.ndarray]:
+    """Each used window's step response, in batches (a singular batch one window at a time)."""
     chunks = []
     for k, (_, x, y) in enumerate(seg.pieces):
         starts = np.array([s for kk, s in used if kk == k], dtype=np.int64)
@@ -356,15 +376,18 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
                 chunks.append(window_steps(x, y, starts[b:b + BATCH], n_win, n_resp))
             except np.linalg.LinAlgError:  # a batch with a degenerate window: one at a time
                 chunks += [_one_or_none(x, y, s, n_win, n_resp) for s in starts[b:b + BATCH]]
-    chunks = [c for c in chunks if c is not None]
-    if not chunks:
-        est.reason = "the deconvolution is singular in every window"
-        return est
+    return [c for c in chunks if c is not None]
+
+
+def _mean_step(est: ResponseEstimate, chunks: list[np.ndarray], n_resp: int, fs_hz: float, n_used: int
+               ) -> tuple[np.ndarray, dict[str, float]]:
+    """The windows' mean step and its spread into `est`, with each metric's spread over the windows;
+    returns the time axis and the mean step's metrics."""
     # lag k answers an input that changed between samples -1 and 0: on average dt / 2 before sample 0
     steps = np.concatenate([np.zeros((sum(c.shape[0] for c in chunks), 1)), np.concatenate(chunks)], axis=1)
-    t = np.concatenate([[0.0], (np.arange(n_resp) + 0.5) / seg.fs_hz])
+    t = np.concatenate([[0.0], (np.arange(n_resp) + 0.5) / fs_hz])
     est.t_s, est.mean = t, steps.mean(axis=0)
-    est.spread = steps.std(axis=0, ddof=1) if len(used) > 1 else np.zeros(t.size)
+    est.spread = steps.std(axis=0, ddof=1) if n_used > 1 else np.zeros(t.size)
     values, est.final_value = _metrics(t, est.mean)
     per = window_metrics(t, steps)
     for name in METRICS:
@@ -372,17 +395,23 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
         ok = np.isfinite(vals)
         est.per_window[name] = {"std": float(np.std(vals[ok], ddof=1)) if ok.sum() > 1 else NAN,
                                 "windows": int(ok.sum())}
+    return t, values
+
+
+def _judge_metrics(est: ResponseEstimate, t: np.ndarray, values: dict[str, float], fs_hz: float) -> None:
+    """The mean step's metrics into `est`, or its reason: no rise, or a log too slow for the loop's
+    bandwidth (Nyquist)."""
     tr = values["rise_time_s"]
     if not math.isfinite(tr) or tr <= 0:
         est.reason = "the estimated response never rises from 10 % to 90 % of its final value"
-        return est
+        return
     est.bandwidth_hz = 0.35 / tr
-    nyquist = seg.fs_hz / 2.0
+    nyquist = fs_hz / 2.0
     if nyquist < NYQUIST_MARGIN * est.bandwidth_hz:
-        est.reason = (f"log rate too low: {seg.fs_hz:.3g} Hz (Nyquist {nyquist:.3g} Hz) against a loop "
+        est.reason = (f"log rate too low: {fs_hz:.3g} Hz (Nyquist {nyquist:.3g} Hz) against a loop "
                       f"bandwidth of about {est.bandwidth_hz:.3g} Hz (0.35 / rise time); the numbers need "
                       f"at least {2 * NYQUIST_MARGIN * est.bandwidth_hz:.3g} Hz")
-        return est
+        return
     why = {"settling_time_s": f"the mean response does not stay within the {SETTLING_BAND:.0%} band before "
                               f"the end of its {t[-1]:.3g} s",
            "delay_s": "the mean response is at 50 % already at its first sample",
@@ -391,4 +420,3 @@ def estimate_response(t_target: np.ndarray, target: np.ndarray, t_actual: np.nda
         setattr(est, name, values[name])
         if not math.isfinite(values[name]):
             est.metric_reasons[name] = why.get(name, "not measurable on the mean response")
-    return est
