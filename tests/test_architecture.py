@@ -229,8 +229,6 @@ MAX_FUNCTION_LINES = 80
 #: The functions past 80 lines when this rule came in (#17), by path:qualified name. Shorter is always fine;
 #: a new long function fails.
 ALLOWED_LONG_FUNCTIONS = {
-    "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
-                                              "records of #17",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
     "report/render.py:html": "the HTML page, section by section; to split per section",

@@ -22,7 +22,7 @@ gives a J 5 % high. Use a calibrated c_T (at the log's battery voltage, see `tor
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -209,33 +209,8 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
     t_range_s limits the attitude samples used (the torque before it still feeds the lag). A measured rate is
     smoothed over `smooth_rate_samples` (Savitzky-Golay, 0 = off); Coulomb friction uses sgn(rate) with a
     dead band of `rate_deadband_rad_s` (stiction holds a stand at exactly zero rate)."""
-    t = np.asarray(t_s, dtype=float)
-    roll = np.unwrap(np.asarray(roll_rad, dtype=float))
-    tau = np.asarray(tau_Nm, dtype=float)
-    tau_t = t if tau_t_s is None else np.asarray(tau_t_s, dtype=float)
-    if t.ndim != 1 or roll.shape != t.shape:
-        raise ValueError("t_s and roll_rad must be 1-D and the same length")
-    if tau.shape != tau_t.shape:
-        raise ValueError("tau_Nm and its times must be the same length")
-    if len(t) < 10 or len(tau) < 2:
-        raise ValueError(f"too few samples ({len(t)} attitude, {len(tau)} torque)")
-    if np.any(np.diff(t) <= 0) or np.any(np.diff(tau_t) < 0):
-        raise ValueError("times must increase")
-    for name, arr in (("roll", roll), ("torque", tau)):
-        if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} has non-finite values")
-    if rate_rad_s is None:
-        rate = rate_from_roll(t, roll)
-        notes = ["rate differentiated from roll (Savitzky-Golay)"]
-    else:
-        rate = np.asarray(rate_rad_s, dtype=float)
-        if rate.shape != t.shape or not np.all(np.isfinite(rate)):
-            raise ValueError("rate_rad_s must be finite and as long as t_s")
-        notes = []
-        if smooth_rate_samples >= 5 and len(rate) >= smooth_rate_samples:
-            # a symmetric (phase-free) smoothing of the measured rate: its noise at the window ends is an
-            # error in a regressor, which biases J low by (noise variance / signal variance)
-            rate = signal.savgol_filter(rate, smooth_rate_samples | 1, 2)
+    t, roll, tau, tau_t = _checked_series(t_s, roll_rad, tau_Nm, tau_t_s)
+    rate, notes = _rate_series(t, roll, rate_rad_s, smooth_rate_samples)
     if t_range_s is not None:
         keep = (t >= t_range_s[0]) & (t <= t_range_s[1])
         t, roll, rate = t[keep], roll[keep], rate[keep]
@@ -256,32 +231,9 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
         X, y, names = _design(t, roll, rate, tau_t, tau, lag, *opts)
         return (*_solve(X, y), names)
 
-    while True:  # a term the data cannot separate (one step: sgn(w) is the constant bias) is dropped, said
-        try:
-            fit(0.0 if lag_s is None else float(lag_s))
-            break
-        except RankDeficient:
-            drop = next((k for k in ("bias", "gravity", "coulomb") if terms[k]), None)
-            if drop is None:
-                raise
-            terms[drop] = False
-            notes.append(f"the {drop} term was dropped: the data do not separate it from the others")
-
+    _drop_inseparable_terms(fit, terms, 0.0 if lag_s is None else float(lag_s), notes)
     estimated = lag_s is None
-    if estimated:
-        grid = np.linspace(0.0, max_lag_s, 31)
-        rms = np.array([fit(float(g))[2] for g in grid])
-        i = int(np.argmin(rms))
-        lag = float(grid[i])
-        if 0 < i < len(grid) - 1:  # parabola through the three best points
-            r0, r1, r2 = rms[i - 1], rms[i], rms[i + 1]
-            den = r0 - 2 * r1 + r2
-            if den > 0:
-                lag = float(grid[i] + 0.5 * (r0 - r2) / den * (grid[1] - grid[0]))
-        elif i == len(grid) - 1:
-            notes.append(f"estimated lag at the search limit {max_lag_s} s")
-    else:
-        lag = float(lag_s)
+    lag = _best_lag(fit, max_lag_s, notes) if estimated else float(lag_s)
     coef, cov, rms_final, dof, n_eq, names = fit(lag)
     tq = float(stats.t.ppf(0.975, dof))
     half = tq * np.sqrt(np.diag(cov))
@@ -297,6 +249,75 @@ def identify_one_axis(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: S
         bias_Nm=_opt(values, "bias_Nm"), ci95=ci, residual_rms_Nm=rms_final, n=len(t),
         n_windows=n_eq, window_s=window_s, lag_s=lag,
         lag_estimated=estimated, t_range_s=(float(t[0]), float(t[-1])), notes=notes)
+
+
+def _checked_series(t_s: Sequence[float], roll_rad: Sequence[float], tau_Nm: Sequence[float],
+                    tau_t_s: Sequence[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(t, unwrapped roll, torque, torque times) as arrays; ValueError on a shape, a length, an order or a
+    non-finite value that cannot be identified."""
+    t = np.asarray(t_s, dtype=float)
+    roll = np.unwrap(np.asarray(roll_rad, dtype=float))
+    tau = np.asarray(tau_Nm, dtype=float)
+    tau_t = t if tau_t_s is None else np.asarray(tau_t_s, dtype=float)
+    if t.ndim != 1 or roll.shape != t.shape:
+        raise ValueError("t_s and roll_rad must be 1-D and the same length")
+    if tau.shape != tau_t.shape:
+        raise ValueError("tau_Nm and its times must be the same length")
+    if len(t) < 10 or len(tau) < 2:
+        raise ValueError(f"too few samples ({len(t)} attitude, {len(tau)} torque)")
+    if np.any(np.diff(t) <= 0) or np.any(np.diff(tau_t) < 0):
+        raise ValueError("times must increase")
+    for name, arr in (("roll", roll), ("torque", tau)):
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} has non-finite values")
+    return t, roll, tau, tau_t
+
+
+def _rate_series(t: np.ndarray, roll: np.ndarray, rate_rad_s: Sequence[float] | None,
+                 smooth_rate_samples: int) -> tuple[np.ndarray, list[str]]:
+    """The rate (measured and smoothed, or differentiated from roll) and the notes that say which."""
+    if rate_rad_s is None:
+        return rate_from_roll(t, roll), ["rate differentiated from roll (Savitzky-Golay)"]
+    rate = np.asarray(rate_rad_s, dtype=float)
+    if rate.shape != t.shape or not np.all(np.isfinite(rate)):
+        raise ValueError("rate_rad_s must be finite and as long as t_s")
+    if smooth_rate_samples >= 5 and len(rate) >= smooth_rate_samples:
+        # a symmetric (phase-free) smoothing of the measured rate: its noise at the window ends is an
+        # error in a regressor, which biases J low by (noise variance / signal variance)
+        rate = signal.savgol_filter(rate, smooth_rate_samples | 1, 2)
+    return rate, []
+
+
+def _drop_inseparable_terms(fit: Callable[[float], tuple], terms: dict[str, bool], lag: float,
+                            notes: list[str]) -> None:
+    """Drop (in `terms`, with a note) each term the data cannot separate (one step: sgn(w) is the constant
+    bias) until the fit at `lag` has full rank; RankDeficient when even J and viscous friction have not."""
+    while True:
+        try:
+            fit(lag)
+            return
+        except RankDeficient:
+            drop = next((k for k in ("bias", "gravity", "coulomb") if terms[k]), None)
+            if drop is None:
+                raise
+            terms[drop] = False
+            notes.append(f"the {drop} term was dropped: the data do not separate it from the others")
+
+
+def _best_lag(fit: Callable[[float], tuple], max_lag_s: float, notes: list[str]) -> float:
+    """The lag of the smallest residual on a grid over [0, max_lag_s], refined by a parabola."""
+    grid = np.linspace(0.0, max_lag_s, 31)
+    rms = np.array([fit(float(g))[2] for g in grid])
+    i = int(np.argmin(rms))
+    lag = float(grid[i])
+    if 0 < i < len(grid) - 1:  # parabola through the three best points
+        r0, r1, r2 = rms[i - 1], rms[i], rms[i + 1]
+        den = r0 - 2 * r1 + r2
+        if den > 0:
+            lag = float(grid[i] + 0.5 * (r0 - r2) / den * (grid[1] - grid[0]))
+    elif i == len(grid) - 1:
+        notes.append(f"estimated lag at the search limit {max_lag_s} s")
+    return lag
 
 
 def _opt(values: dict[str, float], key: str) -> float | None:
