@@ -182,11 +182,6 @@ def build_report(
 
     `response`: estimate the step response of bench step logs too (every flight log gets it);
     `infer_updates`: count updates from servo output changes in logs without ETC event messages."""
-    # matplotlib on first use only; from the modules themselves, not the package (whose __init__ re-exports
-    # this module's build_report)
-    from benchtool.report.plots import campaign_chart, response_figure, run_figure
-    from benchtool.report.render import html, markdown
-
     if not paths:
         raise ReportInputError("no logs given")
     if not (math.isfinite(window_s) and window_s > 0):
@@ -194,7 +189,45 @@ def build_report(
     out = check_out_folder(out_dir, error=ReportInputError)
     inputs = expand_inputs(paths)
     (out / "plots").mkdir(parents=True, exist_ok=True)
+    analyses, skipped = _analyse_all(inputs, progress, window_s, window_from, response=response,
+                                     infer_updates=infer_updates)
+    figures: dict[str, bytes] = {}
+    runs_out = [_run_entry(a, out, figures) for a in analyses]
+    rows = [campaign_row(a) for a in analyses]
+    campaign_plot = None
+    if len(analyses) > 1:
+        from benchtool.report.plots import campaign_chart  # matplotlib on first use only
 
+        campaign_plot = "plots/campaign.png"
+        png = campaign_chart(rows)
+        (out / campaign_plot).write_bytes(png)
+        figures[campaign_plot] = png
+
+    report: dict[str, Any] = {
+        "provenance": _report_provenance(runs_out, window_s, window_from, response, infer_updates),
+        "window_s": window_s,
+        "window_from": window_from,
+        "runs": runs_out,
+        "campaign": rows,
+        "campaign_plot": campaign_plot,
+        "skipped": skipped,
+    }
+    report = finite_or_none(report)  # NaN/inf -> None (the reasons say why)
+    outputs = {
+        "html": str(out / "report.html"),
+        "markdown": str(out / "report.md"),
+        "json": str(out / "metrics.json"),
+        "csv": str(out / "metrics.csv"),
+        "campaign_csv": str(out / "campaign.csv"),
+        "plots": [str(out / k) for k in figures],
+    }
+    _write_report_files(out, report, figures)
+    return {**report, "outputs": outputs}
+
+
+def _analyse_all(inputs: list[tuple[Path, bool]], progress: bool, window_s: float, window_from: str, *,
+                 response: bool, infer_updates: bool) -> tuple[list[RunAnalysis], list[dict[str, str]]]:
+    """Each input analysed (uniquely named), and the logs found in folders that could not be read."""
     iterator: Any = inputs
     if progress:
         from tqdm import tqdm
@@ -213,89 +246,79 @@ def build_report(
     if not analyses:
         raise ReportInputError(f"no readable logs ({len(skipped)} skipped: {skipped[0]['reason']})")
     _unique_names(analyses)
+    return analyses, skipped
 
-    runs_out: list[dict[str, Any]] = []
-    figures: dict[str, bytes] = {}
-    for a in analyses:
-        title = f"{a.name}: {a.summary['rule']} {a.summary['rule_parameters']}".strip()
-        png = (
-            run_figure(a.run, a.axis, a.steps, a.triggers, title)
-            if (a.run.attitude is not None or a.run.pwm is not None)
-            else None
-        )
-        plot_name = None
-        if png is not None:
-            plot_name = f"plots/{a.name}.png"
-            (out / plot_name).write_bytes(png)
-            figures[plot_name] = png
-        response_plot = None
-        if any_estimate(a.responses):
-            response_plot = f"plots/{a.name}-response.png"
-            png = response_figure(a.responses, f"{a.name}: estimated step responses")
-            (out / response_plot).write_bytes(png)
-            figures[response_plot] = png
-        runs_out.append(
-            {
-                "name": a.name,
-                **a.summary,
-                "steps": [step_dict(m, i) for i, m in enumerate(a.steps)],
-                "triggers": a.triggers.to_dict(),
-                "warnings": a.warnings,
-                "plot": plot_name,
-                "response_plot": response_plot,
-            }
-        )
-    rows = [campaign_row(a) for a in analyses]
-    campaign_plot = None
-    if len(analyses) > 1:
-        campaign_plot = "plots/campaign.png"
-        png = campaign_chart(rows)
-        (out / campaign_plot).write_bytes(png)
-        figures[campaign_plot] = png
 
-    report: dict[str, Any] = {
-        "provenance": provenance(
-            "report",
-            window_s=window_s,
-            window_from=window_from,
-            response_forced=response,
-            infer_updates=infer_updates,
-            inputs=[{"path": r["path"], "sha256": r["sha256"]} for r in runs_out],
-            thresholds={
-                "min_step_deg": MIN_STEP_DEG,
-                "hold_tol_deg": HOLD_TOL_DEG,
-                "min_hold_s": MIN_HOLD_S,
-                "settling_band": 0.02,
-                "rise": [0.1, 0.9],
-            },
-            definitions="MATLAB stepinfo with yinit = response at the step instant, yfinal = new reference",
-            response_estimate={
-                "method": "Wiener (Tikhonov) regularised deconvolution of the measured value by its target, "
-                          "per window, with the target's history; mean of the windows' step responses",
-                "window_s": response_estimate.WINDOW_S, "hop_fraction": response_estimate.HOP_FRACTION,
-                "response_s": response_estimate.RESPONSE_S, "noise_to_signal": response_estimate.NSR,
-                "settling_band": response_estimate.SETTLING_BAND, "rise": [0.1, 0.9],
-                "delay": "time to 50 % of the final value",
-                "min_excitation": {"angle_deg": 1.0, "rate_deg_s": 10.0},
-                "nyquist_margin": response_estimate.NYQUIST_MARGIN,
-            },
-        ),
-        "window_s": window_s,
-        "window_from": window_from,
-        "runs": runs_out,
-        "campaign": rows,
-        "campaign_plot": campaign_plot,
-        "skipped": skipped,
+def _run_entry(a: RunAnalysis, out: Path, figures: dict[str, bytes]) -> dict[str, Any]:
+    """One run's entry of metrics.json; its figures (the run's, and its response estimate's) drawn into
+    out/plots and `figures`."""
+    # matplotlib on first use only; from the module itself, not the package (whose __init__ re-exports
+    # this module's build_report)
+    from benchtool.report.plots import response_figure, run_figure
+
+    title = f"{a.name}: {a.summary['rule']} {a.summary['rule_parameters']}".strip()
+    png = (
+        run_figure(a.run, a.axis, a.steps, a.triggers, title)
+        if (a.run.attitude is not None or a.run.pwm is not None)
+        else None
+    )
+    plot_name = None
+    if png is not None:
+        plot_name = f"plots/{a.name}.png"
+        (out / plot_name).write_bytes(png)
+        figures[plot_name] = png
+    response_plot = None
+    if any_estimate(a.responses):
+        response_plot = f"plots/{a.name}-response.png"
+        png = response_figure(a.responses, f"{a.name}: estimated step responses")
+        (out / response_plot).write_bytes(png)
+        figures[response_plot] = png
+    return {
+        "name": a.name,
+        **a.summary,
+        "steps": [step_dict(m, i) for i, m in enumerate(a.steps)],
+        "triggers": a.triggers.to_dict(),
+        "warnings": a.warnings,
+        "plot": plot_name,
+        "response_plot": response_plot,
     }
-    report = finite_or_none(report)  # NaN/inf -> None (the reasons say why)
-    outputs = {
-        "html": str(out / "report.html"),
-        "markdown": str(out / "report.md"),
-        "json": str(out / "metrics.json"),
-        "csv": str(out / "metrics.csv"),
-        "campaign_csv": str(out / "campaign.csv"),
-        "plots": [str(out / k) for k in figures],
-    }
+
+
+def _report_provenance(runs_out: list[dict[str, Any]], window_s: float, window_from: str, response: bool,
+                       infer_updates: bool) -> dict[str, Any]:
+    """metrics.json's provenance: the options, the inputs' hashes, the thresholds and the methods."""
+    return provenance(
+        "report",
+        window_s=window_s,
+        window_from=window_from,
+        response_forced=response,
+        infer_updates=infer_updates,
+        inputs=[{"path": r["path"], "sha256": r["sha256"]} for r in runs_out],
+        thresholds={
+            "min_step_deg": MIN_STEP_DEG,
+            "hold_tol_deg": HOLD_TOL_DEG,
+            "min_hold_s": MIN_HOLD_S,
+            "settling_band": 0.02,
+            "rise": [0.1, 0.9],
+        },
+        definitions="MATLAB stepinfo with yinit = response at the step instant, yfinal = new reference",
+        response_estimate={
+            "method": "Wiener (Tikhonov) regularised deconvolution of the measured value by its target, "
+                      "per window, with the target's history; mean of the windows' step responses",
+            "window_s": response_estimate.WINDOW_S, "hop_fraction": response_estimate.HOP_FRACTION,
+            "response_s": response_estimate.RESPONSE_S, "noise_to_signal": response_estimate.NSR,
+            "settling_band": response_estimate.SETTLING_BAND, "rise": [0.1, 0.9],
+            "delay": "time to 50 % of the final value",
+            "min_excitation": {"angle_deg": 1.0, "rate_deg_s": 10.0},
+            "nyquist_margin": response_estimate.NYQUIST_MARGIN,
+        },
+    )
+
+
+def _write_report_files(out: Path, report: dict[str, Any], figures: dict[str, bytes]) -> None:
+    """metrics.json, metrics.csv (one row per step), campaign.csv (one per log), report.html and report.md."""
+    from benchtool.report.render import html, markdown
+
     (out / "metrics.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     _write_csv(
         out / "metrics.csv",
@@ -321,7 +344,6 @@ def build_report(
     )
     (out / "report.html").write_text(html(report, figures), encoding="utf-8")
     (out / "report.md").write_text(markdown(report), encoding="utf-8")
-    return {**report, "outputs": outputs}
 
 
 def _rule_text(r: dict[str, Any]) -> str:
