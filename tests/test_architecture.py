@@ -231,7 +231,6 @@ MAX_FUNCTION_LINES = 80
 ALLOWED_LONG_FUNCTIONS = {
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
-    "report/render.py:html": "the HTML page, section by section; to split per section",
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",
     "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",

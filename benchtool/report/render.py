@@ -301,70 +301,94 @@ def html(report: dict[str, Any], figures: dict[str, bytes]) -> str:
         parts.append(f"<p class='note'>{_e(_common_text(report))}</p>")
         parts.append(_img(figures, report.get("campaign_plot"), "campaign"))
     for r in report["runs"]:
-        parts.append(f"<h2 id='{_e(r['name'])}'>{_e(r['name'])}</h2>")
-        info = [
-            ["log", f"{r['path']} ({r['kind']})"],
-            ["sha256", r["sha256"]],
-            ["duration (s)", fmt(r["duration_s"], 2)],
-            ["time base", r["time_base"]],
-            ["rule", f"{r['rule']} {r['rule_parameters']}".strip()],
-            ["reference", f"{r['reference_source']}; axis {r['axis']}"],
-        ]
-        if r["sidecar"]:
-            sc = r["sidecar"]
-            info.append(
-                [
-                    "sidecar",
-                    f"campaign {sc.get('campaign')}, run {sc.get('run_id')}, outcome {sc.get('outcome')}",
-                ]
-            )
-            info.append(
-                [f"parameters ({sc.get('parameters_source')})", _params_text(sc.get("parameters", {}))]
-            )
-        info += [["warning", x] for x in r.get("warnings", [])]
-        parts.append(_html_table(("", ""), info))
-        parts.append(
-            "<h3>Trigger counts</h3><ul>"
-            + "".join(f"<li>{_md_inline(x)}</li>" for x in _trigger_lines(r["triggers"], w))
-            + "</ul>"
-        )
-        parts.append(f"<h3>Steps</h3><p>{_e(r['step_status'])}</p>")
-        if r["steps"]:
-            rows = [[fmt(s.get(k), d) for k, _, d in STEP_COLUMNS] for s in r["steps"]]
-            titles = [[s["reasons"].get(k, "") for k, _, _ in STEP_COLUMNS] for s in r["steps"]]
-            parts.append(_html_table([h for _, h, _ in STEP_COLUMNS], rows, titles))
-            reasons = [f"step {s['step']}: {k}: {v}" for s in r["steps"] for k, v in s["reasons"].items()]
-            if reasons:
-                parts.append(
-                    "<p class='note'>Why some values are n/a:</p><ul class='note'>"
-                    + "".join(f"<li>{_e(x)}</li>" for x in reasons)
-                    + "</ul>"
-                )
-        resp = r.get("response_estimate") or {}
-        if resp:
-            parts.append("<h3>Response estimate (from the flight, no step needed)</h3>")
-            rows = response_rows(resp, fmt)
-            if rows:
-                parts.append(_html_table(RESPONSE_COLUMNS, rows))
-            notes = absent_notes(resp)
-            if notes:
-                parts.append("<ul class='note'>" + "".join(f"<li>{_e(x)}</li>" for x in notes) + "</ul>")
-            if r.get("response_plot"):
-                parts.append(_img(figures, r.get("response_plot"), f"{r['name']} response"))
-        parts.append(f"<h3>Identification of J</h3><p>{_e(_ident_text(r.get('identification') or {}))}</p>")
-        parts.append(_img(figures, r.get("plot"), r["name"]))
-        parts.append(
-            "<details><summary>Messages</summary>"
-            + _html_table(
-                ("type", "count", "rate (Hz, board time)"),
-                [[k, str(v), fmt(r["message_rates_hz"].get(k), 1)] for k, v in r["messages"].items()],
-            )
-            + "</details>"
-        )
-        parts.append(
-            f"<details><summary>Parameters ({r['n_params']})</summary>"
-            + _html_table(("name", "value"), [[k, f"{v:g}"] for k, v in r["params"].items()])
-            + "</details>"
-        )
+        parts += _html_run(r, figures, w)
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
+
+
+def _html_run(r: dict[str, Any], figures: dict[str, bytes], w: float) -> list[str]:
+    """One run's section of the HTML page: its facts, trigger counts, steps, response estimate,
+    identification, figure, messages and parameters."""
+    parts = [f"<h2 id='{_e(r['name'])}'>{_e(r['name'])}</h2>", _html_table(("", ""), _html_run_info(r))]
+    parts.append(
+        "<h3>Trigger counts</h3><ul>"
+        + "".join(f"<li>{_md_inline(x)}</li>" for x in _trigger_lines(r["triggers"], w))
+        + "</ul>"
+    )
+    parts += _html_steps(r)
+    parts += _html_response(r, figures)
+    parts.append(f"<h3>Identification of J</h3><p>{_e(_ident_text(r.get('identification') or {}))}</p>")
+    parts.append(_img(figures, r.get("plot"), r["name"]))
+    parts.append(
+        "<details><summary>Messages</summary>"
+        + _html_table(
+            ("type", "count", "rate (Hz, board time)"),
+            [[k, str(v), fmt(r["message_rates_hz"].get(k), 1)] for k, v in r["messages"].items()],
+        )
+        + "</details>"
+    )
+    parts.append(
+        f"<details><summary>Parameters ({r['n_params']})</summary>"
+        + _html_table(("name", "value"), [[k, f"{v:g}"] for k, v in r["params"].items()])
+        + "</details>"
+    )
+    return parts
+
+
+def _html_run_info(r: dict[str, Any]) -> list[list[str]]:
+    """The run's facts table: log, hash, duration, time base, rule, reference, sidecar, warnings."""
+    info = [
+        ["log", f"{r['path']} ({r['kind']})"],
+        ["sha256", r["sha256"]],
+        ["duration (s)", fmt(r["duration_s"], 2)],
+        ["time base", r["time_base"]],
+        ["rule", f"{r['rule']} {r['rule_parameters']}".strip()],
+        ["reference", f"{r['reference_source']}; axis {r['axis']}"],
+    ]
+    if r["sidecar"]:
+        sc = r["sidecar"]
+        info.append(
+            [
+                "sidecar",
+                f"campaign {sc.get('campaign')}, run {sc.get('run_id')}, outcome {sc.get('outcome')}",
+            ]
+        )
+        info.append(
+            [f"parameters ({sc.get('parameters_source')})", _params_text(sc.get("parameters", {}))]
+        )
+    info += [["warning", x] for x in r.get("warnings", [])]
+    return info
+
+
+def _html_steps(r: dict[str, Any]) -> list[str]:
+    """The run's steps: status, the metrics table (each n/a titled with its reason) and the reasons."""
+    parts = [f"<h3>Steps</h3><p>{_e(r['step_status'])}</p>"]
+    if r["steps"]:
+        rows = [[fmt(s.get(k), d) for k, _, d in STEP_COLUMNS] for s in r["steps"]]
+        titles = [[s["reasons"].get(k, "") for k, _, _ in STEP_COLUMNS] for s in r["steps"]]
+        parts.append(_html_table([h for _, h, _ in STEP_COLUMNS], rows, titles))
+        reasons = [f"step {s['step']}: {k}: {v}" for s in r["steps"] for k, v in s["reasons"].items()]
+        if reasons:
+            parts.append(
+                "<p class='note'>Why some values are n/a:</p><ul class='note'>"
+                + "".join(f"<li>{_e(x)}</li>" for x in reasons)
+                + "</ul>"
+            )
+    return parts
+
+
+def _html_response(r: dict[str, Any], figures: dict[str, bytes]) -> list[str]:
+    """The run's response estimate (table, why some loops have none, figure); nothing when there is none."""
+    resp = r.get("response_estimate") or {}
+    if not resp:
+        return []
+    parts = ["<h3>Response estimate (from the flight, no step needed)</h3>"]
+    rows = response_rows(resp, fmt)
+    if rows:
+        parts.append(_html_table(RESPONSE_COLUMNS, rows))
+    notes = absent_notes(resp)
+    if notes:
+        parts.append("<ul class='note'>" + "".join(f"<li>{_e(x)}</li>" for x in notes) + "</ul>")
+    if r.get("response_plot"):
+        parts.append(_img(figures, r.get("response_plot"), f"{r['name']} response"))
+    return parts
