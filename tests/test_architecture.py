@@ -234,7 +234,6 @@ ALLOWED_LONG_FUNCTIONS = {
     "cli/simulate.py:main": "the verb and its nested body; to split per output",
     "cli/simulate.py:main.body": "same",
     "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",
-    "report/plots.py:run_figure": "one stacked figure, panel by panel",
     "sim/core.py:simulate": "the simulator's loop, kept in one frame for its locals' speed",
 }
 

@@ -88,7 +88,27 @@ def run_figure(
         squeeze=False,
     )
     ax_of = dict(zip(panels, axes[:, 0]))
-    a = ax_of["angle"]
+    _angle_panel(ax_of["angle"], run, axis, steps)
+    if len(steps) > MAX_MARKED_STEPS:
+        title += f" (the first {MAX_MARKED_STEPS} of {len(steps)} steps marked)"
+    if "rate" in ax_of:
+        _rate_panel(ax_of["rate"], run, axis)
+    if "act" in ax_of:
+        _actuator_panel(ax_of["act"], act, torque=run.torque is not None)
+    if "rug" in ax_of:
+        _update_rug(ax_of["rug"], triggers)
+    if "vdot" in ax_of:
+        _vdot_panel(ax_of["vdot"], triggers)
+    axes[-1, 0].set_xlabel("t (s)")
+    fig.suptitle(title, fontsize=10)
+    # fixed margins in inches (tight_layout costs as much as drawing the figure)
+    height = fig.get_figheight()
+    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.18)
+    return _png(fig)
+
+
+def _angle_panel(a, run: Run, axis: str, steps: Sequence[StepMetrics]) -> None:
+    """The angle against the reference, the first MAX_MARKED_STEPS steps' metrics marked."""
     if run.attitude is not None:
         y = np.degrees(run.attitude[f"{axis}_rad"].to_numpy(float))
         a.plot(*_thin(run.attitude["t_s"].to_numpy(float), y), color="C0", lw=1.2, label=f"{axis} (deg)")
@@ -98,58 +118,58 @@ def run_figure(
                label="reference")
     for m in steps[:MAX_MARKED_STEPS]:  # a flight's hundreds of stick steps would bury the plot (and time)
         _mark_step(a, m)
-    if len(steps) > MAX_MARKED_STEPS:
-        title += f" (the first {MAX_MARKED_STEPS} of {len(steps)} steps marked)"
     a.set_ylabel("deg")
     a.legend(loc="upper right", fontsize=8)  # "best" searches every point: seconds on a long log
     a.grid(alpha=0.3)
-    if "rate" in ax_of:
-        ax = ax_of["rate"]
-        ax.plot(
-            *_thin(run.rates["t_s"].to_numpy(float),
-                   np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float))),
-            color="C2", lw=1
+
+
+def _rate_panel(ax, run: Run, axis: str) -> None:
+    """The angular rate of the axis."""
+    ax.plot(
+        *_thin(run.rates["t_s"].to_numpy(float),
+               np.degrees(run.rates[f"{axis}_rate_rad_s"].to_numpy(float))),
+        color="C2", lw=1
+    )
+    ax.set_ylabel(f"{axis} rate\n(deg/s)")
+    ax.grid(alpha=0.3)
+
+
+def _actuator_panel(ax, act: Any, *, torque: bool) -> None:
+    """The torques, or the PWM channels that move (at most 8), each held between its samples."""
+    cols = [c for c in act.columns if c != "t_s"]
+    if not torque:  # PWM: only the channels that move, at most 8
+        cols = [c for c in cols if np.ptp(act[c].to_numpy(float)) > 0][:8] or cols[:4]
+    for c in cols:  # both are held between samples
+        ax.plot(*_thin(act["t_s"].to_numpy(float), act[c].to_numpy(float)), lw=0.9, label=c,
+                drawstyle="steps-post")
+    ax.set_ylabel("torque (N.m)" if torque else "PWM (us)")
+    ax.legend(loc="upper right", fontsize=7, ncol=min(4, len(cols)))
+    ax.grid(alpha=0.3)
+
+
+def _update_rug(ax, triggers: TriggerCounts) -> None:
+    """The update instants as a rug, the trigger-count window shaded."""
+    ax.eventplot([triggers.update_times_s], colors="C3", lineoffsets=0.5, linelengths=0.9, linewidths=0.6)
+    ax.set_yticks([])
+    ax.set_ylabel("updates", rotation=0, ha="right", va="center")
+    if triggers.window_s:
+        ax.axvspan(
+            triggers.window_start_s, triggers.window_start_s + triggers.window_s, color="C3", alpha=0.08
         )
-        ax.set_ylabel(f"{axis} rate\n(deg/s)")
-        ax.grid(alpha=0.3)
-    if "act" in ax_of:
-        ax = ax_of["act"]
-        cols = [c for c in act.columns if c != "t_s"]
-        if run.torque is None:  # PWM: only the channels that move, at most 8
-            cols = [c for c in cols if np.ptp(act[c].to_numpy(float)) > 0][:8] or cols[:4]
-        for c in cols:  # both are held between samples
-            ax.plot(*_thin(act["t_s"].to_numpy(float), act[c].to_numpy(float)), lw=0.9, label=c,
-                    drawstyle="steps-post")
-        ax.set_ylabel("torque (N.m)" if run.torque is not None else "PWM (us)")
-        ax.legend(loc="upper right", fontsize=7, ncol=min(4, len(cols)))
-        ax.grid(alpha=0.3)
-    if "rug" in ax_of:
-        ax = ax_of["rug"]
-        ax.eventplot([triggers.update_times_s], colors="C3", lineoffsets=0.5, linelengths=0.9, linewidths=0.6)
-        ax.set_yticks([])
-        ax.set_ylabel("updates", rotation=0, ha="right", va="center")
-        if triggers.window_s:
-            ax.axvspan(
-                triggers.window_start_s, triggers.window_start_s + triggers.window_s, color="C3", alpha=0.08
-            )
-    if "vdot" in ax_of:
-        ax = ax_of["vdot"]
-        tv = triggers.update_times_s[: len(triggers.vdot_at_updates)]
-        v = triggers.vdot_at_updates
-        pos = v > 0
-        ax.plot(tv[~pos], v[~pos], ".", ms=3, color="C0", label="V-dot <= 0")
-        if pos.any():
-            ax.plot(tv[pos], v[pos], ".", ms=4, color="C3", label=f"V-dot > 0 ({int(pos.sum())})")
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_ylabel("V-dot at\nupdates (W)")
-        ax.legend(loc="lower right", fontsize=7)
-        ax.grid(alpha=0.3)
-    axes[-1, 0].set_xlabel("t (s)")
-    fig.suptitle(title, fontsize=10)
-    # fixed margins in inches (tight_layout costs as much as drawing the figure)
-    height = fig.get_figheight()
-    fig.subplots_adjust(left=0.1, right=0.98, top=1 - 0.45 / height, bottom=0.5 / height, hspace=0.18)
-    return _png(fig)
+
+
+def _vdot_panel(ax, triggers: TriggerCounts) -> None:
+    """V-dot at the updates, the positive values in red."""
+    tv = triggers.update_times_s[: len(triggers.vdot_at_updates)]
+    v = triggers.vdot_at_updates
+    pos = v > 0
+    ax.plot(tv[~pos], v[~pos], ".", ms=3, color="C0", label="V-dot <= 0")
+    if pos.any():
+        ax.plot(tv[pos], v[pos], ".", ms=4, color="C3", label=f"V-dot > 0 ({int(pos.sum())})")
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_ylabel("V-dot at\nupdates (W)")
+    ax.legend(loc="lower right", fontsize=7)
+    ax.grid(alpha=0.3)
 
 
 def _mark_step(a, m: StepMetrics) -> None:
