@@ -231,8 +231,6 @@ MAX_FUNCTION_LINES = 80
 ALLOWED_LONG_FUNCTIONS = {
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
-    "cli/simulate.py:main": "the verb and its nested body; to split per output",
-    "cli/simulate.py:main.body": "same",
     "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",
     "sim/core.py:simulate": "the simulator's loop, kept in one frame for its locals' speed",
 }

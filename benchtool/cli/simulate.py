@@ -161,92 +161,117 @@ def _progress(total: int, enabled: bool, unit: str = "sample"):
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    return run_verb("simulate", lambda: _simulate(args))
 
-    def body() -> int:
-        _validate(args)
-        from benchtool.sim.core import summary
-        from benchtool.sim.report import run_provenance, write_timeseries_csv
-        from benchtool.sim.scenarios import RunSpec, format_table, run, table_3_2
 
-        spec = RunSpec(
-            scenario=args.scenario,
-            rule=args.rule,
-            alpha=args.alpha,
-            delta_e=args.delta_e,
-            relative=args.relative or args.rule == "3.18-relative",
-            rate_hz=args.rate,
-            duration_s=args.duration,
-            variant=args.variant,
-            runs=args.runs,
-            inertia_spread=args.inertia_spread,
-            seed=args.seed,
-            substeps=args.substeps,
-            jacobian_coords=args.jacobian_coords,
-            initial_state=args.initial_state,
+def _simulate(args) -> int:
+    """The verb's body (run_verb turns its errors into one line): simulate, then the table, files, print."""
+    _validate(args)
+    spec = _resolved_spec(args)
+    show = sys.stderr.isatty() and not args.json
+    if spec.runs > 1:
+        result, _, single = _run_batch(spec, args, show)
+    else:
+        result, single = _run_one(spec, show)
+    if args.table:
+        _add_table(result, spec, show)
+    if args.out:
+        _write_outputs(Path(args.out), result, spec, single, args)
+    if args.json:
+        print_json(result)
+    else:
+        _print_human(result)
+    return 0
+
+
+def _resolved_spec(args):
+    """The RunSpec of the arguments, resolved (a scenario's defaults filled in) and checked."""
+    from benchtool.sim.scenarios import RunSpec
+
+    spec = RunSpec(
+        scenario=args.scenario,
+        rule=args.rule,
+        alpha=args.alpha,
+        delta_e=args.delta_e,
+        relative=args.relative or args.rule == "3.18-relative",
+        rate_hz=args.rate,
+        duration_s=args.duration,
+        variant=args.variant,
+        runs=args.runs,
+        inertia_spread=args.inertia_spread,
+        seed=args.seed,
+        substeps=args.substeps,
+        jacobian_coords=args.jacobian_coords,
+        initial_state=args.initial_state,
+    )
+    try:
+        spec = spec.resolved()
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    _validate_resolved(spec, args)
+    return spec
+
+
+def _run_one(spec, show: bool):
+    """One run: (its result, the run)."""
+    from benchtool.sim.core import summary
+    from benchtool.sim.scenarios import run
+
+    bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
+    try:
+        single = run(spec, progress=tick)
+    finally:
+        if bar is not None:
+            bar.close()
+    result = _head(spec)
+    result.update(summary(single))
+    return result, single
+
+
+def _add_table(result: dict[str, Any], spec, show: bool) -> None:
+    """--table: Table 3.2 recomputed (4 rules x 2 variants at 100 Hz and 1 kHz, 2.5 s each) into result."""
+    from benchtool.sim.scenarios import format_table, table_3_2
+
+    bar, tick = _progress(4 * 2 * (250 + 2500), show)
+    try:
+        rows = table_3_2(
+            jacobian_coords=spec.jacobian_coords, initial_state=spec.initial_state, progress=tick
         )
-        try:
-            spec = spec.resolved()
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-        _validate_resolved(spec, args)
-        show = sys.stderr.isatty() and not args.json
-        if spec.runs > 1:
-            result, res, single = _run_batch(spec, args, show)
-        else:
-            bar, tick = _progress(int(round(spec.rate_hz * spec.duration_s)), show)
-            try:
-                res = run(spec, progress=tick)
-            finally:
-                if bar is not None:
-                    bar.close()
-            single = res
-            result = _head(spec)
-            result.update(summary(single))
-        if args.table:
-            # 4 rules x 2 variants at 100 Hz and 1 kHz, 2.5 s each
-            bar, tick = _progress(4 * 2 * (250 + 2500), show)
-            try:
-                rows = table_3_2(
-                    jacobian_coords=spec.jacobian_coords, initial_state=spec.initial_state, progress=tick
-                )
-            finally:
-                if bar is not None:
-                    bar.close()
-            result["table"] = rows
-            result["table_markdown"] = format_table(rows)
-        if args.out:
-            out = Path(args.out)
-            ensure_out_dir(out)
-            from benchtool.sim.figures import plot_run
+    finally:
+        if bar is not None:
+            bar.close()
+    result["table"] = rows
+    result["table_markdown"] = format_table(rows)
 
-            stem = f"{spec.scenario}_{spec.rule}_{spec.variant}_{int(spec.rate_hz)}Hz"
-            title = f"{spec.scenario}, rule {spec.rule}, {spec.variant}, {spec.rate_hz:g} Hz"
-            png = plot_run(single, out / f"{stem}.png", title)
-            header = run_provenance(spec, single, summary={k: result[k] for k in ("updates", "samples")})
-            csv = write_timeseries_csv(single.to_frame(), out / f"{stem}.csv", header)
-            files = {"png": str(png), "csv": str(csv)}
-            if args.table:
-                (out / "table-3-2.md").write_text(result["table_markdown"] + "\n", encoding="utf-8")
-                files["table"] = str(out / "table-3-2.md")
-            (out / f"{stem}.json").write_text(
-                json.dumps({**header, "result": result}, indent=1, default=str), encoding="utf-8"
-            )
-            result["files"] = files
-            if args.figures:
-                from benchtool.sim.report import simulation_report
 
-                rep = simulation_report(out, fast=args.fast, variant=spec.variant)
-                files["figures"] = {name: fig["png"] for name, fig in rep["figures"].items()}
-                files["report_table"] = str(out / "table-3-2.md")
-                if "table" not in result:
-                    result["table"] = rep["table"]
-        if args.json:
-            print_json(result)
-        else:
-            _print_human(result)
-        return 0
+def _write_outputs(out: Path, result: dict[str, Any], spec, single, args) -> None:
+    """--out: the run's figure, time series and summary (and the table, and --figures' report); their
+    paths into result["files"]."""
+    from benchtool.sim.figures import plot_run
+    from benchtool.sim.report import run_provenance, write_timeseries_csv
 
-    return run_verb("simulate", body)
+    ensure_out_dir(out)
+    stem = f"{spec.scenario}_{spec.rule}_{spec.variant}_{int(spec.rate_hz)}Hz"
+    title = f"{spec.scenario}, rule {spec.rule}, {spec.variant}, {spec.rate_hz:g} Hz"
+    png = plot_run(single, out / f"{stem}.png", title)
+    header = run_provenance(spec, single, summary={k: result[k] for k in ("updates", "samples")})
+    csv = write_timeseries_csv(single.to_frame(), out / f"{stem}.csv", header)
+    files = {"png": str(png), "csv": str(csv)}
+    if args.table:
+        (out / "table-3-2.md").write_text(result["table_markdown"] + "\n", encoding="utf-8")
+        files["table"] = str(out / "table-3-2.md")
+    (out / f"{stem}.json").write_text(
+        json.dumps({**header, "result": result}, indent=1, default=str), encoding="utf-8"
+    )
+    result["files"] = files
+    if args.figures:
+        from benchtool.sim.report import simulation_report
+
+        rep = simulation_report(out, fast=args.fast, variant=spec.variant)
+        files["figures"] = {name: fig["png"] for name, fig in rep["figures"].items()}
+        files["report_table"] = str(out / "table-3-2.md")
+        if "table" not in result:
+            result["table"] = rep["table"]
 
 
 def _head(spec) -> dict[str, Any]:
