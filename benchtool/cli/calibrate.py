@@ -21,6 +21,7 @@ from benchtool.cli.common import (
     remove_empty_outputs,
     run_verb,
 )
+from benchtool.out_folder import check_out_folder
 from benchtool.protocols.scales import PROTOCOLS as SCALE_PROTOCOLS
 from benchtool.units import DURATION_TO_S, FORCE_TO_N, QuantityError, parse_quantity
 
@@ -209,8 +210,7 @@ def _body(args) -> int:
                               ("--scale-protocol", args.scale_protocol), ("--out", args.out)) if not v]
     if missing:
         raise UsageError(f"missing {', '.join(missing)}")
-    if Path(args.out).exists() and not Path(args.out).is_dir():
-        raise UsageError(f"--out {args.out} exists and is not a folder")
+    check_out_folder(args.out, error=UsageError)
     if not args.yes:
         if not sys.stdin.isatty():
             raise UsageError("the stand must be confirmed clear: run on a terminal or pass --yes")
