@@ -13,7 +13,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol
+from typing import ClassVar, Protocol
 
 from benchtool.devices.board import BoardError, CommandRejected
 from benchtool.devices.ports import BenchBoard
@@ -21,6 +21,7 @@ from benchtool.procedures.plan import ExecutionContext
 from benchtool.procedures.safety import SafetyStop
 from benchtool.procedures.step_board import EchoWatch, ReferenceSender, event_check, set_and_verify
 from benchtool.protocols.board_contract import EVENT_MESSAGE
+from benchtool.records.sidecar_schema import ReferenceStep, Sidecar
 
 __all__ = ["Arm", "CampaignContext", "CampaignStep", "Disarm", "HoldReference", "Level", "SetParams"]
 
@@ -49,7 +50,7 @@ class CampaignContext(ExecutionContext):
     rate_hz: float
     stall_s: float
     loop_hz: float
-    sidecar: dict[str, Any]
+    sidecar: Sidecar
     write: Callable[[], None]
     progress: RunProgress
     t0: float | None = None
@@ -124,9 +125,9 @@ class HoldReference:
         board, guard, send, echo, sidecar = ctx.board, ctx.guard, ctx.send, ctx.echo, ctx.sidecar
         start = board.board_time_s
         end = start + self.hold_s
-        entry: dict[str, Any] = {"roll_deg": self.roll_deg, "pitch_deg": self.pitch_deg,
-                                 "yaw_deg": self.yaw_deg, "hold_s": self.hold_s, "start_s": self.start_s}
-        entry.update(board_start_s=start, echo_board_start_s=None)
+        entry: ReferenceStep = {"roll_deg": self.roll_deg, "pitch_deg": self.pitch_deg,
+                                "yaw_deg": self.yaw_deg, "hold_s": self.hold_s, "start_s": self.start_s,
+                                "board_start_s": start, "echo_board_start_s": None}
         sidecar["reference"]["steps"].append(entry)
         period = 1.0 / ctx.rate_hz
         next_send = start

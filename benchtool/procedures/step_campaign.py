@@ -45,6 +45,7 @@ from benchtool.procedures.step_board import (
     rc_reference_check,
 )
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
+from benchtool.records.sidecar_schema import Sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
@@ -318,7 +319,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
 
 
 def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str
-                  ) -> dict[str, Any]:
+                  ) -> Sidecar:
     camp = plan.campaign
     return new_sidecar(
         campaign={"name": camp.name, "description": camp.description, "source": camp.source,
