@@ -45,7 +45,7 @@ from benchtool.procedures.step_board import (
     rc_reference_check,
 )
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
-from benchtool.records.sidecar_schema import Sidecar
+from benchtool.records.sidecar_schema import Preflight, Sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
@@ -359,7 +359,7 @@ def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, v
 
 
 def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
-             notes: str, board_checks: dict[str, Any], bar: _Progress,
+             notes: str, board_checks: Preflight, bar: _Progress,
              echo: Callable[[str], None], *, allow_other_gcs: bool) -> dict[str, Any]:
     board = session.board
     camp = plan.campaign
