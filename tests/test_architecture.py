@@ -229,20 +229,9 @@ MAX_FUNCTION_LINES = 80
 #: The functions past 80 lines when this rule came in (#17), by path:qualified name. Shorter is always fine;
 #: a new long function fails.
 ALLOWED_LONG_FUNCTIONS = {
-    "analysis/identify.py:identify_one_axis": "the identification's stages in one pass; split with the typed "
-                                              "records of #17",
-    "analysis/step_metrics.py:step_info": "every metric of a step, each a few lines; to split by metric",
-    "analysis/thrust_ramp.py:ramp_report": "the ramp's numbers in one piece",
-    "analysis/response_estimate.py:estimate_response": "the response estimate's stages in one pass; to split "
-                                                       "by stage",
     "model/controller.py:control": "the control law tau = T(q) - D(x) w in one frame (the sim speed work "
                                    "shares its decomposition)",
-    "report/render.py:html": "the HTML page, section by section; to split per section",
-    "cli/simulate.py:main": "the verb and its nested body; to split per output",
-    "cli/simulate.py:main.body": "same",
     "records/tlog.py:locate_packets": "one vectorised pass over the file's bytes (decoder speed)",
-    "report/build.py:build_report": "every section of the report; to split per section",
-    "report/plots.py:run_figure": "one stacked figure, panel by panel",
     "sim/core.py:simulate": "the simulator's loop, kept in one frame for its locals' speed",
 }
 

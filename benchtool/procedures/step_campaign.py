@@ -45,6 +45,7 @@ from benchtool.procedures.step_board import (
     rc_reference_check,
 )
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
+from benchtool.records.sidecar_schema import Preflight, Sidecar
 
 #: After a safety stop, keep re-sending it this long (wall s) until the board reports its motors at minimum.
 STOP_CONFIRM_TIMEOUT_S = 10.0
@@ -318,7 +319,7 @@ def _run_all(board_url: str, plan: Plan, todo: list[PlannedRun], folder: Path, v
 
 
 def _base_sidecar(run: PlannedRun, plan: Plan, folder: Path, board_url: str, via: str, notes: str
-                  ) -> dict[str, Any]:
+                  ) -> Sidecar:
     camp = plan.campaign
     return new_sidecar(
         campaign={"name": camp.name, "description": camp.description, "source": camp.source,
@@ -358,7 +359,7 @@ def _record_failure(run: PlannedRun, plan: Plan, folder: Path, board_url: str, v
 
 
 def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, send: ReferenceSender,
-             notes: str, board_checks: dict[str, Any], bar: _Progress,
+             notes: str, board_checks: Preflight, bar: _Progress,
              echo: Callable[[str], None], *, allow_other_gcs: bool) -> dict[str, Any]:
     board = session.board
     camp = plan.campaign
