@@ -1,8 +1,12 @@
-"""`benchtool step` against the replay plant (accelerated): whole campaigns, refusals, faults, resume.
+"""`benchtool step` against the replay plant process (accelerated), one test per path over the wire: the
+thesis campaign end to end, a refusal through the CLI, the link lost for good, SIGKILL, SIGTERM/SIGINT, a
+signed board.
 
 What is checked comes from the far side of the wire wherever possible: the plant's --record (what it received,
 when it armed and disarmed, its motor outputs), and the tlogs decoded by pymavlink (the ATTITUDE_TARGET echo,
-the ETC event messages with the rule code the board ran).
+the ETC event messages with the rule code the board ran). The other stop paths (a lost heartbeat, a collapsing
+battery, the angle limit), the preflight's refusals, resume, RC-override references and the restored streams
+run deterministically on the in-process SimBench: tests/simboard/test_sim_step_campaigns.py.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import pytest
 
 from benchtool.plant.launcher import start_plant
 from benchtool.procedures.campaign import build_plan, load_campaign
-from benchtool.procedures.step_campaign import CampaignExists, run_campaign
+from benchtool.procedures.step_campaign import run_campaign
 from benchtool.protocols.board_contract import EVENT_NAME, PARAMS_BY_NAME, RULE_NAMES
 from benchtool.records.sidecar import read_sidecar
 
@@ -78,6 +82,9 @@ def files(tmp_path):
 
 @pytest.mark.slow
 def test_table5_2_end_to_end(tmp_path, files):
+    """The thesis campaign end to end over TCP, six runs. That every reference counted in the sidecar reaches
+    the board once is checked exactly on the SimBench (tests/simboard/test_sim_step_campaigns.py); here one
+    short is tolerated (see below)."""
     cal, inertia = files
     out = tmp_path / "logs"
     with start_plant(speed=SPEED) as plant:
@@ -188,12 +195,11 @@ LONG_HOLD = '[[reference.step]]\nroll_deg = -30\nhold_s = 120\n[[run]]\nrule = "
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("fault,cause", [
-    (f"heartbeat-stop@{FAULT_AT_S:g}", "heartbeat lost"),
-    (f"link-drop@{FAULT_AT_S:g}+60", "link silent"),  # 60 s of board time: 3 s of wall time at 20x
-    (f"battery-collapse@{FAULT_AT_S:g}", "limit voltage_V>=10.5 crossed"),
-])
-def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
+def test_a_link_lost_ends_the_run_and_the_board_fails_safe(tmp_path):
+    """Over TCP, the link silent for 60 s of board time (3 s of wall time at 20x). The other faults (a lost
+    heartbeat, a collapsing battery) and this one with the board's failsafe timed to the poll run on the
+    SimBench: tests/simboard/test_sim_step_campaigns.py."""
+    fault, cause = f"link-drop@{FAULT_AT_S:g}+60", "link silent"
     path = short_campaign(tmp_path, LONG_HOLD)
     with start_plant("--fault", fault, speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
@@ -206,15 +212,11 @@ def test_plant_faults_end_the_run_safely(tmp_path, fault, cause):
     assert tripped > FAULT_AT_S - 0.1  # (a silent link freezes board time at the last message before it)
     disarms = [r["t_s"] for r in events(records, "disarm") if r["t_s"] > FAULT_AT_S]
     assert disarms, "the plant never disarmed"
-    if fault.startswith("link-drop"):
-        # nothing of the host's reaches the board while the link is down: the board's ground-station failsafe
-        # (enabled by the preflight: 1 s without the host's heartbeat, checked at 3.3 Hz) disarms by itself
-        (fs,) = [e for e in events(records, "failsafe") if e["active"]]
-        assert fs["armed"] is True and disarms[0] == fs["t_s"]
-        assert disarms[0] - FAULT_AT_S <= 1.0 + 0.3 + 0.01, disarms[0] - FAULT_AT_S
-    else:
-        # motors stopped within 0.5 s of wall time of the trip (board time runs SPEED times faster)
-        assert disarms[0] - tripped <= 0.5 * SPEED
+    # nothing of the host's reaches the board while the link is down: the board's ground-station failsafe
+    # (enabled by the preflight: 1 s without the host's heartbeat, checked at 3.3 Hz) disarms by itself
+    (fs,) = [e for e in events(records, "failsafe") if e["active"]]
+    assert fs["armed"] is True and disarms[0] == fs["t_s"]
+    assert disarms[0] - FAULT_AT_S <= 1.0 + 0.3 + 0.01, disarms[0] - FAULT_AT_S
     assert side["stop"]["motors_min_confirmed"] is True
     last_out = [r for r in records if r.get("kind") == "outputs"][-1]
     assert last_out["pwm_us"][:4] == [MOT_PWM_MIN] * 4
@@ -254,88 +256,6 @@ def test_sigkill_of_the_host_the_board_disarms_by_itself(tmp_path):
     assert [r for r in records if r.get("kind") == "outputs"][-1]["pwm_us"][:4] == [MOT_PWM_MIN] * 4
 
 
-@pytest.mark.slow
-def test_angle_limit_stops_the_run(tmp_path):
-    path = short_campaign(tmp_path, '[safety]\nangle_limit_deg = 30\n' + LONG_HOLD.replace("-30", "-45"))
-    with start_plant(speed=SPEED) as plant:
-        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = final_records(plant)
-    side = read_sidecar(summary["runs"][0]["sidecar"])
-    assert side["cause"].startswith("limit |roll_deg|<=30 crossed")
-    crossed = float(side["cause"].rsplit(":", 1)[1])
-    assert 30 < abs(crossed) < 45
-    assert events(records, "disarm")[-1]["t_s"] - side["stop"]["tripped_board_time_s"] <= 0.5 * SPEED
-
-
-@pytest.mark.slow
-def test_resume_skips_finished_runs(tmp_path):
-    body = ('[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
-            '[[run]]\nrule = "periodic"\n[[run]]\nrule = "3.18"\ndelta_e = 0.1\n')
-    path = short_campaign(tmp_path, body)
-    out = tmp_path / "logs"
-    with start_plant(speed=SPEED) as plant:
-        first = run_campaign(plant.mavlink_url, path, out, arm=True, only=["periodic"])
-        assert first["completed"] == 1
-        tlog = Path(first["runs"][0]["tlog"])
-        before = hashlib.sha256(tlog.read_bytes()).hexdigest()
-        with pytest.raises(CampaignExists):  # the same session again without --resume: refused
-            run_campaign(plant.mavlink_url, path, out, arm=True)
-        n_arms = len(events(plant.records(), "arm"))
-        second = run_campaign(plant.mavlink_url, path, out, arm=True, resume=True)
-        records = final_records(plant)
-    assert second["ok"] and second["skipped"] == 1 and second["completed"] == 1
-    assert [r["outcome"] for r in second["runs"]] == ["skipped", "completed"]
-    assert second["dir"] == first["dir"]
-    assert hashlib.sha256(tlog.read_bytes()).hexdigest() == before  # the finished run was not touched
-    assert len(events(records, "arm")) == n_arms + 1  # only the unfinished run ran
-    # once everything is finished, --resume has nothing to do and does not even connect
-    third = run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
-    assert third["ok"] and third["skipped"] == 2
-    # a campaign edited since (another c_T) is not the one those runs ran: refused, not mixed in
-    path.write_text(path.read_text().replace("c_T_N_per_us = 6.536e-3", "c_T_N_per_us = 6.9e-3"))
-    with pytest.raises(CampaignExists, match="ETC_CT"):
-        run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("plant_args,safety,needle", [
-    (("--soc", "0.02"), "", "battery at"),  # a nearly empty pack: below 10.5 V before anything moves
-    ((), "[safety]\nmin_attitude_rate_hz = 80\n", "ATTITUDE arrives at"),  # the plant streams 50 Hz
-])
-def test_preflight_aborts_naming_what_is_off(tmp_path, plant_args, safety, needle):
-    path = short_campaign(tmp_path, safety + '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
-                                             '[[run]]\nrule = "periodic"\n')
-    with start_plant(*plant_args, speed=SPEED) as plant:
-        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = final_records(plant)
-    assert not summary["ok"] and summary["failed"] == 1
-    assert needle in summary["cause"]
-    side = read_sidecar(summary["runs"][0]["sidecar"])
-    assert side["outcome"] == "failed" and needle in side["cause"]
-    assert not events(records, "arm")
-    if "ATTITUDE" in needle:  # the number it names is the rate measured, near the plant's 50 Hz
-        rate = float(side["cause"].split("arrives at ")[1].split(" Hz")[0])
-        assert 45 <= rate <= 51
-
-
-@pytest.mark.slow
-def test_reference_by_rc_override(tmp_path):
-    path = short_campaign(tmp_path, '[reference]\nvia = "rc"\n'
-                                    '[[reference.step]]\nroll_deg = -45\nhold_s = 2\n'
-                                    '[[reference.step]]\nroll_deg = 22.5\nhold_s = 2\n'
-                                    '[[run]]\nrule = "periodic"\n')
-    with start_plant(speed=SPEED) as plant:
-        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        records = final_records(plant)
-    assert summary["ok"], summary
-    chan1 = {r["fields"]["chan1_raw"] for r in records
-             if r.get("kind") == "rx" and r.get("msg") == "RC_CHANNELS_OVERRIDE"}
-    # ANGLE_MAX 45 deg: -45 deg is full stick (1000 us), 22.5 deg half (1750 us)
-    assert {1000, 1750} <= chan1
-    refs = [math.degrees(r["roll_rad"]) for r in events(records, "reference") if r["source"] == "rc-override"]
-    assert any(abs(r + 45) < 1e-6 for r in refs) and any(abs(r - 22.5) < 1e-6 for r in refs)
-
-
 def _wait_for(predicate, timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -369,33 +289,6 @@ def test_signals_stop_the_run(tmp_path, sig, rc):
     # the preflight enabled the board's ground-station failsafe and the way out put the defaults back
     for name, values in (("FS_GCS_ENABLE", [1.0, 0.0]), ("FS_GCS_TIMEOUT", [1.0, 5.0])):
         assert [r["value"] for r in events(records, "param") if r["name"] == name] == values, name
-
-
-@pytest.mark.slow
-def test_preflight_restores_the_contract_streams(tmp_path):
-    # a tool run before (a thrust sweep, say) slowed SERVO_OUTPUT_RAW and turned the event message off
-    from benchtool.devices.board import MavlinkBoard
-
-    path = short_campaign(tmp_path, '[[reference.step]]\nroll_deg = -45\nhold_s = 4\n'
-                                    '[[run]]\nrule = "3.12"\n')
-    with start_plant(speed=SPEED) as plant:
-        other = MavlinkBoard(plant.mavlink_url)
-        other.connect()
-        other.set_message_interval("SERVO_OUTPUT_RAW", 5)
-        other.set_message_interval("DEBUG_FLOAT_ARRAY", 0)  # rate <= 0: -1, off
-        other.close()
-        summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
-        final_records(plant)
-    assert summary["ok"], summary
-    side = read_sidecar(summary["runs"][0]["sidecar"])
-    assert side["preflight"]["streams"]["DEBUG_FLOAT_ARRAY"] == "interval"
-    assert side["events"]["event_rate_hz"] == pytest.approx(50, rel=0.1) and "warning" not in side["events"]
-    step = side["reference"]["steps"][0]
-    t0, t1 = step["echo_board_start_s"], step["board_end_s"]
-    tlog = decode_tlog(Path(summary["runs"][0]["tlog"]))
-    for mtype, stamp in (("DEBUG_FLOAT_ARRAY", "time_usec"), ("SERVO_OUTPUT_RAW", "time_usec")):
-        n = sum(1 for m in tlog[mtype] if t0 <= getattr(m, stamp) * 1e-6 < t1)
-        assert n / (t1 - t0) == pytest.approx(50, rel=0.1), mtype
 
 
 @pytest.mark.slow

@@ -1,0 +1,254 @@
+"""`run_campaign` on the in-process SimBench, checked from the far side as the wire tests check it: the plant
+board's own record (what it received, when it armed, disarmed and failed safe, its outputs), kept in memory.
+
+These moved here from tests/step/test_step_plant.py (against the replay plant process), where the same
+procedure ran over TCP at 20x and a busy host made the timing loose (bounds of 0.5 s of wall time, 10 s of
+board time). On the bench board time advances only when the procedure waits, so each bound here is the
+procedure's own (a stream period, the watchdog's poll), and every run gives the same numbers. The wire keeps
+one test per path: table 5.2 end to end, a refused parameter through the CLI, the link lost for good, SIGKILL,
+SIGTERM/SIGINT and a signed board.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from step_harness import SHORT_REFERENCE, run_sim_campaign, short_campaign
+
+from benchtool.procedures.campaign import ReferenceStep
+from benchtool.procedures.step_campaign import CampaignExists
+from benchtool.protocols.board_contract import PARAMS_BY_NAME
+from benchtool.simboard import SimBench
+
+MOT_PWM_MIN = PARAMS_BY_NAME["MOT_PWM_MIN"].default
+#: the stop after a trip: the watchdog's poll (10 ms of bench time) and one 50 Hz stamp of the host's board
+#: time, with a margin for float sums. The wire tests allowed 0.5 s of wall time (10 s of board time at 20x).
+STOP_S = 0.01 + 0.02 + 1e-6
+
+
+class MemoryRecord:
+    """The plant's --record (benchtool.plant.record.Recorder) kept in memory: the same lines."""
+
+    enabled = True
+
+    def __init__(self) -> None:
+        self.lines: list[dict[str, Any]] = []
+
+    def write(self, kind: str, t_s: float, **fields: Any) -> None:
+        self.lines.append({"kind": kind, "t_s": round(t_s, 6), **fields})
+
+    def close(self) -> None:
+        pass
+
+
+def recorded_bench(**kw: Any) -> tuple[SimBench, list[dict[str, Any]]]:
+    """A SimBench whose plant board records what it receives and does, as `benchtool plant --record`."""
+    bench = SimBench(**kw)
+    record = MemoryRecord()
+    bench.plant.rec = record
+    return bench, record.lines
+
+
+def events(records: list[dict[str, Any]], what: str) -> list[dict[str, Any]]:
+    return [r for r in records if r.get("kind") == "event" and r.get("what") == what]
+
+
+def sidecar(summary: dict[str, Any], index: int = 0) -> dict[str, Any]:
+    return json.loads(Path(summary["runs"][index]["sidecar"]).read_text(encoding="utf-8"))
+
+
+def test_every_reference_sent_reaches_the_board_once(monkeypatch, tmp_path):
+    """The count the sidecar gives is what the board received, by the board-time stamp each carries, and never
+    two at one board time. (On the wire, test_table5_2_end_to_end tolerates one short: seen in about 1 of 15
+    runs under two CPU burners, never here.)"""
+    bench, records = recorded_bench(seed=3)
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(runs=2), tmp_path)
+    assert summary["ok"] and summary["completed"] == 2
+    stamps = [r["fields"]["time_boot_ms"] * 1e-3 for r in records
+              if r["kind"] == "rx" and r["msg"] == "SET_ATTITUDE_TARGET"]
+    for index in range(2):
+        side = sidecar(summary, index)
+        steps = side["reference"]["steps"]
+        t_first, t_last = steps[0]["board_start_s"], steps[-1]["board_end_s"]
+        sent = [t for t in stamps if t_first - 2e-3 <= t < t_last]  # (stamps are truncated to ms)
+        assert len(sent) == len(set(sent)) == sum(s["sent"] for s in steps) == side["references_sent"]
+        assert all(s["sent"] >= 1 for s in steps)
+    assert len(events(records, "arm")) == 2  # armed once per run
+
+
+def test_a_collapsing_battery_ends_the_run_at_the_voltage_limit(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1, faults=["battery-collapse@4"])
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    side = sidecar(summary)
+    assert not summary["ok"] and summary["aborted"] == 1
+    assert side["outcome"] == "aborted" and side["cause"].startswith("limit voltage_V>=10.5 crossed"), side
+    assert float(side["cause"].rsplit(": ", 1)[1]) < 10.5
+    assert side["armed_board_time_s"] < 4.0
+    tripped = side["stop"]["tripped_board_time_s"]
+    # the battery's voltage streams at 2 Hz: the first reading after the collapse trips
+    assert 4.0 <= tripped <= 4.0 + 0.5 + STOP_S, tripped
+    _disarmed_at_once(records, side, after_s=4.0)
+
+
+def test_a_lost_heartbeat_disarms_the_board_at_once(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1, faults=["heartbeat-stop@4"])
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    side = sidecar(summary)
+    assert side["outcome"] == "aborted" and side["cause"].startswith("heartbeat lost"), side["cause"]
+    assert side["armed_board_time_s"] < 4.0 < side["stop"]["tripped_board_time_s"]
+    _disarmed_at_once(records, side, after_s=4.0)
+
+
+def test_an_angle_beyond_the_limit_disarms_the_board_at_once(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1)
+    camp = short_campaign(angle_limit_deg=30.0)
+    summary = run_sim_campaign(monkeypatch, bench, camp, tmp_path)
+    side = sidecar(summary)
+    assert side["cause"].startswith("limit |roll_deg|<=30 crossed")
+    assert 30 < abs(float(side["cause"].rsplit(":", 1)[1])) < 45
+    _disarmed_at_once(records, side, after_s=side["armed_board_time_s"])
+
+
+def _disarmed_at_once(records: list[dict[str, Any]], side: dict[str, Any], after_s: float) -> None:
+    """The board disarmed and its motors went to minimum within STOP_S of the trip; the host confirmed it."""
+    tripped = side["stop"]["tripped_board_time_s"]
+    disarms = [r["t_s"] for r in events(records, "disarm") if r["t_s"] > after_s]
+    assert disarms, "the board never disarmed"
+    assert tripped - 1e-6 <= disarms[0] <= tripped + STOP_S, (tripped, disarms[0])
+    assert side["stop"]["motors_min_confirmed"] is True
+    last_out = [r for r in records if r["kind"] == "outputs"][-1]
+    assert last_out["pwm_us"][:4] == [MOT_PWM_MIN] * 4
+
+
+def test_a_dropped_link_is_met_by_the_boards_own_failsafe(monkeypatch, tmp_path):
+    """Nothing of the host's reaches the board while the link is down: the board's ground-station failsafe
+    (enabled by the preflight: 1 s without the host's heartbeat, checked at 3.3 Hz) disarms by itself."""
+    bench, records = recorded_bench(seed=1, faults=["link-drop@4+3"])
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    side = sidecar(summary)
+    assert side["cause"].startswith("link silent"), side["cause"]
+    (fs,) = [e for e in events(records, "failsafe") if e["active"]]
+    disarms = [r["t_s"] for r in events(records, "disarm") if r["t_s"] > 4.0]
+    assert fs["armed"] is True and disarms[0] == fs["t_s"]
+    # from the host's last heartbeat the board had (the SimBoard beats every second of bench time)
+    last_hb = max(r["t_s"] for r in records
+                  if r["kind"] == "rx" and r["msg"] == "HEARTBEAT" and r["t_s"] < 4.0)
+    assert 1.0 < fs["t_s"] - last_hb <= 1.0 + 0.3 + 0.01, (last_hb, fs["t_s"])
+    # the host's stop went into the dead link, re-sent until the link came back (at 7 s) and confirmed
+    assert side["stop"]["stop_resent"] >= 1 and side["stop"]["motors_min_confirmed"] is True
+
+
+@pytest.mark.parametrize("bench_kw,safety,needle", [
+    ({"soc": 0.02}, {}, "battery at"),  # a nearly empty pack: below 10.5 V before anything moves
+    ({}, {"min_attitude_rate_hz": 80.0}, "ATTITUDE arrives at"),  # the board streams 50 Hz
+])
+def test_the_preflight_aborts_naming_what_is_off(monkeypatch, tmp_path, bench_kw, safety, needle):
+    bench, records = recorded_bench(seed=1, **bench_kw)
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(**safety), tmp_path)
+    assert not summary["ok"] and summary["failed"] == 1
+    assert needle in summary["cause"]
+    side = sidecar(summary)
+    assert side["outcome"] == "failed" and needle in side["cause"]
+    assert not events(records, "arm")
+    if "ATTITUDE" in needle:  # the number it names is the rate measured: the board's 50 Hz on bench time
+        rate = float(side["cause"].split("arrives at ")[1].split(" Hz")[0])
+        assert rate == pytest.approx(50.0, abs=0.5)
+
+
+def test_a_reference_by_rc_override(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1)
+    camp = short_campaign()
+    steps = (ReferenceStep(-45.0, 0.0, 0.0, 1.0), ReferenceStep(22.5, 0.0, 0.0, 1.0))
+    camp = dataclasses.replace(camp, reference=dataclasses.replace(camp.reference, via="rc", steps=steps))
+    summary = run_sim_campaign(monkeypatch, bench, camp, tmp_path)
+    assert summary["ok"], summary
+    chan1 = {r["fields"]["chan1_raw"] for r in records
+             if r["kind"] == "rx" and r["msg"] == "RC_CHANNELS_OVERRIDE"}
+    # ANGLE_MAX 45 deg: -45 deg is full stick (1000 us), 22.5 deg half (1750 us)
+    assert {1000, 1750} <= chan1
+    refs = [math.degrees(r["roll_rad"]) for r in events(records, "reference") if r["source"] == "rc-override"]
+    assert any(abs(r + 45) < 1e-6 for r in refs) and any(abs(r - 22.5) < 1e-6 for r in refs)
+
+
+def _campaign_file(tmp_path: Path) -> Path:
+    path = tmp_path / "short.toml"
+    holds = "".join(f"[[reference.step]]\nroll_deg = {s.roll_deg}\nhold_s = {s.hold_s}\n"
+                    for s in SHORT_REFERENCE)
+    path.write_text('[campaign]\nname = "short"\n[controller]\nc_T_N_per_us = 6.536e-3\nJ1_kg_m2 = 0.0145\n'
+                    + holds + '[[run]]\nrule = "periodic"\n[[run]]\nrule = "3.18"\ndelta_e = 0.1\n')
+    return path
+
+
+def test_resume_skips_finished_runs(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1)
+    path, out = _campaign_file(tmp_path), tmp_path / "logs"
+    first = run_sim_campaign(monkeypatch, bench, path, out, only=["periodic"])
+    assert first["completed"] == 1
+    tlog = Path(first["runs"][0]["tlog"])
+    before = hashlib.sha256(tlog.read_bytes()).hexdigest()
+    with pytest.raises(CampaignExists):  # the same session again without --resume: refused
+        run_sim_campaign(monkeypatch, bench, path, out)
+    n_arms = len(events(records, "arm"))
+    second = run_sim_campaign(monkeypatch, bench, path, out, resume=True)
+    assert second["ok"] and second["skipped"] == 1 and second["completed"] == 1
+    assert [r["outcome"] for r in second["runs"]] == ["skipped", "completed"]
+    assert second["dir"] == first["dir"]
+    assert hashlib.sha256(tlog.read_bytes()).hexdigest() == before  # the finished run was not touched
+    assert len(events(records, "arm")) == n_arms + 1  # only the unfinished run ran
+    # once everything is finished, --resume has nothing to do and does not even open the board
+    opened: list[str] = []
+    from benchtool.procedures import step_campaign
+
+    monkeypatch.setattr(step_campaign, "MavlinkBoard", lambda url, **kw: opened.append(url))
+    third = step_campaign.run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
+    assert third["ok"] and third["skipped"] == 2 and opened == []
+    # a campaign edited since (another c_T) is not the one those runs ran: refused, not mixed in
+    path.write_text(path.read_text().replace("c_T_N_per_us = 6.536e-3", "c_T_N_per_us = 6.9e-3"))
+    with pytest.raises(CampaignExists, match="ETC_CT"):
+        step_campaign.run_campaign("tcp:127.0.0.1:9", path, out, arm=True, resume=True)
+    assert opened == []
+
+
+def test_the_preflight_restores_the_contract_streams(monkeypatch, tmp_path):
+    """A tool run before (a thrust sweep, say) slowed SERVO_OUTPUT_RAW and turned the event message off."""
+    bench, _ = recorded_bench(seed=1)
+    other = bench.board
+    other.connect()
+    other.set_message_interval("SERVO_OUTPUT_RAW", 5)
+    other.set_message_interval("DEBUG_FLOAT_ARRAY", 0)  # rate <= 0: -1, off
+    other.close()
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    assert summary["ok"], summary
+    side = sidecar(summary)
+    assert side["preflight"]["streams"]["DEBUG_FLOAT_ARRAY"] == "interval"
+    assert 49.5 <= side["events"]["event_rate_hz"] <= 50.0 and "warning" not in side["events"]
+    step = side["reference"]["steps"][1]
+    t0, t1 = step["echo_board_start_s"], step["board_end_s"]
+    tlog = Path(summary["runs"][0]["tlog"])
+    counts = _stamped_counts(tlog, ("DEBUG_FLOAT_ARRAY", "SERVO_OUTPUT_RAW"), t0, t1)
+    for mtype, n in counts.items():
+        assert n / (t1 - t0) == pytest.approx(50, rel=0.02), mtype
+
+
+def _stamped_counts(tlog: Path, types: tuple[str, ...], t0: float, t1: float) -> dict[str, int]:
+    """How many of each type in a tlog are stamped (time_usec: board time) in [t0, t1), read by pymavlink."""
+    import os
+
+    os.environ["MAVLINK20"] = "1"
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    counts = dict.fromkeys(types, 0)
+    try:
+        while (m := log.recv_match(type=list(types))) is not None:
+            if t0 <= m.time_usec * 1e-6 < t1:
+                counts[m.get_type()] += 1
+    finally:
+        log.close()
+    return counts
