@@ -97,7 +97,7 @@ def wait_rows(raw: Path, pred, timeout_s: float = 60.0) -> list[dict]:
     raise AssertionError("the sweep never got there")
 
 
-def test_two_battery_levels_mt_sics(tmp_path):
+def test_two_battery_levels_mt_sics(tmp_path, capsys):
     """Two packs (full and ~35 %), one sweep each; fit with 2 battery bins: c_T per level within 2 % of the
     truth, the auto window within 25 us of the plant's linear window, completion stops the motor."""
     outs, truths = [], []
@@ -117,11 +117,7 @@ def test_two_battery_levels_mt_sics(tmp_path):
             outs.append(out)
     assert truths[0]["motor_gain"] == truths[1]["motor_gain"]  # same seed: the same motor on both packs
     for out, truth in zip(outs, truths, strict=True):
-        fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out), "--window", "auto",
-                              "--json", "--out", str(out / "fit")],
-                             capture_output=True, text=True, timeout=60)
-        assert fit.returncode == 0, fit.stderr
-        r = json.loads(fit.stdout)
+        r = fit_json(capsys, out, "--window", "auto", "--out", str(out / "fit"))
         lo, hi = r["window_us"]
         t_lo, t_hi = truth["linear_window_us"]
         assert abs(lo - t_lo) <= 25 and abs(hi - t_hi) <= 25, r["window_us"]
@@ -129,34 +125,25 @@ def test_two_battery_levels_mt_sics(tmp_path):
         want = truth_c_T(truth, level["loaded_voltage_V"])
         assert level["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
         assert (out / "fit" / "calibration.json").exists() and (out / "fit" / "calibration.parm").exists()
-    both = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-bins", "2",
-                           "--window", "auto", "--json"], capture_output=True, text=True, timeout=60)
-    assert both.returncode == 0, both.stderr
-    r = json.loads(both.stdout)
+    r = fit_json(capsys, tmp_path, "--battery-bins", "2", "--window", "auto")
     assert len(r["levels"]) == 2 and r["levels"][0]["voltage_V"] > r["levels"][1]["voltage_V"] + 0.3
     for lv in r["levels"]:
         assert lv["c_T_N_per_us"] == pytest.approx(truth_c_T(truths[0], lv["loaded_voltage_V"]), rel=0.02)
     # the conservative recommendation is the lower level's c_T, and c_T grows with voltage as in the truth
     assert r["c_T_N_per_us"] == min(lv["c_T_N_per_us"] for lv in r["levels"])
     assert r["c_T_vs_voltage"]["slope_N_per_us_per_V"] > 0
-    by_sweep = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-by",
-                               "sweep", "--window", "100:600", "--json"],
-                              capture_output=True, text=True, timeout=60)
-    assert by_sweep.returncode == 0, by_sweep.stderr
-    assert [lv["c_T_N_per_us"] for lv in json.loads(by_sweep.stdout)["levels"]] == pytest.approx(
+    by_sweep = fit_json(capsys, tmp_path, "--battery-by", "sweep", "--window", "100:600")
+    assert [lv["c_T_N_per_us"] for lv in by_sweep["levels"]] == pytest.approx(
         [lv["c_T_N_per_us"] for lv in r["levels"]], rel=0.01)
 
 
-def test_hx711_path(tmp_path):
+def test_hx711_path(tmp_path, capsys):
     with start_plant("--scale-pty", "--scale-protocol", "hx711-lines", *PLANT_ARGS, speed=FAST) as plant:
         out = tmp_path / "hx"
         proc = run_calibrate(plant, out, "--pwm", "1100:1600:100", "--dwell", "0.5s", protocol="hx711-lines")
         assert proc.returncode == 0, proc.stderr
         truth = plant.describe()
-    fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
-                          "100:600", "--json"], capture_output=True, text=True, timeout=60)
-    assert fit.returncode == 0, fit.stderr
-    (level,) = json.loads(fit.stdout)["levels"]
+    (level,) = fit_json(capsys, out / "raw.csv", "--window", "100:600")["levels"]
     assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
 
 
@@ -244,7 +231,7 @@ def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys
 
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM", "SIGKILL"])
-def test_signals(tmp_path, how):
+def test_signals(tmp_path, capsys, how):
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / how
         proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s"),
@@ -261,10 +248,7 @@ def test_signals(tmp_path, how):
         assert len(raw) > 10
         if how == "SIGKILL":
             assert raw.stop is None
-            fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
-                                  "100:600", "--json"], capture_output=True, text=True, timeout=60)
-            assert fit.returncode == 0, fit.stderr
-            assert json.loads(fit.stdout)["c_T_N_per_us"] > 0
+            assert fit_json(capsys, out / "raw.csv", "--window", "100:600")["c_T_N_per_us"] > 0
             # no one on the host stopped it: the board did, by its ground-station failsafe (1 s without our
             # heartbeat, checked at 3.3 Hz) or the motor test's 1 s timeout. Counted from the last message the
             # plant had from us (at or before the kill): within 1.5 s of board time
