@@ -29,6 +29,12 @@ SPEED = 10.0  # the stop paths: 0.5 s of board time is 50 ms of wall time for th
 FAST = 20.0  # the accuracy runs
 PLANT_ARGS = ("--physics-hz", "250", "--attitude-rate", "5", "--wait-client")
 PWM_MIN = 1000.0  # the plant's MOT_PWM_MIN
+#: board time (from the client's connection, --wait-client) of the faults timed into a running sweep.
+#: The sweep starts after the preflight (it listens 1.2 s of wall time for other ground stations: 12 s at
+#: speed 10) and the tare: at 18 s on an idle host, at 19-21.5 s with two CPU burners (the host's round
+#: trips take longer), so a fault at 26 s left 0.45 s of wall time; at 36 s 1.4 s. Never after the sweep's
+#: end: 25 levels of at least the settle window (0.6 s) and the dwell end after 16 + 25 x 1.1 = 43.5 s.
+FAULT_AT_S = 36.0
 
 
 def truth_c_T(truth: dict, voltage_V: float) -> float:
@@ -269,9 +275,7 @@ def test_signals(tmp_path, capsys, how):
 @pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
                                           ("scale-silent", "scale silent")])
 def test_watchdogs(tmp_path, fault, reason):
-    # board time from the client's connection: the sweep starts after the preflight (it listens 1.2 s of wall
-    # time for other ground stations: 12 s at speed 10) and the tare, near 15 s
-    t_fault = 26.0
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", f"{fault}@{t_fault:g}",
                      *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / fault

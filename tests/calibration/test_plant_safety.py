@@ -12,6 +12,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from test_plant_acceptance import (
+    FAULT_AT_S,
     PLANT_ARGS,
     PWM_MIN,
     SPEED,
@@ -38,11 +39,11 @@ def params_set(plant, name: str) -> list[float]:
 
 
 def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
-    """Nothing reaches the board from 26 s on: the motor test's own timeout (--motor-timeout, 1 s after the
-    last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the ground-station
-    failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a disarmed
-    board."""
-    t_fault = 26.0
+    """Nothing reaches the board from FAULT_AT_S on: the motor test's own timeout (--motor-timeout, 1 s
+    after the last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the
+    ground-station failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a
+    disarmed board."""
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant(*SCALE, "--fault", f"link-drop@{t_fault:g}", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "drop"
         proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "1s")
@@ -90,7 +91,7 @@ def test_a_refused_motor_test_stops_the_run_naming_command_and_result(tmp_path):
 
 
 def test_a_dead_motor_stops_the_sweep(tmp_path):
-    t_fault = 26.0
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant(*SCALE, "--fault", f"motor-fail@{t_fault:g}:1", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "dead"
         proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "0.5s")
