@@ -188,8 +188,9 @@ def test_refused_parameter_is_caught_by_the_read_back(tmp_path, capsys):
     assert all(r["value"] != 1.5 for r in events(records, "param") if r["name"] == "ETC_ALPHA")
 
 
-#: board time: after the preflight (armed at ~35-45 s: it listens 1.2 s of wall time for other ground stations
-#: first, 24 s at 20x), inside the 120 s hold
+#: board time from the host's connection (--wait-client): after the preflight (it listens 1.2 s of wall time
+#: for other ground stations first, 24 s at 20x; armed at 20-30 s with two CPU burners, counted from the
+#: plant's start), inside the 120 s hold
 FAULT_AT_S = 60.0
 LONG_HOLD = '[[reference.step]]\nroll_deg = -30\nhold_s = 120\n[[run]]\nrule = "periodic"\n'
 
@@ -201,7 +202,7 @@ def test_a_link_lost_ends_the_run_and_the_board_fails_safe(tmp_path):
     SimBench: tests/simboard/test_sim_step_campaigns.py."""
     fault, cause = f"link-drop@{FAULT_AT_S:g}+60", "link silent"
     path = short_campaign(tmp_path, LONG_HOLD)
-    with start_plant("--fault", fault, speed=SPEED) as plant:
+    with start_plant("--wait-client", "--fault", fault, speed=SPEED) as plant:
         summary = run_campaign(plant.mavlink_url, path, tmp_path / "logs", arm=True)
         records = final_records(plant)
     assert not summary["ok"] and summary["aborted"] == 1
