@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -102,6 +103,8 @@ def test_table5_2_end_to_end(tmp_path, files):
 
     sat_stamps = [r["fields"]["time_boot_ms"] * 1e-3 for r in records
                   if r.get("kind") == "rx" and r.get("msg") == "SET_ATTITUDE_TARGET"]
+    # the plant's counters (frames it could not parse are counted there, and nowhere in the record)
+    plant_counters = {k: v for r in records if r.get("kind") == "end" for k, v in r.items() if k != "kind"}
     for run in plan.runs:
         side = read_sidecar(folder / f"{run.id}.json")
         assert side["outcome"] == "completed" and side["cause"] is None
@@ -153,12 +156,16 @@ def test_table5_2_end_to_end(tmp_path, files):
         sent = sorted(t for t in sat_stamps if t_first - 2e-3 <= t < t_last)  # (stamps are truncated to ms)
         near = sorted(t for t in sat_stamps if t_first - 0.1 <= t < t_last + 0.1)
         # One short of the count sent was seen in about 1 of 15 runs under two CPU burners (sessions 1 and 2;
-        # the cause is not found: the stamps around the window are printed below for whoever looks next), so
-        # one missing is tolerated here; two missing, or two at one board time, fail.
+        # not in 8 runs of session 3 with the host's socket writes checked: no EAGAIN, no short write, no
+        # BAD_DATA at the plant). The cause is not found, so one missing is tolerated here, and said in a
+        # warning with what whoever looks next needs; two missing, or two at one board time, fail. The exact
+        # count is the SimBench's: tests/simboard/test_sim_step_campaigns.py.
         n_sent = sum(s["sent"] for s in steps)
-        assert len(sent) == len(set(sent)) and n_sent - 1 <= len(sent) <= n_sent, (
-            len(sent), len(set(sent)), [s["sent"] for s in steps], t_first, t_last, near[:3], near[-3:],
-            [(s["board_start_s"], s["board_end_s"]) for s in steps])
+        detail = (len(sent), len(set(sent)), [s["sent"] for s in steps], t_first, t_last, near[:3], near[-3:],
+                  [(s["board_start_s"], s["board_end_s"]) for s in steps], plant_counters)
+        assert len(sent) == len(set(sent)) and n_sent - 1 <= len(sent) <= n_sent, detail
+        if len(sent) < n_sent:
+            warnings.warn(f"run {run.id}: one reference short at the plant: {detail}", stacklevel=1)
         assert all(s["sent"] >= 1 for s in steps)
 
 
