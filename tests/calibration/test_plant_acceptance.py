@@ -1,6 +1,7 @@
-"""Acceptance against the replay plant (accelerated): c_T per battery level against the plant's truth, the
-auto window against its linear window, and every stop path ending with the motor at minimum within 0.5 s of
-board time in the plant's own command record.
+"""Acceptance against the replay plant (accelerated): c_T against the plant's truth over the hx711 scale
+protocol, the rotor model's ramp against its step sweep, and every stop path ending with the motor at minimum
+within 0.5 s of board time in the plant's own command record. (c_T per battery level and the auto window
+against the truth's linear window: tests/simboard/test_sim_calibration.py, deterministic on the SimBench.)
 
 The truth is `describe()`: c_T(V) = cT_ref (1 + k (V - V_ref)) at the terminal voltage, times the stand
 motor's gain. A through-origin least-squares slope of F = c_T(V) u over a window is exactly c_T at the
@@ -101,46 +102,6 @@ def wait_rows(raw: Path, pred, timeout_s: float = 60.0) -> list[dict]:
                 return rows
         time.sleep(0.05)
     raise AssertionError("the sweep never got there")
-
-
-def test_two_battery_levels_mt_sics(tmp_path, capsys):
-    """Two packs (full and ~35 %), one sweep each; fit with 2 battery bins: c_T per level within 2 % of the
-    truth, the auto window within 25 us of the plant's linear window, completion stops the motor."""
-    outs, truths = [], []
-    for k, soc in enumerate(("1.0", "0.35")):
-        with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--soc", soc, *PLANT_ARGS,
-                         speed=FAST, seed=0) as plant:
-            out = tmp_path / f"run{k}"
-            proc = run_calibrate(plant, out, "--pwm", "1050:1750:50", "--dwell", "0.5s", "--settle-window",
-                                 "0.4s")
-            assert proc.returncode == 0, proc.stderr
-            summary = json.loads(proc.stdout.strip().splitlines()[-1])
-            assert summary["reason"] == "completed"
-            stop = read_rawcsv(out / "raw.csv").stop
-            assert stop["reason"] == "completed"
-            assert_stopped_within(plant, stop["t_s"])
-            truths.append(plant.describe())
-            outs.append(out)
-    assert truths[0]["motor_gain"] == truths[1]["motor_gain"]  # same seed: the same motor on both packs
-    for out, truth in zip(outs, truths, strict=True):
-        r = fit_json(capsys, out, "--window", "auto", "--out", str(out / "fit"))
-        lo, hi = r["window_us"]
-        t_lo, t_hi = truth["linear_window_us"]
-        assert abs(lo - t_lo) <= 25 and abs(hi - t_hi) <= 25, r["window_us"]
-        (level,) = r["levels"]
-        want = truth_c_T(truth, level["loaded_voltage_V"])
-        assert level["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
-        assert (out / "fit" / "calibration.json").exists() and (out / "fit" / "calibration.parm").exists()
-    r = fit_json(capsys, tmp_path, "--battery-bins", "2", "--window", "auto")
-    assert len(r["levels"]) == 2 and r["levels"][0]["voltage_V"] > r["levels"][1]["voltage_V"] + 0.3
-    for lv in r["levels"]:
-        assert lv["c_T_N_per_us"] == pytest.approx(truth_c_T(truths[0], lv["loaded_voltage_V"]), rel=0.02)
-    # the conservative recommendation is the lower level's c_T, and c_T grows with voltage as in the truth
-    assert r["c_T_N_per_us"] == min(lv["c_T_N_per_us"] for lv in r["levels"])
-    assert r["c_T_vs_voltage"]["slope_N_per_us_per_V"] > 0
-    by_sweep = fit_json(capsys, tmp_path, "--battery-by", "sweep", "--window", "100:600")
-    assert [lv["c_T_N_per_us"] for lv in by_sweep["levels"]] == pytest.approx(
-        [lv["c_T_N_per_us"] for lv in r["levels"]], rel=0.01)
 
 
 def test_hx711_path(tmp_path, capsys):

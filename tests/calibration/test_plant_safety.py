@@ -118,8 +118,11 @@ class OtherStation:
         self.next = 0.0
 
     def pump(self) -> None:
-        if time.monotonic() >= self.next:
-            self.next = time.monotonic() + 1.0
+        now = time.monotonic()
+        if now >= self.next:
+            # on a 1 s cadence (not 1 s after a late beat: the tool listens 1.2 s for other stations, and a
+            # busy host's late wake-ups would add up to more than its 0.2 s margin)
+            self.next = self.next + 1.0 if now < self.next + 0.5 else now + 1.0
             self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         while self.conn.recv_match(blocking=False) is not None:
             pass

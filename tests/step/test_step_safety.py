@@ -28,9 +28,12 @@ class OtherStation(threading.Thread):
         self.acks: list[int] = []
 
     def run(self) -> None:
+        end = time.monotonic()
         while not self.stop.is_set():
             self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            end = time.monotonic() + 1.0
+            # on a 1 s cadence (not 1 s after a late beat: the campaign listens 1.2 s for other stations, and
+            # this thread's late wake-ups on a busy host would add up to more than that 0.2 s margin)
+            end = end + 1.0 if time.monotonic() < end + 0.5 else time.monotonic() + 1.0
             while time.monotonic() < end and not self.stop.is_set():
                 msg = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
                 if msg is not None and msg.target_system == 254:
