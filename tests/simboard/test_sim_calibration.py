@@ -3,15 +3,15 @@ fitted by `benchtool fit` (in-process), c_T per level and the auto window compar
 
 Moved here from tests/calibration/test_plant_acceptance.py (`test_two_battery_levels_mt_sics`, against the
 replay plant process at 20x): with two CPU burners the host's command latency there moved the 1100 us
-level's readings enough for the auto window to start 50 us late (seen once: [150, 600] against the truth's
+level's readings enough for the auto window to start 50 us late (2 runs of 2: [150, 600] against the truth's
 [100, 600]). That is the wire's timing, not the fit's: here board time advances only while the sweep waits,
 so the fit sees what the procedure measures, the same every run. The calibrate CLI end to end over the wire
 stays in tests/calibration (the hx711 path, the streams, the stop paths).
 
-The truth is `describe()`: c_T(V) = cT_ref (1 + k (V - V_ref)) at the terminal voltage, times the stand
-motor's gain. A through-origin least-squares slope of F = c_T(V) u over a window is exactly c_T at the
-u²-weighted mean terminal voltage (c_T is linear in V), which the fit reports as loaded_voltage_V: that is
-what is compared.
+The truth is the plant's own (benchtool.plant.truth.Truth): c_T(V) = cT_ref (1 + k (V - V_ref)) at the
+terminal voltage, times the stand motor's gain. A through-origin least-squares slope of F = c_T(V) u over a
+window is exactly c_T at the u²-weighted mean terminal voltage (c_T is linear in V), which the fit reports
+as loaded_voltage_V: that is what is compared.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ from typing import Any
 import pytest
 from sweep_harness import run_sim_sweep
 
+from benchtool.plant.truth import Truth
 from benchtool.procedures.thrust_sweep import SettleSpec, plan_sweep
 from benchtool.simboard import SimBench
 
 
-def truth_c_T(truth: dict[str, Any], voltage_V: float) -> float:
-    m = truth["airframe"]["motors"]
-    gain = truth["motor_gain"][truth["airframe"]["thrust_stand"]["motor"] - 1]
-    return gain * m["cT_ref_N_per_us"] * (1 + m["cT_per_volt"] * (voltage_V - m["cT_ref_voltage_V"]))
+def truth_c_T(truth: Truth, voltage_V: float) -> float:
+    """The stand motor's true c_T at a terminal voltage: the plant's own c_T(V) times that motor's gain."""
+    return truth.motor_gain[truth.airframe["thrust_stand"]["motor"] - 1] * truth.c_T(voltage_V)
 
 
 def fit_json(capsys: pytest.CaptureFixture[str], target: Path, *args: str) -> dict[str, Any]:
@@ -58,13 +58,13 @@ def test_two_battery_levels(tmp_path, capsys):
         assert run.guard.reason == "completed", run.error
         assert run.raw.stop["reason"] == "completed"
         assert run.at_stops[0][1] == [1000] * 4  # the motor at minimum when the guard stopped it
-        truths.append(run.bench.describe()["truth"])
+        truths.append(run.bench.truth)
         outs.append(out)
-    assert truths[0]["motor_gain"] == truths[1]["motor_gain"]  # same seed: the same motor on both packs
+    assert truths[0].motor_gain == truths[1].motor_gain  # same seed: the same motor on both packs
     for out, truth in zip(outs, truths, strict=True):
         r = fit_json(capsys, out, "--window", "auto", "--out", str(out / "fit"))
         lo, hi = r["window_us"]
-        t_lo, t_hi = truth["linear_window_us"]
+        t_lo, t_hi = truth.describe()["linear_window_us"]
         assert abs(lo - t_lo) <= 25 and abs(hi - t_hi) <= 25, r["window_us"]
         (level,) = r["levels"]
         assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
