@@ -1,6 +1,7 @@
-"""Acceptance against the replay plant (accelerated): c_T per battery level against the plant's truth, the
-auto window against its linear window, and every stop path ending with the motor at minimum within 0.5 s of
-board time in the plant's own command record.
+"""Acceptance against the replay plant (accelerated): c_T against the plant's truth over the hx711 scale
+protocol, the rotor model's ramp against its step sweep, and every stop path ending with the motor at minimum
+within 0.5 s of board time in the plant's own command record. (c_T per battery level and the auto window
+against the truth's linear window: tests/simboard/test_sim_calibration.py, deterministic on the SimBench.)
 
 The truth is `describe()`: c_T(V) = cT_ref (1 + k (V - V_ref)) at the terminal voltage, times the stand
 motor's gain. A through-origin least-squares slope of F = c_T(V) u over a window is exactly c_T at the
@@ -29,6 +30,12 @@ SPEED = 10.0  # the stop paths: 0.5 s of board time is 50 ms of wall time for th
 FAST = 20.0  # the accuracy runs
 PLANT_ARGS = ("--physics-hz", "250", "--attitude-rate", "5", "--wait-client")
 PWM_MIN = 1000.0  # the plant's MOT_PWM_MIN
+#: board time (from the client's connection, --wait-client) of the faults timed into a running sweep.
+#: The sweep starts after the preflight (it listens 1.2 s of wall time for other ground stations: 12 s at
+#: speed 10) and the tare: at 18 s on an idle host, at 19-21.5 s with two CPU burners (the host's round
+#: trips take longer), so a fault at 26 s left 0.45 s of wall time; at 36 s 1.4 s. Never after the sweep's
+#: end: 25 levels of at least the settle window (0.6 s) and the dwell end after 16 + 25 x 1.1 = 43.5 s.
+FAULT_AT_S = 36.0
 
 
 def truth_c_T(truth: dict, voltage_V: float) -> float:
@@ -97,66 +104,13 @@ def wait_rows(raw: Path, pred, timeout_s: float = 60.0) -> list[dict]:
     raise AssertionError("the sweep never got there")
 
 
-def test_two_battery_levels_mt_sics(tmp_path):
-    """Two packs (full and ~35 %), one sweep each; fit with 2 battery bins: c_T per level within 2 % of the
-    truth, the auto window within 25 us of the plant's linear window, completion stops the motor."""
-    outs, truths = [], []
-    for k, soc in enumerate(("1.0", "0.35")):
-        with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--soc", soc, *PLANT_ARGS,
-                         speed=FAST, seed=0) as plant:
-            out = tmp_path / f"run{k}"
-            proc = run_calibrate(plant, out, "--pwm", "1050:1750:50", "--dwell", "0.5s", "--settle-window",
-                                 "0.4s")
-            assert proc.returncode == 0, proc.stderr
-            summary = json.loads(proc.stdout.strip().splitlines()[-1])
-            assert summary["reason"] == "completed"
-            stop = read_rawcsv(out / "raw.csv").stop
-            assert stop["reason"] == "completed"
-            assert_stopped_within(plant, stop["t_s"])
-            truths.append(plant.describe())
-            outs.append(out)
-    assert truths[0]["motor_gain"] == truths[1]["motor_gain"]  # same seed: the same motor on both packs
-    for out, truth in zip(outs, truths, strict=True):
-        fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out), "--window", "auto",
-                              "--json", "--out", str(out / "fit")],
-                             capture_output=True, text=True, timeout=60)
-        assert fit.returncode == 0, fit.stderr
-        r = json.loads(fit.stdout)
-        lo, hi = r["window_us"]
-        t_lo, t_hi = truth["linear_window_us"]
-        assert abs(lo - t_lo) <= 25 and abs(hi - t_hi) <= 25, r["window_us"]
-        (level,) = r["levels"]
-        want = truth_c_T(truth, level["loaded_voltage_V"])
-        assert level["c_T_N_per_us"] == pytest.approx(want, rel=0.02)
-        assert (out / "fit" / "calibration.json").exists() and (out / "fit" / "calibration.parm").exists()
-    both = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-bins", "2",
-                           "--window", "auto", "--json"], capture_output=True, text=True, timeout=60)
-    assert both.returncode == 0, both.stderr
-    r = json.loads(both.stdout)
-    assert len(r["levels"]) == 2 and r["levels"][0]["voltage_V"] > r["levels"][1]["voltage_V"] + 0.3
-    for lv in r["levels"]:
-        assert lv["c_T_N_per_us"] == pytest.approx(truth_c_T(truths[0], lv["loaded_voltage_V"]), rel=0.02)
-    # the conservative recommendation is the lower level's c_T, and c_T grows with voltage as in the truth
-    assert r["c_T_N_per_us"] == min(lv["c_T_N_per_us"] for lv in r["levels"])
-    assert r["c_T_vs_voltage"]["slope_N_per_us_per_V"] > 0
-    by_sweep = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(tmp_path), "--battery-by",
-                               "sweep", "--window", "100:600", "--json"],
-                              capture_output=True, text=True, timeout=60)
-    assert by_sweep.returncode == 0, by_sweep.stderr
-    assert [lv["c_T_N_per_us"] for lv in json.loads(by_sweep.stdout)["levels"]] == pytest.approx(
-        [lv["c_T_N_per_us"] for lv in r["levels"]], rel=0.01)
-
-
-def test_hx711_path(tmp_path):
+def test_hx711_path(tmp_path, capsys):
     with start_plant("--scale-pty", "--scale-protocol", "hx711-lines", *PLANT_ARGS, speed=FAST) as plant:
         out = tmp_path / "hx"
         proc = run_calibrate(plant, out, "--pwm", "1100:1600:100", "--dwell", "0.5s", protocol="hx711-lines")
         assert proc.returncode == 0, proc.stderr
         truth = plant.describe()
-    fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
-                          "100:600", "--json"], capture_output=True, text=True, timeout=60)
-    assert fit.returncode == 0, fit.stderr
-    (level,) = json.loads(fit.stdout)["levels"]
+    (level,) = fit_json(capsys, out / "raw.csv", "--window", "100:600")["levels"]
     assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
 
 
@@ -246,7 +200,7 @@ def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys
 
 
 @pytest.mark.parametrize("how", ["SIGINT", "SIGTERM", "SIGKILL"])
-def test_signals(tmp_path, how):
+def test_signals(tmp_path, capsys, how):
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / how
         proc = subprocess.Popen(calibrate_argv(plant, out, "--pwm", "1100:1700:50", "--dwell", "1s"),
@@ -263,10 +217,7 @@ def test_signals(tmp_path, how):
         assert len(raw) > 10
         if how == "SIGKILL":
             assert raw.stop is None
-            fit = subprocess.run([sys.executable, "-m", "benchtool", "fit", str(out / "raw.csv"), "--window",
-                                  "100:600", "--json"], capture_output=True, text=True, timeout=60)
-            assert fit.returncode == 0, fit.stderr
-            assert json.loads(fit.stdout)["c_T_N_per_us"] > 0
+            assert fit_json(capsys, out / "raw.csv", "--window", "100:600")["c_T_N_per_us"] > 0
             # no one on the host stopped it: the board did, by its ground-station failsafe (1 s without our
             # heartbeat, checked at 3.3 Hz) or the motor test's 1 s timeout. Counted from the last message the
             # plant had from us (at or before the kill): within 1.5 s of board time
@@ -287,9 +238,7 @@ def test_signals(tmp_path, how):
 @pytest.mark.parametrize("fault,reason", [("heartbeat-stop", "heartbeat lost"),
                                           ("scale-silent", "scale silent")])
 def test_watchdogs(tmp_path, fault, reason):
-    # board time from the client's connection: the sweep starts after the preflight (it listens 1.2 s of wall
-    # time for other ground stations: 12 s at speed 10) and the tare, near 15 s
-    t_fault = 26.0
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--fault", f"{fault}@{t_fault:g}",
                      *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / fault

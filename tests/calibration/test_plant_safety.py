@@ -12,6 +12,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 from test_plant_acceptance import (
+    FAULT_AT_S,
     PLANT_ARGS,
     PWM_MIN,
     SPEED,
@@ -38,11 +39,11 @@ def params_set(plant, name: str) -> list[float]:
 
 
 def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
-    """Nothing reaches the board from 26 s on: the motor test's own timeout (--motor-timeout, 1 s after the
-    last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the ground-station
-    failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a disarmed
-    board."""
-    t_fault = 26.0
+    """Nothing reaches the board from FAULT_AT_S on: the motor test's own timeout (--motor-timeout, 1 s
+    after the last keep-alive, which was at or before the fault) stops the motor. ArduCopter suspends the
+    ground-station failsafe during a motor test (its SITL showed it), so the failsafe fires only after, on a
+    disarmed board."""
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant(*SCALE, "--fault", f"link-drop@{t_fault:g}", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "drop"
         proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "1s")
@@ -97,7 +98,7 @@ def test_a_motor_the_frame_lacks_stops_the_run_before_anything_moves(tmp_path):
 
 
 def test_a_dead_motor_stops_the_sweep(tmp_path):
-    t_fault = 26.0
+    t_fault = FAULT_AT_S  # inside the sweep, on a busy host too
     with start_plant(*SCALE, "--fault", f"motor-fail@{t_fault:g}:1", *PLANT_ARGS, speed=SPEED) as plant:
         out = tmp_path / "dead"
         proc = run_calibrate(plant, out, "--pwm", "1100:1700:25", "--dwell", "0.5s")
@@ -124,8 +125,11 @@ class OtherStation:
         self.next = 0.0
 
     def pump(self) -> None:
-        if time.monotonic() >= self.next:
-            self.next = time.monotonic() + 1.0
+        now = time.monotonic()
+        if now >= self.next:
+            # on a 1 s cadence (not 1 s after a late beat: the tool listens 1.2 s for other stations, and a
+            # busy host's late wake-ups would add up to more than its 0.2 s margin)
+            self.next = self.next + 1.0 if now < self.next + 0.5 else now + 1.0
             self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         while self.conn.recv_match(blocking=False) is not None:
             pass
