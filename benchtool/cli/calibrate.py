@@ -139,6 +139,9 @@ def build_parser():
     p.add_argument("--lever-ratio", type=float, default=1.0, help="thrust per unit force on the scale")
     p.add_argument("--heartbeat-timeout", type=float, default=5.0, help="s to wait for the first heartbeat")
     p.add_argument("--scale-timeout", type=float, default=3.0, help="s to wait for the scale's first reading")
+    p.add_argument("--scale-silence", type=float, default=1.0, metavar="S",
+                   help="stop when the scale has said nothing for S s of board time (default 1; raise it for "
+                        "a scale that prints slower than twice a second)")
     p.add_argument("--out", type=Path, help="output folder (raw.csv, run.json, steps.csv)")
     p.add_argument("--yes", action="store_true", help="skip the operator's confirmation")
     p.add_argument("--dry-run", action="store_true", help="print the planned steps and expected duration")
@@ -175,6 +178,7 @@ def _plan(args):
     check_number("--lever-ratio", args.lever_ratio, gt=0)
     check_number("--heartbeat-timeout", args.heartbeat_timeout, gt=0, unit=" s")
     check_number("--scale-timeout", args.scale_timeout, gt=0, unit=" s")
+    check_number("--scale-silence", args.scale_silence, gt=0, unit=" s")
     for flag, baud in (("--baud", args.baud), ("--scale-baud", args.scale_baud)):
         if baud <= 0:
             raise UsageError(f"{flag} must be a positive baud rate, got {baud}")
@@ -249,7 +253,7 @@ def _run_in(args, plan, settle, typical_s: float, motor_timeout: float) -> int:
         scale_store=args.scale_store, out=args.out, motor=args.motor, use_servo=args.servo,
         lever_ratio=args.lever_ratio, motor_timeout_s=motor_timeout, limits=tuple(args.limit),
         allow_other_gcs=args.allow_other_gcs, heartbeat_timeout_s=args.heartbeat_timeout,
-        scale_timeout_s=args.scale_timeout,
+        scale_timeout_s=args.scale_timeout, scale_silence_s=args.scale_silence,
         parameters={k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()})
 
     def warn(line: str) -> None:

@@ -80,6 +80,7 @@ class CalibrationSetup:
     allow_other_gcs: bool = False
     heartbeat_timeout_s: float = 5.0
     scale_timeout_s: float = 3.0
+    scale_silence_s: float = 1.0  # the scale watch: no reading for this long (board time) stops the run
     #: the options as given (recorded in raw.csv's metadata)
     parameters: dict[str, Any] = field(default_factory=dict)
 
@@ -174,7 +175,7 @@ class _Calibration:
         # ArduPilot heartbeats at 1 Hz: "lost for more than 1 s" then means no heartbeat for two periods
         guard.watch("heartbeat", lambda: max(board.heartbeat_age_s, board.heartbeat_age_wall_s),
                     1.0 if hb_fast else 2.0)
-        guard.watch("scale", scale.age_s, 1.0)
+        guard.watch("scale", scale.age_s, setup.scale_silence_s)
         guard.add_limits(setup.limits)
 
     def sweep(self, settle: SettleSpec) -> None:

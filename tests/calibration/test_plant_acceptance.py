@@ -155,7 +155,9 @@ def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys
                                   "--dwell", "0.5s"))):
         with start_plant("--scale-pty", "--scale-protocol", "mt-sics", "--airframe", str(airframe),
                          *PLANT_ARGS, speed=FAST, seed=0) as plant:
-            proc = run_calibrate(plant, tmp_path / name, *extra)
+            # 3 s of board time without a reading, not 1: at speed 20 the default is 50 ms of this host's
+            # time, and a busy CI machine stalled it 55 ms once (the silent-scale stop has its own tests)
+            proc = run_calibrate(plant, tmp_path / name, *extra, "--scale-silence", "3")
             assert proc.returncode == 0, proc.stderr
             truths[name] = plant.describe()
     truth = truths["steps"]
