@@ -36,3 +36,20 @@ def controller_spec(shared: Path) -> Path:
     if not (path / "controller-vectors.json").is_file():
         pytest.skip("shared/design/controller-vectors.json not present")
     return path
+
+
+@pytest.fixture(scope="session")
+def rotor_airframe(tmp_path_factory) -> Path:
+    """The default airframe with the rotor thrust model (fitted to the shared xNova data) and a pack ten
+    times larger: battery drain over the minute-long sweeps (about 1 % of c_T between a 20 s step sweep and
+    a 50 s ramp on the 2200 mAh pack) is left out, so that what is compared is the reading method."""
+    from benchtool.plant.truth import DEFAULT_AIRFRAME
+
+    text = DEFAULT_AIRFRAME.read_text()
+    for old, new in (('model = "linear"', 'model = "rotor"'),
+                     ("capacity_mAh = 2200.0", "capacity_mAh = 22000.0")):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path_factory.mktemp("airframes") / "rotor.toml"
+    path.write_text(text)
+    return path

@@ -114,22 +114,6 @@ def test_hx711_path(tmp_path, capsys):
     assert level["c_T_N_per_us"] == pytest.approx(truth_c_T(truth, level["loaded_voltage_V"]), rel=0.02)
 
 
-def rotor_airframe(tmp_path: Path) -> Path:
-    """The default airframe with the rotor thrust model (fitted to the shared xNova data) and a pack ten
-    times larger: battery drain over the minute-long sweeps (about 1 % of c_T between a 20 s step sweep and
-    a 50 s ramp on the 2200 mAh pack) is left out, so that what is compared is the reading method."""
-    from benchtool.plant.truth import DEFAULT_AIRFRAME
-
-    text = DEFAULT_AIRFRAME.read_text()
-    for old, new in (('model = "linear"', 'model = "rotor"'),
-                     ("capacity_mAh = 2200.0", "capacity_mAh = 22000.0")):
-        assert old in text
-        text = text.replace(old, new)
-    path = tmp_path / "rotor.toml"
-    path.write_text(text)
-    return path
-
-
 def fit_json(capsys, out: Path, *args: str) -> dict:
     """`benchtool fit ... --json` in-process (no interpreter start-up per fit)."""
     from benchtool.cli import fit as fit_cli
@@ -140,13 +124,13 @@ def fit_json(capsys, out: Path, *args: str) -> dict:
     return json.loads(cap.out)
 
 
-def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys):
+def test_rotor_ramp_and_step_sweeps_agree_within_the_hysteresis(tmp_path, capsys, rotor_airframe):
     """The rotor model: a step sweep and a ramp sweep (25 us/s) of the same motor; with the same window and
     options (the ramp binned at the step sweep's 50 us) their c_T agree within the hysteresis the ramp
     reports (down minus up, positive: the motor's lag; as c_T, the most a thrust difference that large can
     move the slope), through the origin over [100, 600] and affine over the step sweep's auto window; the
     lag bounds the motor's time constant near the truth."""
-    airframe = rotor_airframe(tmp_path)
+    airframe = rotor_airframe
     truths = {}
     # a whole second per step: through the origin a curved rotor's c_T depends on which levels it is fitted
     # at, so every level must give a plateau (three settled samples; the scale reads ten times a second)

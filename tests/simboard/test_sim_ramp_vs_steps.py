@@ -15,22 +15,8 @@ import pytest
 from sweep_harness import run_sim_sweep
 
 from benchtool.cli import fit as fit_cli
-from benchtool.plant.truth import DEFAULT_AIRFRAME
 from benchtool.procedures.thrust_sweep import SettleSpec, plan_sweep
 from benchtool.simboard import SimBench
-
-
-def rotor_airframe(tmp_path: Path) -> Path:
-    """The default airframe with the rotor thrust model and a pack ten times larger (the drain over the
-    minute-long sweeps left out: what is compared is the reading method)."""
-    text = DEFAULT_AIRFRAME.read_text()
-    for old, new in (('model = "linear"', 'model = "rotor"'),
-                     ("capacity_mAh = 2200.0", "capacity_mAh = 22000.0")):
-        assert old in text
-        text = text.replace(old, new)
-    path = tmp_path / "rotor.toml"
-    path.write_text(text)
-    return path
 
 
 def fit(raw: Path, *args: str) -> dict:
@@ -41,9 +27,9 @@ def fit(raw: Path, *args: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def sweeps(tmp_path_factory):
+def sweeps(tmp_path_factory, rotor_airframe):
     tmp = tmp_path_factory.mktemp("rotor")
-    airframe = rotor_airframe(tmp)
+    airframe = rotor_airframe
     runs = {}
     for name, plan, settle in (
             ("steps", plan_sweep(1050, 1750, 50, dwell_s=1.0), SettleSpec(window_s=0.4)),
