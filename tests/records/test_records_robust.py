@@ -1,5 +1,5 @@
-"""Hundreds of randomly corrupted and truncated copies (seeded) of the real .bin and of a generated tlog:
-the readers never raise, and every message pymavlink also decodes from the same bytes at the same offset
+"""120 randomly corrupted and truncated copies (seeded) of the real .bin and of a generated tlog: the
+readers never raise, and every message pymavlink also decodes from the same bytes at the same offset
 has pymavlink's values."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from records_ref import corrupt, expand, make_tlog, pymavlink_dataflash_at, pyma
 
 from benchtool.records import read_dataflash, read_tlog
 
-COPIES = 100  # of each log: 200 corrupted copies in all
+COPIES = 60  # of each log, 120 corrupted copies in all (100 each cost about 30 s of the suite)
 
 
 def _ours_at(log) -> dict:
