@@ -124,8 +124,11 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         assert res.returncode == 0, res.stderr
     from_tlog, from_bin = updates(work / "tlog"), updates(work / "bin")
     assert (from_tlog["source"], from_bin["source"]) == ("event-messages", "dataflash-etc")
-    assert from_tlog["baseline_samples"] == from_bin["baseline_samples"] == 250
-    assert 0 < from_tlog["updates"] < 250  # the rule triggers at a fraction of the samples
+    # 250 control samples in the 5 s window at 50 Hz; 199 once with two CPU burners (the firmware ran its
+    # script late: both logs agreed on it), so the count is the two logs' agreement, near 250
+    samples = from_tlog["baseline_samples"]
+    assert samples == from_bin["baseline_samples"] and 150 <= samples <= 250
+    assert 0 < from_tlog["updates"] < samples  # the rule triggers at a fraction of the samples
     assert from_tlog["updates"] == from_bin["updates"]
     # ArduCopter's ATTITUDE_TARGET is its own target: the reference comes from the runner's sidecar, and
     # the stand followed it (a 90 deg step that rises)
