@@ -135,7 +135,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     run = json.loads((work / "tlog" / "metrics.json").read_text())["runs"][0]
     assert "sidecar" in run["reference_source"]
     big = [s for s in run["steps"] if abs(s["ref_end_deg"] - s["ref_start_deg"]) > 80]
-    assert big and big[0]["rise_time_s"] is not None and big[0]["rise_time_s"] < 2.0
+    assert big and big[0]["rise_time_s"] is not None and big[0]["rise_time_s"] < 2.0, big[:1]
 
 
 @pytest.fixture(scope="module")
