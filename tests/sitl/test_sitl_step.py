@@ -176,7 +176,11 @@ def test_ctrl_c_during_a_step_run_stops_the_motors(lua_sitl, work):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S
+    # seen once at 14.6 s under two CPU burners (1 full run in 7, not reproduced): say what the tool printed
+    # and what the firmware drove after the signal, for whoever meets it next
+    after = [(round(t - t_signal, 3), pwm[:4])
+             for t, pwm in list(plant.backend.servo.changes) if t >= t_signal]
+    assert stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, (proc.stderr.read()[-3000:], after[:40])
 
 
 def test_a_hung_host_during_a_step_run_stops_the_motors(lua_sitl, work):
