@@ -20,14 +20,20 @@ def source_name(source: Source) -> str:
     return str(getattr(source, "name", "<bytes>" if isinstance(source, bytes | bytearray) else "<stream>"))
 
 
+def _log_path(source: str | os.PathLike) -> Path:
+    """The path of a log file; LogReadError for a folder (open() would say only "Is a directory")."""
+    path = Path(source)
+    if path.is_dir():
+        raise LogReadError(f"{path} is a directory, not a log")
+    return path
+
+
 def load_bytes(source: Source) -> np.ndarray:
     """The whole source as a read-only uint8 array (a path, a binary file object or bytes)."""
     if isinstance(source, bytes | bytearray | memoryview):
         return np.frombuffer(source, dtype=np.uint8)
     if isinstance(source, str | os.PathLike):
-        path = Path(source)
-        if path.is_dir():
-            raise LogReadError(f"{path} is a directory, not a log")
+        path = _log_path(source)
         with open(path, "rb") as fh:
             return np.frombuffer(fh.read(), dtype=np.uint8)
     if hasattr(source, "read"):
@@ -89,9 +95,7 @@ def load_padded(source: Source, pad: int) -> tuple[np.ndarray, int]:
         buf[:n] = source
         return buf, n
     if isinstance(source, str | os.PathLike):
-        path = Path(source)
-        if path.is_dir():
-            raise LogReadError(f"{path} is a directory, not a log")
+        path = _log_path(source)
         with open(path, "rb") as fh:
             n = os.fstat(fh.fileno()).st_size
             buf = _zeroed(n + pad + (n + pad + 1) % 2)
@@ -112,9 +116,7 @@ def load_mapped(source: Source) -> np.ndarray:
     if isinstance(source, np.ndarray):
         return source
     if isinstance(source, str | os.PathLike):
-        path = Path(source)
-        if path.is_dir():
-            raise LogReadError(f"{path} is a directory, not a log")
+        path = _log_path(source)
         with open(path, "rb") as fh:
             n = os.fstat(fh.fileno()).st_size
             populate = getattr(mmap, "MAP_POPULATE", 0)
