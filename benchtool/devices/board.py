@@ -286,11 +286,14 @@ class MavlinkBoard(BoardLink, BoardParams):
             self.rc_release()
         except Exception as exc:
             problems.append(f"rc release: {exc}")
-        if self.armed:
-            try:
-                self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM, wait_ack=False)
-            except Exception as exc:
-                problems.append(f"disarm: {exc}")
+        # always, not only when the host believes the board armed: the armed state comes from a 1 Hz
+        # heartbeat, so a stop in the second after an arm command would skip the disarm while the board
+        # is armed and its script drives the motors (seen on SITL: the outputs ran 14.6 s, until the
+        # firmware's own auto-disarm). A disarm of a disarmed board is accepted and changes nothing.
+        try:
+            self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM, wait_ack=False)
+        except Exception as exc:
+            problems.append(f"disarm: {exc}")
         return problems
 
     def arm(self, timeout_s: float = 3.0, force: bool = False) -> None:

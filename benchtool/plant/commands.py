@@ -36,8 +36,7 @@ def dispatch(board: Board, msg) -> int | None:
     handler = _HANDLERS.get(msg.command)
     if handler is None:
         return M.MAV_RESULT_UNSUPPORTED
-    disarm = msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 == 0  # anyone may stop the motors
-    if msg.command in _MOTOR_COMMANDS and not disarm and not board.may_drive(msg):
+    if msg.command in _MOTOR_COMMANDS and not _is_stop(msg) and not board.may_drive(msg):
         assert board.owner is not None
         board.rec.write("event", board.t, what="denied-not-owner", command=msg.command,
                         src=list(board.requester(msg)), owner=list(board.owner))
@@ -48,6 +47,15 @@ def dispatch(board: Board, msg) -> int | None:
     if result == M.MAV_RESULT_ACCEPTED and board.owner is None and running:
         board.owner = board.requester(msg)
     return result
+
+
+def _is_stop(msg) -> bool:
+    """Anyone may stop the motors: a disarm, or the motor test's end-of-test pulse (a PWM outside
+    800-2200 us, which ends ArduCopter's test at once)."""
+    if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        return msg.param1 == 0
+    return (msg.command == M.MAV_CMD_DO_MOTOR_TEST and int(msg.param2) == M.MOTOR_TEST_THROTTLE_PWM
+            and not RC_MIN_LIMIT_PWM <= msg.param3 <= RC_MAX_LIMIT_PWM)
 
 
 def arm_disarm(board: Board, msg) -> int:
@@ -67,7 +75,10 @@ def arm_disarm(board: Board, msg) -> int:
             board.statustext(M.MAV_SEVERITY_INFO, "Arming motors")
         return M.MAV_RESULT_ACCEPTED
     if msg.param1 == 0:
-        stop_outputs(board, "disarmed")
+        # a disarm of a disarmed board is ACCEPTED and changes nothing, a running motor test included: seen
+        # on ArduCopter 4.5 SITL (the test ran on at its PWM); the pulse outside 800-2200 us ends a test
+        if board.armed:
+            stop_outputs(board, "disarmed")
         return M.MAV_RESULT_ACCEPTED
     return M.MAV_RESULT_DENIED
 

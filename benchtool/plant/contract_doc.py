@@ -30,7 +30,7 @@ _COMMANDS = f"""\
 
 | command | params | semantics |
 |---|---|---|
-| MAV_CMD_COMPONENT_ARM_DISARM (400) | p1 = 1 arm, 0 disarm; p2 = {bc.FORCE_ARM_DISARM} force | arming starts the onboard controller from a fresh update (the rule is reset); disarming puts every motor output to `MOT_PWM_MIN` at once and ends a motor test. Arming is refused (FAILED) while a motor test runs. |
+| MAV_CMD_COMPONENT_ARM_DISARM (400) | p1 = 1 arm, 0 disarm; p2 = {bc.FORCE_ARM_DISARM} force | arming starts the onboard controller from a fresh update (the rule is reset); disarming an armed board puts every motor output to `MOT_PWM_MIN` at once; a disarm of a disarmed board is ACCEPTED and changes nothing, a running motor test included (as ArduCopter 4.5 SITL: the test's pulse outside 800-2200 us ends it). Arming is refused (FAILED) while a motor test runs. |
 | MAV_CMD_DO_MOTOR_TEST (209) | p1 motor (1-4), p2 throttle type (0 %, 1 PWM, 2 pilot = RC channel 3), p3 value, p4 timeout (s, at most 600), p5 motor count, p6 order | ArduCopter's semantics: the motor runs at the value until the timeout, then every motor goes to `MOT_PWM_MIN`; a re-send while the test runs updates the value and restarts the timer; with a count > 1 the output pauses for half the timeout and the next motor runs. PWM outside 800-2200 stops the test. As ArduCopter, p1 is the motor's *test order* (A = 1, clockwise from front right on X frames; the letters of a ground station's motor test), whatever p6 says, mapped to outputs by `FRAME_CLASS`/`FRAME_TYPE` (quad X: A-D = outputs 1, 4, 2, 3; `benchtool.protocols.motor_order`), and only the motor under test is written: switching to another motor leaves the previous one where it was (all at minimum when the test starts and during a pause). HEARTBEAT shows the motors armed during a test (as ArduCopter). As ArduCopter, refused (FAILED) while the vehicle is armed, and a number the frame does not have is ACCEPTED and spins nothing (a host must read `FRAME_CLASS`/`FRAME_TYPE` to know). |
 | MAV_CMD_SET_MESSAGE_INTERVAL (511) | p1 message id, p2 interval (us; 0 default, -1 off) | for the streams below; the event message can only be switched off (-1) or on (0) since it goes with the control loop |
 | MAV_CMD_GET_MESSAGE_INTERVAL (510) | p1 message id | answered by MESSAGE_INTERVAL |
@@ -51,7 +51,7 @@ A real board must offer these three parameters with ArduPilot's meaning.
 **One controller at a time (the replay plant's rule, not ArduPilot's).** While a motor test or an armed run
 belongs to one ground station (the system id and link that started it), MAV_CMD_DO_MOTOR_TEST,
 MAV_CMD_DO_SET_SERVO and arming from another system id, or the same id on another link, are answered
-MAV_RESULT_DENIED, and their SET_ATTITUDE_TARGET / RC_CHANNELS_OVERRIDE are ignored; a disarm is accepted
+MAV_RESULT_DENIED, and their SET_ATTITUDE_TARGET / RC_CHANNELS_OVERRIDE are ignored; a disarm or a motor test's end-of-test pulse (PWM outside 800-2200 us) is accepted
 from anyone. Real ArduPilot has no such lock: there only the host's check protects a run (benchtool refuses
 to start while another ground station is on the link). A GCS HEARTBEAT from one link is routed to the
 others (as ArduPilot routes broadcast messages), so each ground station can see the others.

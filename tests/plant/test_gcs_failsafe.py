@@ -157,7 +157,9 @@ def test_a_second_ground_station_is_denied_the_motors_until_the_first_lets_go():
     assert b.motor_outputs()[0] == 1300
     refusals = b.rec.events("denied-not-owner")
     assert [d["src"] for d in refusals] == [[254, 2], [255, 3], [254, 2]] and refusals[0]["owner"] == [255, 1]
-    b.send(2, second, arm(second, 0))  # anyone may stop the motors
+    b.send(2, second, arm(second, 0))  # a disarm of the disarmed board: accepted, the test runs on
+    assert b.acks(M.MAV_CMD_COMPONENT_ARM_DISARM)[-1] == ok and b.motor_outputs()[0] == 1300
+    b.send(2, second, motor_test(second, pwm=0, timeout_s=0))  # anyone may stop the motors
     assert b.motor_outputs() == [1000] * 4 and b.board.owner is None
     b.send(2, second, motor_test(second, pwm=1250))
     assert b.acks(M.MAV_CMD_DO_MOTOR_TEST)[-1] == M.MAV_RESULT_ACCEPTED and b.board.owner == (254, 2)
@@ -183,7 +185,7 @@ def test_a_signed_frame_replayed_on_another_connection_is_ignored():
     frame = motor_test(host, pwm=1300).pack(host)
     b.board.on_data(1, frame)
     assert b.motor_outputs()[0] == 1300
-    b.send(1, host, arm(host, 0))
+    b.send(1, host, motor_test(host, pwm=0, timeout_s=0))  # the end-of-test pulse
     b.board.on_data(2, frame)  # the same bytes on a new connection: its timestamp is not newer
     assert b.motor_outputs()[0] == 1000
     rx = [r for r in b.rec.rows if r["kind"] == "rx" and r["msg"] == "COMMAND_LONG"]
@@ -214,3 +216,22 @@ def test_an_older_timestamp_under_another_link_id_is_refused():
         except M.MAVError:
             got = []
         assert bool(got) is replay_accepted
+
+
+def test_a_disarm_of_a_disarmed_board_is_accepted_and_leaves_a_motor_test_running():
+    """As ArduCopter 4.5 SITL (probed: motor test 1 at 1,300 us, then a forced disarm, ACCEPTED, the output
+    still at 1,300 us 5 s later). The host's stop sends the disarm whatever it believes of the armed state,
+    and ends a motor test with the out-of-range pulse; the plant must not stop the test on the disarm alone,
+    or its tests would pass on a stop that real firmware ignores."""
+    b = Bench()
+    host = gcs()
+    b.send(1, host, heartbeat(host))
+    b.send(1, host, motor_test(host, pwm=1300, timeout_s=10.0))
+    b.run_to(1.0)
+    b.send(1, host, arm(host, on=0))
+    b.run_to(2.0)
+    assert b.acks(M.MAV_CMD_COMPONENT_ARM_DISARM) == [M.MAV_RESULT_ACCEPTED]
+    assert b.motor_outputs()[0] == 1300 and not b.rec.events("disarm")
+    b.send(1, host, motor_test(host, pwm=0, timeout_s=0.0))  # the host's end-of-test pulse
+    b.run_to(2.5)
+    assert b.motor_outputs() == [1000] * 4

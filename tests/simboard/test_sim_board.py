@@ -36,3 +36,18 @@ def test_board_time_stalls_on_a_dropped_link():
     assert bench.t == pytest.approx(0.98 + 0.5, abs=1e-9)
     # the last heartbeat came at 0 s (the one at 1 s went into the dropped link): silent since, on the bench
     assert board.heartbeat_age_wall_s == pytest.approx(bench.t, abs=1e-9)
+
+
+def test_a_stop_before_the_armed_heartbeat_still_disarms_the_board():
+    """The host knows the armed state from a 1 Hz heartbeat: a stop (Ctrl-C) in the second after an arm
+    command must disarm a board the host does not yet know is armed. Seen on ArduCopter SITL when the disarm
+    was sent only `if self.armed`: the script drove the motors 14.6 s, until the firmware's auto-disarm."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    bench = SimBench()
+    board = bench.board
+    board.connect()
+    board.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, wait_ack=False)
+    assert bench.plant.armed and not board.armed  # armed on the board, not yet in a heartbeat
+    assert board.stop_motors() == []
+    assert not bench.plant.armed and bench.plant.outputs[:4] == [1000] * 4
