@@ -114,7 +114,8 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         changes = [json.loads(line) for line in plant.record_path.read_text().splitlines()]
     # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
     driven = [c["pwm_us"] for c in changes if c["kind"] == "outputs"]
-    assert any(abs(p[2] - p[3]) > 40 for p in driven)
+    spread = max((abs(p[2] - p[3]) for p in driven), default=None)
+    assert spread is not None and spread > 40, (spread, len(driven), step.stdout[-3000:], step.stderr[-2000:])
     tlog = next((work / "logs").rglob(f"{run_id}.tlog"))
     bins = sorted((fw_dir / "logs").glob("*.BIN"))
     assert bins, "the firmware wrote no DataFlash log"
