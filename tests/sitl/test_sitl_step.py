@@ -63,6 +63,23 @@ def install(url: str, *, enable: bool = True) -> None:
         set_param(url, "ETC_ENABLE", 1.0)
 
 
+def what_the_run_saw(work: Path, run_id: str) -> dict:
+    """For a failed check: the run's sidecar (outcome, events, references sent) and the firmware's
+    STATUSTEXTs in the host's tlog ("ETC: engaged, rule ..." says the script took the motors)."""
+    seen: dict = {}
+    for sidecar in (work / "logs").rglob(f"{run_id}.json"):
+        data = json.loads(sidecar.read_text())
+        seen["sidecar"] = {k: data.get(k) for k in ("outcome", "cause", "cause_detail", "events",
+                                                     "references_sent", "armed_by_runner", "stop")}
+    for tlog in (work / "logs").rglob(f"{run_id}.tlog"):
+        log = mavutil.mavlink_connection(str(tlog))
+        texts = []
+        while (msg := log.recv_match(type="STATUSTEXT")) is not None:
+            texts.append(msg.text)
+        seen["statustext"] = texts[-40:]
+    return seen
+
+
 def updates(report_dir: Path) -> dict:
     runs = json.loads((report_dir / "metrics.json").read_text())["runs"]
     assert len(runs) == 1
@@ -115,7 +132,8 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     # the stand followed the references: the firmware drove the rolling pair apart (outputs 3, 4)
     driven = [c["pwm_us"] for c in changes if c["kind"] == "outputs"]
     spread = max((abs(p[2] - p[3]) for p in driven), default=None)
-    assert spread is not None and spread > 40, (spread, len(driven), step.stdout[-3000:], step.stderr[-2000:])
+    assert spread is not None and spread > 40, (spread, len(driven), what_the_run_saw(work, run_id),
+                                                step.stderr[-2000:])
     tlog = next((work / "logs").rglob(f"{run_id}.tlog"))
     bins = sorted((fw_dir / "logs").glob("*.BIN"))
     assert bins, "the firmware wrote no DataFlash log"
@@ -136,7 +154,8 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     run = json.loads((work / "tlog" / "metrics.json").read_text())["runs"][0]
     assert "sidecar" in run["reference_source"]
     big = [s for s in run["steps"] if abs(s["ref_end_deg"] - s["ref_start_deg"]) > 80]
-    assert big and big[0]["rise_time_s"] is not None and big[0]["rise_time_s"] < 2.0, big[:1]
+    assert big and big[0]["rise_time_s"] is not None and big[0]["rise_time_s"] < 2.0, (
+        big[:1], what_the_run_saw(work, run_id))
 
 
 @pytest.fixture(scope="module")
