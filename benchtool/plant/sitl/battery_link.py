@@ -53,8 +53,13 @@ class BatteryLink:
         """Called from the physics loop: write the pack's state to the firmware when it has moved."""
         if self.sock is None:
             return
-        self._drain()
         t = self.physics.t_s
+        try:
+            self._drain()
+        except OSError as exc:  # the firmware gone (reset while it stops): its battery stays where it was
+            self.rec.write("event", t, what="battery-link-lost", error=str(exc))
+            self.close()
+            return
         if t < self._next_s:
             return
         volts = round(float(self.physics.voltage_V), 3)
