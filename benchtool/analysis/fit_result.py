@@ -127,6 +127,8 @@ class ReadRecord(TypedDict, total=False):
     skipped_rows: Annotated[int, Doc("all rows skipped")]
     malformed_rows: Annotated[int, Doc("benchtool raw.csv: rows cut short or of the wrong length, not read")]
     left_out_tare_and_cooldown: Annotated[int, Doc("benchtool raw.csv: tare and cool-down rows left out")]
+    left_out_lapsed: Annotated[int, Doc("benchtool raw.csv: rows after the board's motor test timed out "
+                                        "(phase 'lapsed'), left out")]
 
 
 class RampFit(TypedDict):

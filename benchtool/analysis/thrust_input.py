@@ -76,6 +76,9 @@ def read_benchtool(path: Path) -> ThrustData:
         # a ramp sweep: its idle (tare) samples stay, never a plateau (settled 0), for the step from idle
         # to the first level that shows the motor's time constant
         keep = np.array([p != "cooldown" for p in phase])
+    # readings taken after the board's motor test timed out (a stalled host): not of the PWM recorded
+    lapsed = np.zeros(n, bool) if phase is None else np.array([p == "lapsed" for p in phase])
+    keep &= ~lapsed
 
     def col(name: str, default: float = np.nan) -> np.ndarray:
         return (c[name] if name in c else np.full(n, default))[keep]
@@ -88,7 +91,8 @@ def read_benchtool(path: Path) -> ThrustData:
                       phase=(phase[keep] if phase is not None else None),
                       read={"data_rows": lines, "used_rows": int(keep.sum()), "skipped_rows": lines - n,
                             "malformed_rows": lines - n,
-                            "left_out_tare_and_cooldown": int(n - keep.sum())})
+                            "left_out_tare_and_cooldown": int(n - keep.sum() - lapsed.sum()),
+                            "left_out_lapsed": int(lapsed.sum())})
 
 
 def read_tyto(path: Path, options: TableOptions | None = None) -> ThrustData:

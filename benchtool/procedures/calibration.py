@@ -196,6 +196,11 @@ class _Calibration:
                 close()
         if outcome.error is not None:  # a disk-full or a driver error: the guard stopped the motors already
             self.result.setdefault("error", f"{type(outcome.error).__name__}: {outcome.error}")
+        lapses = self.result.get("motor_test_lapses")
+        if lapses:
+            self.warn(f"the board's motor test timed out {lapses} time(s) during the sweep (the host stalled "
+                      "longer than --motor-timeout): the readings until the motor was back are in raw.csv as "
+                      "phase 'lapsed', left out of the steps and the fit")
         self.reason = guard.reason or "unknown"
         if outcome.interrupted is not None:  # Ctrl-C: the records are still written on the way out
             raise outcome.interrupted
@@ -235,5 +240,6 @@ def write_outputs(out: Path, info: dict[str, Any], result: dict[str, Any], strea
             f.write(",".join("" if isinstance(s[c], float) and math.isnan(s[c]) else str(s[c])
                              for c in STEPS_COLUMNS) + "\n")
     run = provenance("calibrate-run", stop=info, tare_g=result.get("tare_g"), noise_N=result.get("noise_N"),
-                     error=result.get("error"), stream_rates_restored=streams_restored, gcs_failsafe=failsafe)
+                     error=result.get("error"), motor_test_lapses=result.get("motor_test_lapses"),
+                     stream_rates_restored=streams_restored, gcs_failsafe=failsafe)
     (out / "run.json").write_text(json.dumps(run, indent=2, default=str))

@@ -47,6 +47,11 @@ ACK_TIMEOUT_S = 1.0
 NO_THRUST_ABOVE_IDLE_US = 150.0
 #: "within the scale's noise of the tare": 3 standard deviations of the tared idle readings, at least 1 gf
 NO_THRUST_FLOOR_N = 0.00981
+#: after the board's motor test timed out under a sweep (a stalled host), the readings of this long (board
+#: time) are flagged "lapsed" while the motor spins back up: ten time constants of a 0.1 s motor
+LAPSE_RECOVERY_S = 1.0
+#: this many timeouts in one sweep end it: the host or the scale cannot keep the motor test alive
+MAX_LAPSES = 3
 
 #: The streams during a sweep (Hz): what it reads, faster, and the fast attitude/controller streams off, since
 #: on an accelerated plant (or a slow host) parsing them would delay every reading. They stay so until the
@@ -227,6 +232,9 @@ class SweepContext(ExecutionContext):
     dead_levels: list[float] = field(default_factory=list)  # PWM levels well above idle that made no thrust
     finished: bool = False  # every step ran, back to idle at the end
     watched: int | None = None  # the output whose SERVO_OUTPUT_RAW echo times a step (None: not known)
+    lapses: int = 0  # times the board's motor test timed out under a running sweep (a stalled host)
+    recovering_until: float = -math.inf  # board time: samples until then are "lapsed"
+    last_lapsed: bool = False  # the latest sample was taken while the motor had stopped or was recovering
 
     def begin(self) -> None:
         """Read MOT_PWM_MIN (1000 us when the board does not say) and start there; find the output that
@@ -272,6 +280,9 @@ class SweepContext(ExecutionContext):
         s = self.scale.wait_sample(last.seq if last else -1, timeout_s=1.5)
         volts, amps = self.board.battery()
         thrust = s.grams * self.factor
+        self.last_lapsed = self._lapsed(s.t_s, phase)
+        if self.last_lapsed:  # the board did not drive pwm_us for this reading: kept, flagged, never averaged
+            phase, settled = "lapsed", False
         self.writer.row(t_s=s.t_s, sweep=self.sweep, direction=self.direction, step=self.step,
                         pwm_us=self.pwm, raw=s.raw, raw_unit=s.unit, thrust_N=thrust, voltage_V=volts,
                         current_A=amps, settled=settled, phase=phase)
@@ -284,13 +295,34 @@ class SweepContext(ExecutionContext):
             self.command(self.pwm)
         return s.t_s, thrust, volts, amps
 
+    def _lapsed(self, t_s: float, phase: str) -> bool:
+        """Whether a reading at board time t_s came after the board's motor test timed out: the host stalled
+        longer than motor_timeout_s between two commands (seen at the plant's speed 20 under load: 1.25 s of
+        board time, 62 ms of the host's), so the board stopped the motor by itself, as it should, and the
+        reading is of a stopped or spinning-up motor, not of pwm_us. The keep-alive below restarts the test;
+        the readings of the next LAPSE_RECOVERY_S are flagged too (the motor spinning back up)."""
+        if phase == "tare" or self.config.use_servo:  # a servo output holds its PWM: no timeout
+            return False
+        gap = t_s - self.last_cmd_t
+        if self.pwm > self.idle and gap > self.config.motor_timeout_s:
+            self.lapses += 1
+            self.recovering_until = t_s + LAPSE_RECOVERY_S
+            if self.lapses >= MAX_LAPSES:  # not a stall now and then: nothing keeps the motor running
+                problem = (f"the board's motor test timed out {self.lapses} times (the last after "
+                           f"{gap:.2f} s of board time without a command; its timeout is "
+                           f"{self.config.motor_timeout_s:g} s): the host or the scale is too slow to keep "
+                           "the motor test alive")
+                self.guard.trip(problem)
+                raise SafetyStop(problem)
+        return t_s <= self.recovering_until
+
     def live(self, index: int, result: StepResult | None, thrust: float, volts: float, amps: float) -> None:
         if self.progress:
             self.progress(index, result, {"thrust_N": thrust, "voltage_V": volts, "current_A": amps})
 
     def result(self) -> dict[str, Any]:
         return {"steps": [asdict(r) for r in self.results], "tare_g": self.tare_g, "noise_N": self.noise_N,
-                "pwm_idle_us": self.idle}
+                "pwm_idle_us": self.idle, "motor_test_lapses": self.lapses}
 
 
 @dataclass(frozen=True)
@@ -330,6 +362,8 @@ class LevelStep(SweepStep):
         t_dwell = ctx.board.board_time_s
         while ctx.board.board_time_s < t_dwell + self.dwell_s or not vals:
             _, thrust, volts, amps = ctx.sample("dwell", settled)
+            if ctx.last_lapsed:
+                continue
             vals.append((thrust, volts, amps))
             ctx.live(self.index, None, thrust, volts, amps)
         th = [v[0] for v in vals]
@@ -346,16 +380,19 @@ class LevelStep(SweepStep):
         win: list[tuple[float, float]] = []
         while True:
             t, thrust, volts, amps = ctx.sample("settle", False)
-            if t < t_start:
-                continue
-            win.append((t, thrust))
+            if ctx.last_lapsed:  # the motor stopped: settling starts again once it is back
+                win = []
+            elif t >= t_start:
+                win.append((t, thrust))
             # the window: the last window_s of board time, but never fewer than 5 samples (a slow scale)
             win = [w for i, w in enumerate(win) if w[0] >= t - spec.window_s or i >= len(win) - 5]
-            full = win[0][0] <= t - 0.8 * spec.window_s
+            full = bool(win) and win[0][0] <= t - 0.8 * spec.window_s
             if t - t_start >= spec.min_s and full and _settled(win, spec, ctx.noise_N):
                 return True
             if t - t_start >= spec.timeout_s:
                 return False
+            if not win:
+                continue
             ctx.live(self.index, None, thrust, volts, amps)
 
     def _check_thrust(self, ctx: SweepContext, res: StepResult) -> None:

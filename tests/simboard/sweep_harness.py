@@ -32,7 +32,8 @@ class SweepRun:
 
 def run_sim_sweep(bench: SimBench, plan: list[SweepStep], tmp_path: Path, *, limits: tuple[str, ...] = (),
                   heartbeat_limit_s: float = 2.0, progress: Any = None,
-                  settle: SettleSpec | None = None, config: SweepConfig | None = None) -> SweepRun:
+                  settle: SettleSpec | None = None, config: SweepConfig | None = None,
+                  scale_silence_s: float = 1.0) -> SweepRun:
     board, scale = bench.board, bench.scale
     session = BoardSession(board, heartbeat_timeout_s=5.0)
     session.open()
@@ -47,7 +48,7 @@ def run_sim_sweep(bench: SimBench, plan: list[SweepStep], tmp_path: Path, *, lim
     guard = SimGuard(bench, [board.stop_motors, note_outputs], clock=lambda: board.board_time_s)
     guard.watch("heartbeat", lambda: max(board.heartbeat_age_s, board.heartbeat_age_wall_s),
                 heartbeat_limit_s)
-    guard.watch("scale", scale.age_s, 1.0)
+    guard.watch("scale", scale.age_s, scale_silence_s)
     guard.add_limits(limits)
     result, outcome = run_sweep(board, scale, plan, writer, guard, settle or SettleSpec(),
                                 config or SweepConfig(), progress=progress)
