@@ -7,6 +7,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -279,14 +280,29 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         finally:
             conn.close()
         t_err = err_ms / 1000.0 + offset_s
-        wait_for(lambda: stopped_after(plant, t_err - 0.05) < float("inf"), "the outputs at minimum", 30)
+        stopped = _holds_within(lambda: stopped_after(plant, t_err - 0.05) < float("inf"), 30.0)
     finally:
         proc.kill()
-        proc.wait(30)
+        _, err = proc.communicate(timeout=30)
+    # seen once under two CPU burners (1 full run in 11): the outputs never all at minimum within 30 s of
+    # wall time. Say what the firmware drove after the error and what the tool printed, for whoever is next
+    after = [(round(t - t_err, 3), pwm[:4])
+             for t, pwm in list(plant.backend.servo.changes) if t >= t_err - 0.3]
+    assert stopped, ("no stop", round(plant.physics.t_s - t_err, 2), after[:40], err[-3000:])
     assert stopped_after(plant, t_err - 0.05) <= STOP_WITHIN_BOARD_S
     # and it was the error, not an earlier stop: the motors were still driven just before it
     assert any(t_err - 0.3 <= t < t_err - 0.05 and _driven(p)
                for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
+
+
+def _holds_within(cond, timeout_s: float) -> bool:
+    """Whether cond() came true within timeout_s of wall time (polled; the caller says why if not)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return bool(cond())
 
 
 def _driven(pwm) -> bool:
