@@ -31,15 +31,24 @@ def sitl_binary() -> Path:
     return path
 
 
-def wait_for(cond, what: str, timeout_s: float = 60.0, poll_s: float = 0.02):
-    """Poll cond() until truthy (a generous wall bound: board time, not wall time, is what is checked)."""
+def holds_within(cond, timeout_s: float, poll_s: float = 0.02):
+    """cond()'s first truthy value within timeout_s of wall time, polled; else its falsy last value (for a
+    caller that says itself what it saw)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         value = cond()
         if value:
             return value
         time.sleep(poll_s)
-    pytest.fail(f"timed out waiting for {what}")
+    return cond()
+
+
+def wait_for(cond, what: str, timeout_s: float = 60.0, poll_s: float = 0.02):
+    """Poll cond() until truthy (a generous wall bound: board time, not wall time, is what is checked)."""
+    value = holds_within(cond, timeout_s, poll_s)
+    if not value:
+        pytest.fail(f"timed out waiting for {what}")
+    return value
 
 
 @pytest.fixture(scope="module")

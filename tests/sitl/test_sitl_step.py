@@ -7,7 +7,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,7 +17,7 @@ from benchtool.plant.server import PlantConfig
 from benchtool.plant.sitl.firmware import instance_ports
 from benchtool.plant.sitl.plant import SitlOptions, sitl_plant
 
-from .conftest import hang_host, stopped_after, wait_for
+from .conftest import hang_host, holds_within, stopped_after, wait_for
 
 pytestmark = pytest.mark.sitl
 
@@ -280,7 +279,7 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         finally:
             conn.close()
         t_err = err_ms / 1000.0 + offset_s
-        stopped = _holds_within(lambda: stopped_after(plant, t_err - 0.05) < float("inf"), 30.0)
+        stopped = holds_within(lambda: stopped_after(plant, t_err - 0.05) < float("inf"), 30.0)
     finally:
         proc.kill()
         _, err = proc.communicate(timeout=30)
@@ -293,16 +292,6 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
     # and it was the error, not an earlier stop: the motors were still driven just before it
     assert any(t_err - 0.3 <= t < t_err - 0.05 and _driven(p)
                for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
-
-
-def _holds_within(cond, timeout_s: float) -> bool:
-    """Whether cond() came true within timeout_s of wall time (polled; the caller says why if not)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return bool(cond())
 
 
 def _driven(pwm) -> bool:
