@@ -366,7 +366,9 @@ class MavlinkBoard(BoardLink, BoardParams):
             q_wxyz = [w, x, yq, z]
         mask = 0 if body_rates is not None else 0b00000111  # bits 0-2: ignore body roll/pitch/yaw rate
         rates = list(body_rates) if body_rates is not None else [0.0, 0.0, 0.0]
-        stamp_ms = int((self.board_time_s if stamp_s is None else stamp_s) * 1000) & 0xFFFFFFFF
+        # rounded, not truncated: board time is a count of the board's milliseconds times 1e-3, and int()
+        # of 4.007 * 1000 is 4006 (about 1 stamp in 170 went out a millisecond early)
+        stamp_ms = round((self.board_time_s if stamp_s is None else stamp_s) * 1000) & 0xFFFFFFFF
         self._send("set_attitude_target", stamp_ms, self.target_system,
                    self.target_component, mask, q_wxyz, *rates, thrust)
 

@@ -101,3 +101,15 @@ def test_message_intervals_read_back(board):
     # the fake answers what was set: 40000 us -> 25 Hz; never set: -1 (off); 0 ("default") is "not available"
     assert rates == {"ATTITUDE": pytest.approx(25.0), "SERVO_OUTPUT_RAW": 0.0, "DEBUG_FLOAT_ARRAY": None}
     assert board.mavlink.MAV_CMD_GET_MESSAGE_INTERVAL == mav.MAV_CMD_GET_MESSAGE_INTERVAL
+
+
+def test_an_attitude_target_is_stamped_with_the_board_millisecond_it_was_given(board, monkeypatch):
+    """Board time is the board's milliseconds times 1e-3; the stamp must be that millisecond again, for every
+    one (4.007 s times 1000 is 4006.9999...: truncated, it went out a millisecond early)."""
+    sent: list[tuple] = []
+    monkeypatch.setattr(board, "_send", lambda name, *args: sent.append((name, *args)))
+    ms = [4007, 4015, 126240, 299999, 2**32 + 5]  # the last wraps as time_boot_ms (uint32) does
+    for k in ms:
+        board.send_attitude_target(roll=0.1, stamp_s=k * 1e-3)
+    assert [s[0] for s in sent] == ["set_attitude_target"] * len(ms)
+    assert [s[1] for s in sent] == [4007, 4015, 126240, 299999, 5]

@@ -19,7 +19,6 @@ import signal
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import pytest
@@ -151,21 +150,18 @@ def test_table5_2_end_to_end(tmp_path, files):
         assert end_of_hold and abs(sum(end_of_hold) / len(end_of_hold) - 45) < 10
         # the references as the plant received them, by the board-time stamp each carries: every one sent
         # arrived, never two at one board time. (The rate itself is test_pacing's: on a loaded host an
-        # accelerated plant's clock moves in jumps, and no client can send between them.)
+        # accelerated plant's clock moves in jumps, and no client can send between them.) A hold's sends are
+        # stamped from its board_start_s up to and including its board_end_s (the last can go out at the very
+        # board time the hold ends, when the echo comes in with no board time passing); the level reference
+        # after the last hold is stamped at least MIN_GAP_S later, so the window is closed at both ends.
+        # (Until the stamps were rounded to the board's millisecond and this window closed, one reference in
+        # about 15 runs under load looked lost: it was the one stamped at board_end_s.)
         t_first, t_last = steps[0]["board_start_s"], steps[-1]["board_end_s"]
-        sent = sorted(t for t in sat_stamps if t_first - 2e-3 <= t < t_last)  # (stamps are truncated to ms)
+        sent = sorted(t for t in sat_stamps if t_first - 0.5e-3 <= t <= t_last + 0.5e-3)
         near = sorted(t for t in sat_stamps if t_first - 0.1 <= t < t_last + 0.1)
-        # One short of the count sent was seen in about 1 of 15 runs under two CPU burners (sessions 1 and 2;
-        # not in 8 runs of session 3 with the host's socket writes checked: no EAGAIN, no short write, no
-        # BAD_DATA at the plant). The cause is not found, so one missing is tolerated here, and said in a
-        # warning with what whoever looks next needs; two missing, or two at one board time, fail. The exact
-        # count is the SimBench's: tests/simboard/test_sim_step_campaigns.py.
-        n_sent = sum(s["sent"] for s in steps)
         detail = (len(sent), len(set(sent)), [s["sent"] for s in steps], t_first, t_last, near[:3], near[-3:],
                   [(s["board_start_s"], s["board_end_s"]) for s in steps], plant_counters)
-        assert len(sent) == len(set(sent)) and n_sent - 1 <= len(sent) <= n_sent, detail
-        if len(sent) < n_sent:
-            warnings.warn(f"run {run.id}: one reference short at the plant: {detail}", stacklevel=1)
+        assert len(sent) == len(set(sent)) == sum(s["sent"] for s in steps), detail
         assert all(s["sent"] >= 1 for s in steps)
 
 
