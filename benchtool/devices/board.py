@@ -255,13 +255,21 @@ class MavlinkBoard(BoardLink, BoardParams):
 
     def stop_motors(self) -> list[str]:
         """Every motor used (and 1..motor_count) to MOT_PWM_MIN at once, RC overrides released, disarm if
-        armed. Never raises (it runs on the failure paths); returns the problems met, if any."""
+        armed (first and last). Never raises (it runs on the failure paths); returns the problems met."""
         problems: list[str] = []
         if self._conn is None:
             return ["board not connected"]
         mav = self._mavlink
         pwm = self._pwm_min if self._pwm_min is not None else 1000.0  # no round trip before the first stop
         motors = sorted(self._motors_used | set(range(1, self.motor_count + 1)))
+        # The disarm goes first, and again last. First: on ArduCopter a motor test on an armed board is
+        # accepted, and its end (the pulse below, or its timeout) disarms the motor layer only
+        # (motor_test_stop: motors->armed(false)), never the arming state. A disarm after that returns at
+        # once (AP_Arming_Copter::disarm: the motors are not armed), ACCEPTED, and the board stays armed: the
+        # heartbeat says disarmed while the on-board script, which reads arming:is_armed(), drives on (seen
+        # on SITL under load, when the firmware ran the pulse before the disarm: 5 s of board time, until a
+        # re-sent stop's motor test armed the motor layer again and its disarm took). Last: a lost first one.
+        self._disarm_now(problems)
         for _ in range(2):  # twice: a datagram may be lost
             for m in motors:
                 try:
@@ -286,15 +294,18 @@ class MavlinkBoard(BoardLink, BoardParams):
             self.rc_release()
         except Exception as exc:
             problems.append(f"rc release: {exc}")
-        # always, not only when the host believes the board armed: the armed state comes from a 1 Hz
-        # heartbeat, so a stop in the second after an arm command would skip the disarm while the board
-        # is armed and its script drives the motors (seen on SITL: the outputs ran 14.6 s, until the
-        # firmware's own auto-disarm). A disarm of a disarmed board is accepted and changes nothing.
+        self._disarm_now(problems)
+        return problems
+
+    def _disarm_now(self, problems: list[str]) -> None:
+        """A forced disarm, not waited for. Always, not only when the host believes the board armed: the
+        armed state comes from a 1 Hz heartbeat, so a stop in the second after an arm command would skip it
+        while the board is armed and its script drives the motors (seen on SITL: the outputs ran 14.6 s,
+        until the firmware's own auto-disarm). A disarm of a disarmed board is accepted, changes nothing."""
         try:
-            self.command_long(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM, wait_ack=False)
+            self.command_long(self._mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, FORCE_ARM_DISARM, wait_ack=False)
         except Exception as exc:
             problems.append(f"disarm: {exc}")
-        return problems
 
     def arm(self, timeout_s: float = 3.0, force: bool = False) -> None:
         mav = self._mavlink

@@ -96,7 +96,12 @@ class Board:
         self.forward: Callable[[int, bytes], None] | None = None
         self.counters = {"rx": 0, "unsigned_ignored": 0, "bad_data": 0, "tx": 0, "tx_dropped_link": 0}
         # state
-        self.armed = False
+        self.armed = False  # ArduPilot's arming state (AP_Arming; what a script's arming:is_armed() reads)
+        #: ArduCopter's motor layer disarmed while the arming state stays armed: what a motor test ending on
+        #: an armed board leaves (motor_test_stop calls motors->armed(false) only). The heartbeat then shows
+        #: disarmed, a script's overrides still drive the outputs, and a disarm is a no-op until a new motor
+        #: test arms the motor layer again (seen on ArduCopter 4.5 SITL; commands.py, motor_test)
+        self.motors_off_while_armed = False
         self.motor_test: MotorTest | None = None
         self.outputs = [1000] * 4 + [0] * 4  # servo1..8 PWM (us)
         self.held_pwm = [1000.0] * MOTORS  # what the controller last commanded
@@ -232,8 +237,9 @@ class Board:
             | M.MAV_MODE_FLAG_STABILIZE_ENABLED
             | M.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         )
-        # ArduCopter reports the motors' armed state: a running motor test shows as armed
-        if self.armed or self.motor_test is not None:
+        # ArduCopter reports the motor layer's armed state: a running motor test shows as armed, an arming
+        # state whose motor layer a motor test's end disarmed does not
+        if (self.armed and not self.motors_off_while_armed) or self.motor_test is not None:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
         self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, 0, status)
@@ -447,7 +453,11 @@ class Board:
         """Compute servo1..4 from the board's state and hand them to the motors (records changes)."""
         pmin = int(self.params["MOT_PWM_MIN"])
         mt = self.motor_test
-        if mt is not None:
+        if self.armed and self.params.get("ETC_ENABLE", 1.0) >= 1:
+            # the script's overrides (set_output_pwm_chan_timeout) win over whatever ArduCopter writes: a
+            # motor test on the armed board, or its motor layer disarmed by one
+            motors = [int(round(v)) for v in self.held_pwm]
+        elif mt is not None:
             # as ArduCopter's output_test_seq: only the motor under test is written, the others keep what they
             # had (all at minimum when the test starts and during a pause; a switch to another motor leaves
             # the previous one running)
@@ -455,7 +465,7 @@ class Board:
             if not mt.pause:
                 for out in self.motor_test_outputs(mt.seq):
                     motors[out - 1] = self._motor_test_pwm(mt)
-        elif self.armed:
+        elif self.armed and not self.motors_off_while_armed:
             motors = [int(round(v)) for v in self.held_pwm]
         else:
             motors = [pmin] * MOTORS
@@ -488,7 +498,8 @@ class Board:
     def _control_sample(self, t: float) -> None:
         # The controller runs while armed only: disarmed, its outputs would go nowhere, and the sample
         # costs most of the plant's CPU at --speed 20 (calibration sweeps run disarmed, by motor test).
-        if self.onboard is None or not self.armed or self.motor_test is not None:
+        # A motor test does not stop it: on ArduCopter the script runs on through one on an armed board.
+        if self.onboard is None or not self.armed:
             return
         if self.params.get("ETC_ENABLE", 1.0) < 1:  # a stock board's script: ETC_ENABLE 0 overrides nothing
             return

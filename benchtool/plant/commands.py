@@ -76,8 +76,10 @@ def arm_disarm(board: Board, msg) -> int:
         return M.MAV_RESULT_ACCEPTED
     if msg.param1 == 0:
         # a disarm of a disarmed board is ACCEPTED and changes nothing, a running motor test included: seen
-        # on ArduCopter 4.5 SITL (the test ran on at its PWM); the pulse outside 800-2200 us ends a test
-        if board.armed:
+        # on ArduCopter 4.5 SITL (the test ran on at its PWM); the pulse outside 800-2200 us ends a test.
+        # So is a disarm of an armed board whose motor layer a motor test's end disarmed: AP_Arming_Copter::
+        # disarm returns at once when the motors are not armed (seen on SITL: the script drove on for 5 s)
+        if board.armed and not board.motors_off_while_armed:
             stop_outputs(board, "disarmed")
         return M.MAV_RESULT_ACCEPTED
     return M.MAV_RESULT_DENIED
@@ -87,6 +89,7 @@ def stop_outputs(board: Board, reason: str) -> None:
     """Disarm and end any motor test: every motor output to MOT_PWM_MIN at once."""
     was = board.armed or board.motor_test is not None
     board.armed = False
+    board.motors_off_while_armed = False
     board.motor_test = None
     board.owner = None
     board.sched.cancel("motor-test")
@@ -101,17 +104,20 @@ def motor_test(board: Board, msg) -> int:
     is never read), mapped to outputs by FRAME_CLASS/FRAME_TYPE (benchtool.protocols.motor_order); a
     re-send while a test runs updates the value and restarts the timer; at the timeout the output stops
     (or, with a motor count > 1, pauses for half the timeout and moves on to the next motor in test order).
-    Refused (FAILED) while armed, as ArduCopter's mavlink_motor_test_check. A number the frame does not
-    have is ACCEPTED and spins nothing until its timeout, as on ArduCopter (seen on SITL): a host that
-    wants to know must read FRAME_CLASS/FRAME_TYPE itself (benchtool calibrate does)."""
+    A number the frame does not have is ACCEPTED and spins nothing until its timeout, as on ArduCopter
+    (seen on SITL): a host that wants to know must read FRAME_CLASS/FRAME_TYPE itself (benchtool calibrate
+    does).
+
+    ACCEPTED on an armed board too, as ArduCopter 4.5 does on the ground (mavlink_motor_test_check asks for
+    landed, not disarmed; seen on its SITL). The test's end then disarms the motor layer only
+    (motor_test_stop: motors->armed(false)), never the arming state: see Board.motors_off_while_armed. A
+    new test arms the motor layer again (mavlink_motor_test_start: if !motors->armed(), armed(true))."""
     seq, ptype, value, timeout, count = msg.param1, msg.param2, msg.param3, msg.param4, msg.param5
     seq = int(seq)
     count = max(1, int(count))
     if board.motor_test is None:
-        if board.armed:
-            board.statustext(M.MAV_SEVERITY_CRITICAL, "Motor Test: vehicle armed")
-            return M.MAV_RESULT_FAILED
         board.statustext(M.MAV_SEVERITY_INFO, "starting motor test")
+        board.motors_off_while_armed = False
     timeout = min(max(float(timeout), 0.0), MOTOR_TEST_TIMEOUT_MAX_S)
     board.motor_test = MotorTest(seq, int(ptype), float(value), timeout, count, board.t)
     if not _motor_test_output(board, "motor-test"):
@@ -129,12 +135,12 @@ def _motor_test_output(board: Board, reason: str) -> bool:
         M.MOTOR_TEST_THROTTLE_PILOT,
         M.MOTOR_TEST_COMPASS_CAL,
     ):
-        stop_outputs(board, "motor-test-bad-type")
+        end_motor_test(board, "motor-test-bad-type")
         return False
     if not mt.pause:
         pwm = board._motor_test_pwm(mt)
         if not RC_MIN_LIMIT_PWM <= pwm <= RC_MAX_LIMIT_PWM:
-            stop_outputs(board, "motor-test-bad-pwm")
+            end_motor_test(board, "motor-test-bad-pwm")
             return False
     board._apply_outputs(reason)
     return True
@@ -155,11 +161,26 @@ def _motor_test_timeout(board: Board) -> None:
         mt.count -= 1
         mt.started_s = board.t
         if not board.motor_test_outputs(mt.seq) or not _motor_test_output(board, "motor-test"):
-            stop_outputs(board, "motor-test-timeout")
+            end_motor_test(board, "motor-test-timeout")
             return
         board.sched.at(board.t + mt.timeout_s, lambda t: _motor_test_timeout(board), "motor-test")
         return
-    stop_outputs(board, "motor-test-timeout")
+    end_motor_test(board, "motor-test-timeout")
+
+
+def end_motor_test(board: Board, reason: str) -> None:
+    """ArduCopter's motor_test_stop: "finished motor test" and the motor layer disarmed. On a disarmed board
+    that is a full stop; on an armed one the arming state stays armed (Board.motors_off_while_armed)."""
+    if board.motor_test is not None:
+        board.statustext(M.MAV_SEVERITY_INFO, "finished motor test")
+    if not board.armed:
+        stop_outputs(board, reason)
+        return
+    board.motor_test = None
+    board.motors_off_while_armed = True
+    board.sched.cancel("motor-test")
+    board.rec.write("event", board.t, what="motor-layer-disarmed", reason=reason, arming_state="armed")
+    board._apply_outputs(reason)
 
 
 def failsafe_gcs_check(board: Board, t: float) -> None:
@@ -190,7 +211,8 @@ def _failsafe_gcs_on(board: Board, t: float) -> None:
     if not armed:
         board.statustext(M.MAV_SEVERITY_WARNING, "GCS Failsafe")
         return
-    stop_outputs(board, "gcs-failsafe")
+    if not board.motors_off_while_armed:  # else its disarm is the no-op a GCS's is (arm_disarm)
+        stop_outputs(board, "gcs-failsafe")
     board.statustext(M.MAV_SEVERITY_WARNING, "GCS Failsafe - Disarming")
 
 

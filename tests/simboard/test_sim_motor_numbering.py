@@ -36,11 +36,13 @@ def test_a_motor_the_frame_lacks_stops_before_anything_moves(tmp_path):
 
 
 def test_a_refused_motor_test_stops_the_sweep_naming_command_and_result(tmp_path):
-    """A board that refuses the motor test (armed: ArduCopter answers FAILED, "Motor Test: vehicle armed")
-    stops the run at the first step with one line naming the command and the result."""
+    """A board that refuses the motor test stops the run at the first step with one line naming the command
+    and the result: here the plant's one-controller lock, another ground station's motor test running
+    (DENIED). (ArduCopter 4.5 refuses with FAILED when not landed or the safety switch is on; an armed board
+    it accepts: tests/plant/test_motor_test_on_an_armed_board.py.)"""
     bench = SimBench(seed=2)
     bench.board.connect()
-    bench.board.arm(force=True)
+    bench.plant.owner = (77, 190)  # the motors belong to another ground station
     run = run_sim_sweep(bench, PLAN, tmp_path, config=SweepConfig(motor=1))
-    assert run.guard.reason == "MAV_CMD_DO_MOTOR_TEST (motor 1 at 1,100 µs): FAILED"
+    assert run.guard.reason == "MAV_CMD_DO_MOTOR_TEST (motor 1 at 1,100 µs): DENIED"
     assert max(max(o) for _, o in run.at_stops) == 1000

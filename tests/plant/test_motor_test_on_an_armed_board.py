@@ -1,0 +1,69 @@
+"""A motor test on an armed board, as ArduCopter 4.5 runs it (seen on its SITL, ArduCopter/motor_test.cpp):
+ACCEPTED, and its end disarms the motor layer only, never the arming state. The heartbeat then says
+disarmed, the on-board script (which reads arming:is_armed()) drives on, and a disarm is ACCEPTED and does
+nothing until a new motor test arms the motor layer again. So a host's stop must disarm before it ends a
+motor test: MavlinkBoard.stop_motors sends the disarm first. In process, on the SimBench's clock."""
+
+from __future__ import annotations
+
+import math
+
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from benchtool.simboard import SimBench
+
+PWM_MIN = 1000
+
+
+def _driving_bench() -> SimBench:
+    """Armed, the controller holding a -45 deg reference: the rolling pair apart."""
+    bench = SimBench(seed=3)
+    board = bench.board
+    board.connect()
+    board.arm(force=True)
+    for _ in range(40):  # 2 s of references at 20 Hz
+        board.send_attitude_target(roll=math.radians(-45.0))
+        board.wait_board_time(board.board_time_s + 0.05)
+    assert bench.plant.armed and _driven(bench)
+    return bench
+
+
+def _driven(bench: SimBench) -> bool:
+    return any(p > PWM_MIN + 20 for p in bench.plant.outputs[:4])
+
+
+def _motor_test(board, pwm: float) -> int | None:
+    return board.command_long(M.MAV_CMD_DO_MOTOR_TEST, 1, M.MOTOR_TEST_THROTTLE_PWM, pwm, 0.5, 1,
+                              M.MOTOR_TEST_ORDER_SEQUENCE)
+
+
+def _disarm(board) -> int | None:
+    return board.command_long(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+
+
+def test_a_motor_test_ended_on_an_armed_board_leaves_it_armed_and_its_disarm_does_nothing():
+    bench = _driving_bench()
+    board = bench.board
+    assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED  # not refused while armed
+    assert _motor_test(board, 0) == M.MAV_RESULT_ACCEPTED  # the end-of-test pulse: the motor layer off
+    board.wait_board_time(board.board_time_s + 1.2)  # a heartbeat since
+    assert not board.armed  # the heartbeat says disarmed
+    assert bench.plant.armed and _driven(bench)  # the arming state did not change: the script drives on
+    assert _disarm(board) == M.MAV_RESULT_ACCEPTED  # accepted ...
+    board.wait_board_time(board.board_time_s + 0.5)
+    assert bench.plant.armed and _driven(bench)  # ... and nothing changed
+    # a new motor test arms the motor layer again; a disarm then takes
+    assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED
+    assert _disarm(board) == M.MAV_RESULT_ACCEPTED
+    assert not bench.plant.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
+
+
+def test_the_hosts_stop_disarms_an_armed_board_in_one_round():
+    """stop_motors sends the disarm before its motor-test stops: one call leaves the board disarmed with every
+    output at minimum (with the disarm last, the plant, like the firmware, kept the script driving)."""
+    bench = _driving_bench()
+    board = bench.board
+    assert board.stop_motors() == []
+    assert not bench.plant.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
+    board.wait_board_time(board.board_time_s + 1.2)
+    assert not board.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
