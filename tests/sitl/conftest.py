@@ -77,8 +77,13 @@ PWM_MIN = 1000
 
 def stopped_after(plant, t0: float) -> float:
     """Board time from t0 until the firmware's outputs 1-4 were all at minimum, from the servo frames the
-    physics received (inf: not yet)."""
-    for t, pwm in list(plant.backend.servo.changes):
+    physics received (inf: not yet). The backend keeps the changes only: outputs already at minimum at t0
+    (the last change before it) count as stopped at once."""
+    changes = list(plant.backend.servo.changes)
+    in_force = [pwm for t, pwm in changes if t < t0]
+    if in_force and all(p <= PWM_MIN for p in in_force[-1][:4]):
+        return 0.0
+    for t, pwm in changes:
         if t >= t0 and all(p <= PWM_MIN for p in pwm[:4]):
             return t - t0
     return float("inf")

@@ -169,11 +169,26 @@ def lua_sitl(sitl_binary, sitl_dir):
         yield plant
 
 
-def _start_step(plant, out: Path) -> subprocess.Popen:
+def _start_step(plant, out: Path, campaign: str = "table5_2") -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "benchtool", "step", "--board", f"tcp:127.0.0.1:{plant.mavlink_port}",
-         "--campaign", "table5_2", "--runs", "3.18-0.1", "--out", str(out), "--arm", "--yes"],
+         "--campaign", campaign, "--runs", "3.18-0.1", "--out", str(out), "--arm", "--yes"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _long_hold_campaign(folder: Path) -> str:
+    """Table 5.2 with one -45 deg hold of 120 s of board time: a stop test that must act while the controller
+    drives the motors gets a run that outlasts it on a loaded host (Table 5.2's whole run is 15 s of board
+    time, 3 s of wall time at speed 5: on a loaded host it could end, and the runner disarm, before a fault
+    injected over a second link took effect)."""
+    from importlib.resources import files
+
+    text = (files("benchtool.procedures") / "campaigns" / "table5_2.toml").read_text()
+    head, rest = text.split("[[reference.step]]", 1)
+    tail = rest[rest.index("[safety]"):]
+    path = folder / "long_hold.toml"
+    path.write_text(head + "[[reference.step]]\nroll_deg = -45.0\nhold_s = 120.0\n\n" + tail)
+    return str(path)
 
 
 def _driving(plant, proc: subprocess.Popen) -> bool:
@@ -254,7 +269,7 @@ def _has_param(url: str, name: str) -> bool:
 def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
     """The script dies mid-run: its overrides time out (two samples) and ArduPilot's own outputs return."""
     plant = failing_lua_sitl
-    proc = _start_step(plant, work)
+    proc = _start_step(plant, work, _long_hold_campaign(work))
     try:
         wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
         # a second link (SERIAL2): SITL's TCP serial port takes one client at a time, and step holds SERIAL0
@@ -283,15 +298,18 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
     finally:
         proc.kill()
         _, err = proc.communicate(timeout=30)
-    # seen once under two CPU burners (1 full run in 11): the outputs never all at minimum within 30 s of
-    # wall time. Say what the firmware drove after the error and what the tool printed, for whoever is next
+    # Seen once under two CPU burners (1 full run in 11), before the long hold: the outputs never at minimum
+    # after the error, most likely because the 15 s run had ended (and the runner disarmed) before the error
+    # fired, and stopped_after then counted only output changes after t0. Say what the firmware drove
+    # around the error and what the tool printed
     after = [(round(t - t_err, 3), pwm[:4])
              for t, pwm in list(plant.backend.servo.changes) if t >= t_err - 0.3]
     assert stopped, ("no stop", round(plant.physics.t_s - t_err, 2), after[:40], err[-3000:])
-    assert stopped_after(plant, t_err - 0.05) <= STOP_WITHIN_BOARD_S
+    assert stopped_after(plant, t_err - 0.05) <= STOP_WITHIN_BOARD_S, (after[:40], err[-3000:])
     # and it was the error, not an earlier stop: the motors were still driven just before it
     assert any(t_err - 0.3 <= t < t_err - 0.05 and _driven(p)
-               for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05)
+               for t, p in plant.backend.servo.changes) or _last_before(plant, t_err - 0.05), (
+        "stopped before the error", after[:40], err[-3000:])
 
 
 def _driven(pwm) -> bool:
