@@ -336,6 +336,13 @@ class Tare:
     def execute(self, ctx: SweepContext) -> None:
         ctx.begin()
         ctx.guard.check()
+        if ctx.board.armed:
+            # a sweep runs by motor test, on a disarmed board: on an armed ArduCopter the test is accepted,
+            # but a script's overrides hold the motors, and the test's end disarms the motor layer only
+            # (the arming state stays armed: plant/commands.py, motor_test)
+            problem = "the board is armed: disarm it before a thrust sweep (it runs by motor test)"
+            ctx.guard.trip(problem)
+            raise SafetyStop(problem)
         t0 = ctx.board.board_time_s
         while ctx.board.board_time_s < t0 + 0.5:
             ctx.sample("tare", False)

@@ -46,3 +46,16 @@ def test_a_refused_motor_test_stops_the_sweep_naming_command_and_result(tmp_path
     run = run_sim_sweep(bench, PLAN, tmp_path, config=SweepConfig(motor=1))
     assert run.guard.reason == "MAV_CMD_DO_MOTOR_TEST (motor 1 at 1,100 µs): DENIED"
     assert max(max(o) for _, o in run.at_stops) == 1000
+
+
+def test_a_sweep_on_an_armed_board_stops_before_anything_moves(tmp_path):
+    """ArduCopter accepts a motor test on an armed board, but an armed board's script holds the motors and
+    the test's end leaves the board half disarmed: the sweep refuses first, in one line."""
+    bench = SimBench(seed=2)
+    bench.board.connect()
+    bench.board.arm(force=True)
+    bench.board.wait_board_time(bench.board.board_time_s + 1.1)  # the heartbeat says armed
+    run = run_sim_sweep(bench, PLAN, tmp_path, config=SweepConfig(motor=1))
+    assert run.guard.reason == "the board is armed: disarm it before a thrust sweep (it runs by motor test)"
+    assert run.result == {}
+    assert not bench.plant.armed  # and the guard's stop disarmed it
