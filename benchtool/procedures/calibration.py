@@ -184,7 +184,8 @@ class _Calibration:
         if guard is None or scale is None or writer is None:
             raise RuntimeError("sweep() before prepare()")
         config = SweepConfig(motor=setup.motor, lever_ratio=setup.lever_ratio,
-                             motor_timeout_s=setup.motor_timeout_s, use_servo=setup.use_servo)
+                             motor_timeout_s=setup.motor_timeout_s, use_servo=setup.use_servo,
+                             scale_silence_s=setup.scale_silence_s)
         progress = self.make_progress()
         try:
             self.result, outcome = run_sweep(

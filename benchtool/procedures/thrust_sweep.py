@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from benchtool.devices.ports import MotorBoard, Telemetry
-from benchtool.devices.scales import Scale
+from benchtool.devices.scales import Sample, Scale, ScaleError
 from benchtool.procedures.plan import ExecutionContext, Outcome, PlanStep, execute_plan
 from benchtool.procedures.safety import SafetyGuard, SafetyStop
 from benchtool.protocols.board_contract import EVENT_MESSAGE
@@ -202,6 +202,7 @@ class SweepConfig:
     keepalive_s: float = 0.25  # re-send the motor test this often (board time; at most a quarter timeout)
     tare_samples: int = 20
     use_servo: bool = False  # MAV_CMD_DO_SET_SERVO instead of the motor test
+    scale_silence_s: float = 1.0  # the guard's scale watch (--scale-silence): how long a reading may take
 
 
 Progress = Callable[[int, StepResult | None, dict[str, float]], None]
@@ -276,8 +277,7 @@ class SweepContext(ExecutionContext):
 
     def sample(self, phase: str, settled: bool) -> tuple[float, float, float, float]:
         """The next scale reading, recorded (raw.csv) and fed to the guard; the motor test kept alive."""
-        last = self.scale.latest()
-        s = self.scale.wait_sample(last.seq if last else -1, timeout_s=1.5)
+        s = self._next_reading(phase)
         volts, amps = self.board.battery()
         thrust = s.grams * self.factor
         self.last_lapsed = self._lapsed(s.t_s, phase)
@@ -290,10 +290,35 @@ class SweepContext(ExecutionContext):
             self.guard.update(thrust_N=abs(thrust), current_A=amps, voltage_V=volts)
         else:  # before the tare the reading includes the rig's weight: not a thrust to limit
             self.guard.update(current_A=amps, voltage_V=volts)
-        keepalive_s = min(self.config.keepalive_s, self.config.motor_timeout_s / 4)
-        if s.t_s - self.last_cmd_t >= keepalive_s and phase != "tare":
+        if s.t_s - self.last_cmd_t >= self._keepalive_s and phase != "tare":
             self.command(self.pwm)
         return s.t_s, thrust, volts, amps
+
+    @property
+    def _keepalive_s(self) -> float:
+        return min(self.config.keepalive_s, self.config.motor_timeout_s / 4)
+
+    def _next_reading(self, phase: str) -> Sample:
+        """The next scale reading, waited for in slices of the keep-alive period: a scale slower than the
+        motor test's timeout (a 0.5 Hz load-cell amplifier with --scale-silence 3) must not let the board
+        stop the motor between two readings. Between slices the guard is checked (its scale watch ends a
+        silent scale's run) and the keep-alive goes out when due. ScaleError past twice the scale watch's
+        limit (the guard's own watch trips first)."""
+        last = self.scale.latest()
+        after = last.seq if last else -1
+        limit_s = max(1.5, 2.0 * self.config.scale_silence_s)
+        waited = 0.0
+        while True:
+            slice_s = min(self._keepalive_s, limit_s - waited)
+            try:
+                return self.scale.wait_sample(after, timeout_s=slice_s)
+            except ScaleError:
+                waited += slice_s
+                if waited >= limit_s - 1e-9:
+                    raise
+            self.guard.check()
+            if phase != "tare" and self.board.board_time_s - self.last_cmd_t >= self._keepalive_s:
+                self.command(self.pwm)
 
     def _lapsed(self, t_s: float, phase: str) -> bool:
         """Whether a reading at board time t_s came after the board's motor test timed out: the host stalled

@@ -87,3 +87,31 @@ def test_three_timeouts_in_one_sweep_stop_it_with_one_line(tmp_path):
     assert run.guard.reason.startswith("the board's motor test timed out 3 times"), run.guard.reason
     assert "\n" not in run.guard.reason
     assert run.at_stops and run.at_stops[0][1] == [1000, 1000, 1000, 1000]
+
+
+def test_a_scale_slower_than_the_motor_test_timeout_keeps_the_motor_running(tmp_path):
+    """A 0.5 Hz scale (a slow load-cell amplifier, --scale-silence 3): 2 s between readings, twice the motor
+    test's timeout. The keep-alive goes out between readings, so the board never stops the motor and no
+    reading is flagged (before, the keep-alive went only with a reading: every one lapsed, and the third
+    lapse ended the sweep; the 1.5 s read timeout alone would have ended it first)."""
+    bench = SimBench(seed=4, scale_rate_hz=0.5)
+    sent: list[tuple[float, float]] = []  # (board time, PWM) of every motor test the host sent
+    motor_test = bench.board.motor_test
+
+    def recorded(motor, pwm, *args, **kwargs):
+        sent.append((bench.t, pwm))
+        return motor_test(motor, pwm, *args, **kwargs)
+
+    bench.board.motor_test = recorded
+    plan = plan_sweep(1200, 1400, 200, dwell_s=4.0)
+    config = SweepConfig(motor=1, scale_silence_s=3.0)
+    run = run_sim_sweep(bench, plan, tmp_path, scale_silence_s=3.0, config=config)
+    assert run.guard.reason == "completed" and run.error is None
+    assert run.result["motor_test_lapses"] == 0 and not len(rows(run, "lapsed")["t_s"])
+    gaps = np.diff(rows(run)["t_s"])
+    assert np.median(gaps) == pytest.approx(2.0, abs=0.1)  # the scale's own rate, not a faster one
+    # while the motor ran above idle, the motor test went out at least once per quarter of its timeout
+    driven = [t for t, pwm in sent if pwm > 1000]
+    assert len(driven) > 20 and max(np.diff(driven)) <= config.motor_timeout_s / 4 + 0.05
+    steps = {round(s["pwm_us"]): s for s in run.result["steps"]}
+    assert steps[1400]["thrust_N"] > steps[1200]["thrust_N"] > 0
