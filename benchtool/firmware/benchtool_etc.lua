@@ -14,8 +14,10 @@
 --   that ArduPilot's own outputs return by themselves if the script stops.
 -- Nothing is overridden unless ETC_ENABLE = 1 and the vehicle is armed. Overrides end at once (the last
 -- override is released with a zero timeout) on disarm, a mode change, a failsafe (EKF, battery, or the RC
--- reference lost), ETC_ENABLE = 0, a lost host heartbeat (none from SYSID_MYGCS for HB_TIMEOUT_MS), an
--- invalid parameter, or any error inside the script (reported by STATUSTEXT; the script then ends).
+-- reference lost), ETC_ENABLE = 0, a lost host heartbeat (none from SYSID_MYGCS for HB_TIMEOUT_MS), the
+-- motors shut down while armed (motors:get_spool_state(): a motor test ended on the armed board, which on
+-- ArduCopter disarms the motors only, or the motor interlock / emergency stop), an invalid parameter, or
+-- any error inside the script (reported by STATUSTEXT; the script then ends).
 -- After a stop for a mode change, a failsafe or a lost heartbeat it engages again only after a disarm or
 -- ETC_ENABLE set to 0 and back to 1.
 -- Event record: every sample a DataFlash message ETC and a DEBUG_FLOAT_ARRAY "ETC" (board contract layout),
@@ -28,6 +30,7 @@ local sqrt, abs, atan, floor, pi = math.sqrt, math.abs, math.atan, math.floor, m
 -- -------------------------------------------------------------------------------------------------
 
 local SEV_CRITICAL, SEV_WARNING, SEV_INFO = 2, 4, 6
+local SPOOL_SHUT_DOWN = 0 -- AP_Motors::SpoolState::SHUT_DOWN
 local MOTOR_CHANNELS = { 0, 1, 2, 3 } -- SRV_Channels numbering is 0-based: servo1..4
 local MAX_RX_PER_SAMPLE = 8
 local MAVLINK_RX, MAVLINK_TX = false, false -- what this firmware offers, found at load
@@ -576,6 +579,14 @@ local function sample()
     return period_ms(v)
   end
   if state.latched then return period_ms(v) end
+  -- armed, yet the motor layer shut down: ArduCopter's motor_test_stop disarms the motors, never the arming
+  -- state, so after a motor test on the armed board its heartbeat says disarmed and a disarm does nothing;
+  -- overriding on would drive motors the vehicle reports stopped (so would an interlock or emergency stop).
+  -- Not yet engaged: wait (the spool leaves SHUT_DOWN within a loop of the arming)
+  if motors ~= nil and motors:get_spool_state() == SPOOL_SHUT_DOWN then
+    if state.engaged then release("motors shut down", true) end
+    return period_ms(v)
+  end
   if not host_alive(now) then -- engaged: stop and latch; not yet engaged: wait for the host
     if state.engaged then release("host heartbeat lost", true) end
     return period_ms(v)

@@ -37,6 +37,7 @@ BINDINGS: dict[str, tuple[str, ...]] = {
     "gcs:last_seen": (),
     "gcs:send_named_float": ("name", "value"),
     "arming:is_armed": (),
+    "motors:get_spool_state": (),
     "vehicle:get_mode": (),
     "vehicle:has_ekf_failsafed": (),
     "battery:has_failsafed": (),
@@ -200,6 +201,14 @@ env.gcs = {
   end,
 }
 env.arming = { is_armed = function(self, ...) check("arming:is_armed", ...) return emu.armed end }
+env.motors = {
+  -- AP_Motors::SpoolState: GROUND_IDLE (1) when armed, SHUT_DOWN (0) when not, unless emu.spool_state says
+  get_spool_state = function(self, ...)
+    check("motors:get_spool_state", ...)
+    if emu.spool_state ~= nil then return emu.spool_state end
+    return emu.armed and 1 or 0
+  end,
+}
 env.vehicle = {
   get_mode = function(self, ...) check("vehicle:get_mode", ...) return emu.mode end,
   has_ekf_failsafed = function(self, ...) check("vehicle:has_ekf_failsafed", ...) return emu.ekf_failsafe end,

@@ -38,6 +38,9 @@ _DFA = mavlink.MAVLink_debug_float_array_message
 class LuaOnboard:
     """The Onboard interface of `benchtool.plant.onboard`, answered by the shipped script."""
 
+    #: the script reads motors:get_spool_state() and stops on a shut-down motor layer itself (plant/board.py)
+    reads_spool_state = True
+
     def __init__(self, board: Any, *, source: str | None = None, variant: str = "corrected") -> None:
         self.board = board
         self._validator = Onboard(board.params)  # the plant's PARAM_SET rules, the Python model's
@@ -102,6 +105,10 @@ class LuaOnboard:
             rc = {ch: rc.get(ch, 1500) for ch in range(1, 9)}
         lua.set_rc(rc, valid)
         lua.emu.armed = bool(self.board.armed)
+        # AP_Motors' spool state: GROUND_IDLE (1) while the motor layer is armed (the stand, at zero
+        # throttle), SHUT_DOWN (0) once a motor test's end disarmed it under an armed arming state
+        motors_on = self.board.armed and not self.board.motors_off_while_armed
+        lua.emu.spool_state = 1 if motors_on else 0
         result = lua.run()
         self.log_rows += lua.take("log")
         self._forward_texts()

@@ -12,7 +12,7 @@ from benchtool.plant.lua_bindings import BINDINGS, LuaBoard, arity
 
 #: the singletons and global functions ArduPilot gives a script (the names the script may call on)
 SINGLETONS = ("param", "logger", "gcs", "arming", "vehicle", "battery", "ahrs", "rc", "SRV_Channels",
-              "mavlink")
+              "motors", "mavlink")
 GLOBAL_FUNCTIONS = ("millis", "micros", "Parameter", "uint32_t")
 
 

@@ -142,3 +142,22 @@ def test_named_value_float_fallback_counts_as_the_dataflash_rows():
     assert a.source == triggers.SOURCE_NAMED_FLOAT
     assert 0 < a.updates < a.baseline_samples == c.baseline_samples == 100
     assert (a.updates, a.total_updates) == (c.updates, c.total_updates)
+
+
+def test_the_script_stops_when_a_motor_test_shuts_the_motors_down():
+    """A motor test on the armed board (a ground station's motor-test page): ArduCopter accepts it, and its
+    end disarms the motor layer only, so the arming state stays armed and a disarm does nothing. The script
+    reads the spool state and stops (latched) instead of driving motors the heartbeat reports stopped."""
+    bench = StandBench("lua")
+    bench.command(400, 1)
+    bench.hold(-30.0, 1.0)
+    assert bench.board.outputs[:4] != [1000] * 4  # the script drives the motors
+    bench.command(209, 1, 1, 1000, 0.5, 1)  # a motor test at minimum, on the armed board
+    bench.command(209, 1, 1, 0, 0, 1)  # and its end-of-test pulse
+    bench.hold(-30.0, 0.5)
+    board = bench.board
+    assert board.armed and board.motors_off_while_armed  # the firmware's half-disarmed state
+    assert board.outputs[:4] == [1000] * 4
+    assert [t["text"] for t in board.onboard.texts].count("ETC: stopped: motors shut down") == 1
+    bench.hold(-30.0, 0.5)  # latched: it does not take the motors back
+    assert board.outputs[:4] == [1000] * 4

@@ -38,7 +38,7 @@ def test_overrides_carry_a_two_sample_timeout(bench):
     assert b.board.active_overrides() == {}
 
 
-@pytest.mark.parametrize("how", ["disarm", "enable0", "ekf", "battery", "host", "mode"])
+@pytest.mark.parametrize("how", ["disarm", "enable0", "ekf", "battery", "host", "mode", "spool"])
 def test_stop_within_one_sample(bench, how):
     b = engaged(bench)
     host = True
@@ -52,6 +52,8 @@ def test_stop_within_one_sample(bench, how):
         b.emu.battery_failsafe = True
     elif how == "mode":
         b.emu.mode = 5
+    elif how == "spool":  # armed, the motors shut down: a motor test ended on the armed board
+        b.emu.spool_state = 0
     else:
         host = False
         b.step(quat=TILT, host_alive=False)  # within the 1.5 s timeout: still on
@@ -61,9 +63,10 @@ def test_stop_within_one_sample(bench, how):
     assert b.board.active_overrides() == {}  # released with a zero timeout at that very sample
     texts = [t["text"] for t in b.board.take("texts")]
     assert any(t.startswith("ETC: stopped") for t in texts), texts
-    if how in ("ekf", "battery", "host", "mode"):  # latched: it waits for a disarm before engaging again
+    if how in ("ekf", "battery", "host", "mode", "spool"):  # latched: it waits for a disarm to engage again
         b.emu.ekf_failsafe = b.emu.battery_failsafe = False
         b.emu.mode = 0
+        b.emu.spool_state = None  # the motor layer armed again (a new motor test): still latched
         b.step(quat=TILT)
         assert b.board.active_overrides() == {}
         b.emu.armed = False

@@ -1,8 +1,10 @@
 """A motor test on an armed board, as ArduCopter 4.5 runs it (seen on its SITL, ArduCopter/motor_test.cpp):
 ACCEPTED, and its end disarms the motor layer only, never the arming state. The heartbeat then says
-disarmed, the on-board script (which reads arming:is_armed()) drives on, and a disarm is ACCEPTED and does
-nothing until a new motor test arms the motor layer again. So a host's stop must disarm before it ends a
-motor test: MavlinkBoard.stop_motors sends the disarm first. In process, on the SimBench's clock."""
+disarmed, and a disarm is ACCEPTED and does nothing until a new motor test arms the motor layer again. A
+script that reads only arming:is_armed() drives on (benchtool's did, on SITL): the script now stops on the
+motors' spool state too. And a host's stop must disarm before it ends a motor test: MavlinkBoard.stop_motors
+sends the disarm first. In process, on the SimBench's clock; the Lua script's own stop is
+test_the_script_stops_when_a_motor_test_shuts_the_motors_down (the plant with --onboard lua)."""
 
 from __future__ import annotations
 
@@ -48,10 +50,11 @@ def test_a_motor_test_ended_on_an_armed_board_leaves_it_armed_and_its_disarm_doe
     assert _motor_test(board, 0) == M.MAV_RESULT_ACCEPTED  # the end-of-test pulse: the motor layer off
     board.wait_board_time(board.board_time_s + 1.2)  # a heartbeat since
     assert not board.armed  # the heartbeat says disarmed
-    assert bench.plant.armed and _driven(bench)  # the arming state did not change: the script drives on
+    assert bench.plant.armed  # the arming state did not change ...
+    assert bench.plant.outputs[:4] == [PWM_MIN] * 4  # ... but the controller stopped: motors shut down
     assert _disarm(board) == M.MAV_RESULT_ACCEPTED  # accepted ...
     board.wait_board_time(board.board_time_s + 0.5)
-    assert bench.plant.armed and _driven(bench)  # ... and nothing changed
+    assert bench.plant.armed  # ... and nothing changed
     # a new motor test arms the motor layer again; a disarm then takes
     assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED
     assert _disarm(board) == M.MAV_RESULT_ACCEPTED
