@@ -24,9 +24,15 @@ tools do about it. The firmware is the truth; where the plant differs, it says s
   (the plant agrees): `stop_motors` ends with such a command.
 - DISARM is ACCEPTED during a motor test but does not end it (the test arms the outputs, not the
   vehicle); the test runs to its timeout. The host's stop is the out-of-range pulse above.
-- A motor test while armed is ACCEPTED and runs (the plant refuses it: a deliberate deviation, the
-  controller owns the motors while armed). A motor number beyond the frame (5 on a quad) is ACCEPTED and
-  drives nothing until its timeout (the plant answers DENIED).
+- A motor test while armed (and landed) is ACCEPTED and runs, and its end (`motor_test_stop`) disarms the
+  motor layer only (`motors->armed(false)`), never the arming state: the heartbeat then says disarmed, a
+  DISARM is ACCEPTED and does nothing (`AP_Arming_Copter::disarm` returns when the motors are not armed),
+  and a script that reads `arming:is_armed()` drives on, until a new motor test arms the motor layer and a
+  disarm takes. Seen on SITL when the host's stop ended a test before its disarm (5 s of board time). The
+  plant does the same (it refused such a test before); `stop_motors` sends its disarm first, calibrate
+  refuses an armed board, and the script stops on the motors' spool state (SHUT_DOWN). A motor number
+  beyond the frame (5 on a quad) is ACCEPTED and drives nothing until its timeout (so does the plant;
+  calibrate reads the frame and stops first).
 - The count/pause semantics (p5 > 1: half the timeout at minimum, then the next motor in test order) and
   the percent type (MOT_PWM_MIN + value % of the range) match the plant. The test disables the GCS failsafe
   while it runs, so a lost host is stopped by the test's own timeout: keep `calibrate --motor-timeout` short.
