@@ -323,3 +323,41 @@ def _last_before(plant, t: float) -> bool:
     """The outputs in force at board time t were the controller's."""
     before = [p for tc, p in plant.backend.servo.changes if tc <= t]
     return bool(before) and _driven(before[-1])
+
+
+def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
+    """A second ground station runs a motor test on the armed board while the script drives it (a motor-test
+    page pressed mid-run). ArduCopter accepts it, and its end disarms the motor layer only: the heartbeat
+    says disarmed, a disarm would do nothing, and a script that reads only arming:is_armed() drives on
+    (seen: 5 s of board time). The script reads the spool state and stops itself, within a sample."""
+    plant = lua_sitl
+    proc = _start_step(plant, work, _long_hold_campaign(work))
+    texts: list[str] = []
+    try:
+        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
+        side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
+        conn = mavutil.mavlink_connection(side, source_system=251)
+        try:
+            assert conn.wait_heartbeat(timeout=30) is not None
+            t0 = plant.physics.t_s
+            test = mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST
+            pwm_type = mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM
+            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, PWM_MIN, 0.5, 1, 0, 0)  # motor A, minimum
+            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, 0, 0, 1, 0, 0)  # the end-of-test pulse
+            # the script's STATUSTEXT, broadcast on every link (and read before closing: unread data resets
+            # the socket, and the firmware drops what it had not read)
+            end = 30.0
+            while end > 0 and not any(t.startswith("ETC: stopped") for t in texts):
+                msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=1)
+                end -= 1
+                if msg is not None:
+                    texts.append(msg.text)
+        finally:
+            conn.close()
+        stopped = holds_within(lambda: stopped_after(plant, t0) < float("inf"), 30.0)
+    finally:
+        proc.kill()
+        _, err = proc.communicate(timeout=30)
+    after = [(round(t - t0, 3), pwm[:4]) for t, pwm in list(plant.backend.servo.changes) if t >= t0 - 0.3]
+    assert "ETC: stopped: motors shut down" in texts, (texts, after[:40], err[-3000:])
+    assert stopped and stopped_after(plant, t0) <= 1.0, (after[:40], err[-3000:])
