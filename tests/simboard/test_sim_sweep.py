@@ -96,8 +96,9 @@ def test_a_silent_scale_stops_the_motor(tmp_path):
     last_sample = run.raw.columns["t_s"][-1]
     assert last_sample < 3.0
     assert 1.0 - STAMP_S < t_trip - last_sample <= 1.0 + POLL_S
-    # the sweep's own wait for a sample then times out: the error is kept, the reason stays the scale's
-    assert run.error == "ScaleError: scale on sim:scale silent for 1.5 s"
+    # the sweep's wait for a sample checks the guard between its slices (it keeps the motor test alive
+    # meanwhile): it ends at the guard's trip, with no error of its own
+    assert run.error is None
 
 
 def test_an_exception_stops_the_motor(tmp_path):
