@@ -169,10 +169,14 @@ def lua_sitl(sitl_binary, sitl_dir):
         yield plant
 
 
-def _start_step(plant, out: Path, campaign: str = "table5_2") -> subprocess.Popen:
+def _start_step(plant, out: Path, campaign: str | None = None) -> subprocess.Popen:
+    """A step run for a stop test: Table 5.2 with the angle limit at 89 deg (wide_limit_campaign) unless
+    `campaign` says. The stop tests share one firmware, and a balanced stand stays where the last test's stop
+    left it, often coasted onto its 80 deg stops: at 75 deg the next run would abort at once (seen)."""
     return subprocess.Popen(
         [sys.executable, "-m", "benchtool", "step", "--board", f"tcp:127.0.0.1:{plant.mavlink_port}",
-         "--campaign", campaign, "--runs", "3.18-0.1", "--out", str(out), "--arm", "--yes"],
+         "--campaign", campaign or str(wide_limit_campaign(out)), "--runs", "3.18-0.1", "--out", str(out),
+         "--arm", "--yes"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -184,6 +188,7 @@ def _long_hold_campaign(folder: Path) -> str:
     from importlib.resources import files
 
     text = (files("benchtool.procedures") / "campaigns" / "table5_2.toml").read_text()
+    text = text.replace("angle_limit_deg = 75.0", "angle_limit_deg = 89.0")  # as _start_step's
     head, rest = text.split("[[reference.step]]", 1)
     tail = rest[rest.index("[safety]"):]
     path = folder / "long_hold.toml"
