@@ -317,6 +317,15 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
         "stopped before the error", after[:40], err[-3000:])
 
 
+def _script_drives(plant, proc: subprocess.Popen) -> bool:
+    """The script's overrides are on: the rolling pair above minimum (MOT_SPIN_ARM is 0, so ArduCopter's
+    own outputs at zero throttle are at minimum)."""
+    if proc.poll() is not None:
+        pytest.fail(f"step ended before the script drove the motors: {proc.stderr.read()}")
+    last = plant.backend.servo.last
+    return last is not None and _driven(last)
+
+
 def _driven(pwm) -> bool:
     """The controller's outputs: the rolling pair (outputs 3, 4) above minimum. Not "apart": an
     event-triggered controller holding a near-zero torque at rest gives the pair equal outputs (seen once
@@ -339,7 +348,9 @@ def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
     proc = _start_step(plant, work, _long_hold_campaign(work))
     texts: list[str] = []
     try:
-        wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
+        # the script's outputs, not the pair apart: the shared stand may already rest near -45 deg, where
+        # the held torque is near zero and the pair equal for the whole hold (seen once in 8 full runs)
+        wait_for(lambda: _script_drives(plant, proc), "the script to drive the motors")
         side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
         conn = mavutil.mavlink_connection(side, source_system=251)
         try:
