@@ -345,6 +345,11 @@ def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
     says disarmed, a disarm would do nothing, and a script that reads only arming:is_armed() drives on
     (seen: 5 s of board time). The script reads the spool state and stops itself, within a sample."""
     plant = lua_sitl
+    # SITL's TCP serial port takes one client at a time: after the hung-host test's SIGKILLed client, the
+    # firmware took a while to take the next one (seen once: the step's 5 s heartbeat wait ran out under
+    # two CPU burners). Wait until SERIAL0 answers again before the run connects
+    url = f"tcp:127.0.0.1:{plant.mavlink_port}"
+    wait_for(lambda: _has_param(url, "ETC_ENABLE"), "the firmware's SERIAL0 to take a client", 60, 0.5)
     proc = _start_step(plant, work, _long_hold_campaign(work))
     texts: list[str] = []
     try:
