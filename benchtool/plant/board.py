@@ -503,7 +503,7 @@ class Board:
             return
         if self.params.get("ETC_ENABLE", 1.0) < 1:  # a stock board's script: ETC_ENABLE 0 overrides nothing
             return
-        if self.motors_off_while_armed and not getattr(self.onboard, "reads_spool_state", False):
+        if self.motors_off_while_armed and not self.onboard.reads_spool_state:
             # the shipped script stops on a shut-down motor layer ("ETC: stopped: motors shut down"); the
             # Python model has no stops of its own, so the plant does it for it: every output at minimum
             if any(p != self.params["MOT_PWM_MIN"] for p in self.held_pwm):

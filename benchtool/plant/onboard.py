@@ -30,6 +30,10 @@ class Sample:
 
 
 class Onboard:
+    #: whether the controller stops by itself on a shut-down motor layer (the Lua script does; this model
+    #: has no stops of its own, so the plant board stands in for it)
+    reads_spool_state = False
+
     def __init__(self, params: Mapping[str, float]):
         self.samples = 0
         self.updates = 0
