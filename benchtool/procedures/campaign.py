@@ -158,6 +158,11 @@ class PlannedRun:
         """The steps the executor runs under the guard: everything after the parameters."""
         return tuple(s for s in self.steps if not isinstance(s, SetParams))
 
+    @property
+    def arms(self) -> bool:
+        """The runner arms the board (--arm): it then checks the stand's attitude first."""
+        return any(isinstance(s, Arm) for s in self.steps)
+
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "index": self.index,

@@ -43,6 +43,7 @@ from benchtool.procedures.step_board import (
     motors_at_minimum_since,
     preflight_board,
     rc_reference_check,
+    stand_within_limit,
 )
 from benchtool.records.sidecar import is_finished, new_sidecar, read_sidecar, sidecar_path, write_sidecar
 from benchtool.records.sidecar_schema import Preflight, Sidecar
@@ -371,6 +372,8 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
     echo(f"run {run.index} of {len(plan.runs)}: {run.id} (rule {run.rule})")
     try:
         data["parameters_read_back"] = run.setup.apply(board)
+        if run.arms and not board.armed:  # a user who armed by hand has the guard's limit watch
+            stand_within_limit(board, camp.safety.angle_limit_deg)
     except PreflightError as exc:
         data["outcome"], data["cause"] = "failed", f"preflight: {exc}"
         data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}

@@ -252,3 +252,29 @@ def _stamped_counts(tlog: Path, types: tuple[str, ...], t0: float, t1: float) ->
     finally:
         log.close()
     return counts
+
+
+def test_a_stand_resting_beyond_the_limit_is_refused_before_arming(monkeypatch, tmp_path):
+    """A balanced stand stays where the last stop left it, often on its 80 deg stops: with --arm, the run
+    fails in one line before anything is armed, and the campaign stops there, as at any run that does not
+    complete. (It used to arm. Here the controller then drove the frame off its stops before the limit watch's
+    first look, at the first hold; on ArduCopter SITL the limit tripped at that look.)"""
+    bench, records = recorded_bench(seed=1)
+    bench.physics.roll = math.radians(-80.0)  # on the stand's stops
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(runs=2), tmp_path)
+    assert not summary["ok"] and summary["failed"] == 1 and len(summary["runs"]) == 1
+    side = sidecar(summary)
+    assert side["outcome"] == "failed"
+    head, rest = side["cause"].split("preflight: the stand rests at roll ", 1)
+    assert head == "" and rest.endswith(" deg, beyond the campaign's 75 deg angle limit: level the frame "
+                                        "before the run"), side["cause"]
+    assert -80.5 < float(rest.split(" deg")[0]) < -79.0  # what the board's estimate says (bias and noise)
+    assert not events(records, "arm")
+
+
+def test_a_stand_tilted_within_the_limit_still_runs(monkeypatch, tmp_path):
+    bench, records = recorded_bench(seed=1)
+    bench.physics.roll = math.radians(-70.0)
+    side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
+    assert side["outcome"] == "completed", side["cause"]
+    assert events(records, "arm")
