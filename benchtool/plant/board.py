@@ -102,6 +102,9 @@ class Board:
         #: disarmed, a script's overrides still drive the outputs, and a disarm is a no-op until a new motor
         #: test arms the motor layer again (seen on ArduCopter 4.5 SITL; commands.py, motor_test)
         self.motors_off_while_armed = False
+        #: the Python model's stand-in for the script's latched "motors shut down" stop: set when it
+        #: fires, cleared by a disarm (or ETC_ENABLE 0), as the script's latch is
+        self._spool_stop_latched = False
         self.motor_test: MotorTest | None = None
         self.outputs = [1000] * 4 + [0] * 4  # servo1..8 PWM (us)
         self.held_pwm = [1000.0] * MOTORS  # what the controller last commanded
@@ -499,15 +502,16 @@ class Board:
         # The controller runs while armed only: disarmed, its outputs would go nowhere, and the sample
         # costs most of the plant's CPU at --speed 20 (calibration sweeps run disarmed, by motor test).
         # A motor test does not stop it: on ArduCopter the script runs on through one on an armed board.
-        if self.onboard is None or not self.armed:
+        if self.onboard is None or not self.armed or self.params.get("ETC_ENABLE", 1.0) < 1:
+            self._spool_stop_latched = False  # (a stock board's script: ETC_ENABLE 0 overrides nothing)
             return
-        if self.params.get("ETC_ENABLE", 1.0) < 1:  # a stock board's script: ETC_ENABLE 0 overrides nothing
-            return
-        if self.motors_off_while_armed and not self.onboard.reads_spool_state:
-            # the shipped script stops on a shut-down motor layer ("ETC: stopped: motors shut down"); the
-            # Python model has no stops of its own, so the plant does it for it: every output at minimum
-            if any(p != self.params["MOT_PWM_MIN"] for p in self.held_pwm):
+        if (self.motors_off_while_armed or self._spool_stop_latched) and not self.onboard.reads_spool_state:
+            # the shipped script stops on a shut-down motor layer ("ETC: stopped: motors shut down") and
+            # stays stopped until a disarm, though a new motor test arms the motor layer again; the Python
+            # model has no stops of its own, so the plant does it for it: every output at minimum
+            if not self._spool_stop_latched:
                 self.statustext(M.MAV_SEVERITY_WARNING, "ETC: stopped: motors shut down")
+            self._spool_stop_latched = True
             self.held_pwm = [float(self.params["MOT_PWM_MIN"])] * MOTORS
             self._apply_outputs("control")
             return

@@ -55,10 +55,32 @@ def test_a_motor_test_ended_on_an_armed_board_leaves_it_armed_and_its_disarm_doe
     assert _disarm(board) == M.MAV_RESULT_ACCEPTED  # accepted ...
     board.wait_board_time(board.board_time_s + 0.5)
     assert bench.plant.armed  # ... and nothing changed
-    # a new motor test arms the motor layer again; a disarm then takes
+    # a new motor test arms the motor layer again: the controller stays stopped (the script's stop is latched
+    # until a disarm), and a disarm now takes
     assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED
+    for _ in range(6):  # 0.3 s: within the test's 0.5 s timeout, which would shut the motor layer again
+        board.send_attitude_target(roll=math.radians(-45.0))
+        board.wait_board_time(board.board_time_s + 0.05)
+        assert bench.plant.outputs[:4] == [PWM_MIN] * 4
     assert _disarm(board) == M.MAV_RESULT_ACCEPTED
     assert not bench.plant.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
+
+
+def test_after_a_disarm_the_controller_drives_again():
+    """The stop is latched until a disarm, not for ever: armed afresh, the controller drives."""
+    bench = _driving_bench()
+    board = bench.board
+    assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED
+    assert _motor_test(board, 0) == M.MAV_RESULT_ACCEPTED
+    assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED  # the motor layer armed: a disarm takes
+    assert _disarm(board) == M.MAV_RESULT_ACCEPTED
+    board.wait_board_time(board.board_time_s + 1.2)
+    assert not bench.plant.armed
+    board.arm(force=True)
+    for _ in range(40):
+        board.send_attitude_target(roll=math.radians(-45.0))
+        board.wait_board_time(board.board_time_s + 0.05)
+    assert _driven(bench)
 
 
 def test_the_hosts_stop_disarms_an_armed_board_in_one_round():
