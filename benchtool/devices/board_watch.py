@@ -14,6 +14,9 @@ thread (`sent`).
   ack, evidence of another station commanding the board, are in `commanders` too.
 - Board failsafes: a STATUSTEXT with "Failsafe" in it (ArduPilot's announce_failsafe: "GCS Failsafe -
   Disarming", "Battery Failsafe"...), kept in `failsafes`.
+- The on-board controller's own stops: its STATUSTEXT ("ETC: stopped: mode change", "ETC: error, script
+  stopped: ...", board_contract.CONTROLLER_STOP_PREFIXES), every one in `controller_stops` in order (a
+  disarm's "ETC: stopped: disarmed" each time: the reader tells a run's own disarm from another's).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import threading
 import time
 from collections import deque
 from typing import Any
+
+from benchtool.protocols.board_contract import CONTROLLER_STOP_PREFIXES
 
 __all__ = ["NO_ACK_S", "BoardWatch", "mav_result_name"]
 
@@ -58,6 +63,7 @@ class BoardWatch:
         self.others: list[str] = []
         self.commanders: list[str] = []
         self.failsafes: list[str] = []
+        self.controller_stops: list[str] = []
 
     def _note(self, lines: list[str], text: str) -> None:
         if text not in lines and len(lines) < _MAX_LINES:
@@ -106,6 +112,9 @@ class BoardWatch:
         if "failsafe" in text.lower() and "cleared" not in text.lower():
             with self._lock:
                 self._note(self.failsafes, text)
+        if text.startswith(CONTROLLER_STOP_PREFIXES):
+            with self._lock:
+                self.controller_stops.append(text)  # repeats count: each is a stop
 
     # -- read by the procedures -----------------------------------------------------------------------
     def overdue(self, now_wall: float | None = None) -> str | None:

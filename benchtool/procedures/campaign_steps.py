@@ -19,7 +19,13 @@ from benchtool.devices.board import BoardError, CommandRejected
 from benchtool.devices.ports import BenchBoard
 from benchtool.procedures.plan import ExecutionContext
 from benchtool.procedures.safety import SafetyStop
-from benchtool.procedures.step_board import EchoWatch, ReferenceSender, event_check, set_and_verify
+from benchtool.procedures.step_board import (
+    ControllerWatch,
+    EchoWatch,
+    ReferenceSender,
+    event_check,
+    set_and_verify,
+)
 from benchtool.protocols.board_contract import EVENT_MESSAGE
 from benchtool.records.sidecar_schema import ReferenceStep, Sidecar
 
@@ -41,7 +47,8 @@ class RunProgress(Protocol):
 @dataclass
 class CampaignContext(ExecutionContext):
     """One run under way: the board (every port), the reference sender and its echo watch, the campaign's
-    rate and link timeout, the run's sidecar (`write()` puts it on disk) and the progress bar; `t0` and
+    rate and link timeout, the run's sidecar (`write()` puts it on disk), the progress bar and the guard's
+    controller watch (told when the run disarms, which is then no stop); `t0` and
     `events0` are the board time and event count at the first hold (the run's reference time zero)."""
 
     board: BenchBoard
@@ -53,6 +60,7 @@ class CampaignContext(ExecutionContext):
     sidecar: Sidecar
     write: Callable[[], None]
     progress: RunProgress
+    controller: ControllerWatch | None = None
     t0: float | None = None
     events0: int = 0
 
@@ -209,6 +217,8 @@ class Disarm:
         return "disarm (motors to minimum)"
 
     def execute(self, ctx: CampaignContext) -> None:
+        if ctx.controller is not None:
+            ctx.controller.disarming = True  # from here the disarm is the run's end, not a stop
         ctx.board.disarm()
 
 

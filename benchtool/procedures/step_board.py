@@ -19,6 +19,7 @@ from benchtool.devices.streams import CONTRACT_RATES, apply_rates
 from benchtool.procedures.bench_session import PreflightError
 from benchtool.protocols.attitude import quat_to_euler
 from benchtool.protocols.board_contract import (
+    CONTROLLER_STOP_ON_DISARM,
     ENABLE_PARAM,
     ETC_PARAMS,
     EVENT_MESSAGE,
@@ -28,6 +29,7 @@ from benchtool.protocols.board_contract import (
 )
 
 if TYPE_CHECKING:  # types only: the campaign's plan is built from this module's step kinds
+    from benchtool.devices.board_watch import BoardWatch
     from benchtool.procedures.campaign import Campaign, Plan
 
 __all__ = ["PreflightError"]  # (defined with the session, which raises it too) and the functions below
@@ -222,6 +224,32 @@ class LinkWatch:
         if n != self.count:
             self.count, self.when = n, now
         return now - self.when
+
+
+class ControllerWatch:
+    """A guard condition: the board's controller still drives the run. It names the controller's own stop (its
+    STATUSTEXT, board_contract.CONTROLLER_STOP_PREFIXES: a mode change, a failsafe, the motors shut down, the
+    script's death) and a disarm the run did not make (the heartbeat says disarmed after it said armed: a
+    pilot's switch, another station's command, the end of a motor test). Without it the run went on sending
+    references that reached no controller, and could be recorded completed with a short trigger count."""
+
+    def __init__(self, board: Telemetry, watch: BoardWatch | None) -> None:
+        self.board = board
+        self.watch = watch
+        self._n0 = len(watch.controller_stops) if watch is not None else 0
+        self._seen_armed = False
+        self.disarming = False  # the run's own Disarm step: its disarm is the end, not a stop
+
+    def __call__(self) -> str | None:
+        if self.watch is not None:
+            for text in self.watch.controller_stops[self._n0:]:
+                if text != CONTROLLER_STOP_ON_DISARM:  # a disarm is told by the heartbeat, below
+                    return f"the on-board controller stopped: {text}"
+        if self.board.armed:
+            self._seen_armed = True
+        elif self._seen_armed and not self.disarming:
+            return "the board disarmed during the run (its heartbeat says so; the run did not disarm it)"
+        return None
 
 
 class EchoWatch:

@@ -35,6 +35,7 @@ from benchtool.procedures.campaign_steps import CampaignContext
 from benchtool.procedures.plan import execute_plan
 from benchtool.procedures.safety import SafetyGuard
 from benchtool.procedures.step_board import (
+    ControllerWatch,
     EchoWatch,
     LinkWatch,
     PreflightError,
@@ -391,6 +392,8 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
     lim = camp.safety.angle_limit_deg
     guard.add_limits([f"|roll_deg|<={lim:g}", f"|pitch_deg|<={lim:g}",
                       f"voltage_V>={camp.safety.min_battery_V:g}"])
+    controller = ControllerWatch(board, session.board.watch)
+    guard.watch_condition(controller)
     bar.start(run, run.index, sum(s.hold_s for s in run.reference))
 
     def write() -> None:
@@ -400,7 +403,8 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
     ctx = CampaignContext(board=board, guard=guard, send=send,
                           echo=send.echo if send.echo is not None else EchoWatch(),  # unattached: no echo
                           rate_hz=camp.reference.rate_hz, stall_s=camp.safety.link_timeout_s,
-                          loop_hz=run.parameters["ETC_LOOP_HZ"], sidecar=data, write=write, progress=bar)
+                          loop_hz=run.parameters["ETC_LOOP_HZ"], sidecar=data, write=write, progress=bar,
+                          controller=controller)
     outcome = execute_plan(run.guarded, ctx,
                            on_enter=lambda: session.guard_board(guard, allow_other_gcs=allow_other_gcs))
     interrupted = outcome.interrupted  # Ctrl-C: the guard has stopped the motors; record, then re-raise

@@ -135,6 +135,13 @@ FORCE_ARM_DISARM = 21196
 ENABLE_PARAM = _p("ETC_ENABLE", 0, "1", "on-board script: 1 lets it drive the motors while armed, 0 stops it",
                   0, 1, integer=True)
 
+#: The on-board script's STATUSTEXT when it stops driving the motors mid-run (benchtool_etc.lua, `release`;
+#: "ETC: stopped: mode change", "... failsafe", "... motors shut down", "... host heartbeat lost") and when
+#: it dies ("ETC: error, script stopped: ..."). A runner that hears one ends the run: the references it
+#: sends afterwards reach no controller. "disarmed" is the script's word for a disarm, its normal end.
+CONTROLLER_STOP_PREFIXES: tuple[str, ...] = ("ETC: stopped: ", "ETC: error")
+CONTROLLER_STOP_ON_DISARM = "ETC: stopped: disarmed"
+
 #: The forced update when the reference moves (REFERENCE_STEP_DEG) is the model's, not the wire's: see
 #: benchtool.model.rules, which both on-board controllers (the Lua script and the plant's Python one) use.
 

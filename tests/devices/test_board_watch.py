@@ -69,6 +69,33 @@ def test_failsafe_texts():
     assert w.failsafes == ["GCS Failsafe - Disarming"]
 
 
+def test_the_on_board_controllers_stop_texts_are_kept_in_order_repeats_too():
+    w = BoardWatch(M, 255, 190)
+    for text in ("ETC: engaged, rule 3", "ETC: stopped: disarmed", "ETC: stopped: mode change",
+                 "ETC: stopped: disarmed", "ETC: error, script stopped: boom", "Disarming motors"):
+        w.on_statustext(M.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, text.encode()))
+    assert w.controller_stops == ["ETC: stopped: disarmed", "ETC: stopped: mode change",
+                                  "ETC: stopped: disarmed", "ETC: error, script stopped: boom"]
+
+
+def test_the_scripts_stop_texts_are_the_ones_the_watch_knows():
+    """Every STATUSTEXT with which the shipped script stops (its `release(why)` and its error handler) starts
+    with one of board_contract.CONTROLLER_STOP_PREFIXES, and a disarm's is CONTROLLER_STOP_ON_DISARM."""
+    import re
+    from importlib.resources import files
+
+    from benchtool.protocols.board_contract import CONTROLLER_STOP_ON_DISARM, CONTROLLER_STOP_PREFIXES
+
+    lua = (files("benchtool.firmware") / "benchtool_etc.lua").read_text()
+    assert 'gcs:send_text(SEV_WARNING, "ETC: stopped: " .. why)' in lua
+    assert 'gcs:send_text(SEV_CRITICAL, "ETC: error, script stopped: " .. tostring(result))' in lua
+    reasons = set(re.findall(r'release\((?:armed and "[^"]+" or )?"([^"]+)"', lua))
+    assert {"disarmed", "mode change", "motors shut down", "failsafe", "host heartbeat lost"} <= reasons
+    assert all(f"ETC: stopped: {why}".startswith(CONTROLLER_STOP_PREFIXES) for why in reasons)
+    assert "ETC: error, script stopped: x".startswith(CONTROLLER_STOP_PREFIXES)
+    assert CONTROLLER_STOP_ON_DISARM == "ETC: stopped: disarmed"
+
+
 def test_a_guard_condition_trips_with_its_reason():
     problem: list[str] = []
     stops: list[int] = []

@@ -278,3 +278,55 @@ def test_a_stand_tilted_within_the_limit_still_runs(monkeypatch, tmp_path):
     side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
     assert side["outcome"] == "completed", side["cause"]
     assert events(records, "arm")
+
+
+def _a_second_into_the_run(bench: SimBench, action) -> None:
+    """Call action(t) once, a second of board time after the plant board armed (the run's -45 deg hold)."""
+    state: dict[str, float] = {}
+
+    def tick(t: float) -> None:
+        if bench.plant.armed and "armed" not in state:
+            state["armed"] = t
+        if "armed" in state and t >= state["armed"] + 1.0:
+            bench.plant.sched.cancel("test-action")
+            action(t)
+
+    bench.plant.sched.every(0.01, tick, "test-action", 0.0)
+
+
+def test_a_disarm_the_run_did_not_make_ends_it(monkeypatch, tmp_path):
+    """A pilot's disarm switch mid-run (or another station's command): the run stops there, named, and is not
+    recorded completed (it went on sending references to a disarmed board, and its count came out short)."""
+    from benchtool.plant.commands import stop_outputs
+
+    bench, records = recorded_bench(seed=1)
+    _a_second_into_the_run(bench, lambda t: stop_outputs(bench.plant, "a pilot's switch"))
+    side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
+    assert side["outcome"] == "aborted", side["cause"]
+    assert side["cause"].startswith("the board disarmed during the run"), side["cause"]
+    disarmed_at = events(records, "disarm")[0]["t_s"]
+    # seen by the next heartbeat (1 Hz) and the watchdog's poll
+    assert disarmed_at < side["stop"]["tripped_board_time_s"] <= disarmed_at + 1.0 + STOP_S
+
+
+def test_the_on_board_scripts_own_stop_ends_the_run(monkeypatch, tmp_path):
+    """The shipped Lua script stops itself on a mode change ("ETC: stopped: mode change"), while the board
+    stays armed: the run ends at once, naming it (it used to run on and be recorded completed)."""
+    pytest.importorskip("lupa.lua53", reason="lupa (the 'lua' extra) is not installed")
+    from benchtool.plant.lua_onboard import LuaOnboard
+
+    bench, records = recorded_bench(seed=1)
+    bench.plant.onboard = LuaOnboard(bench.plant)
+    changed: list[float] = []
+
+    def change_mode(t: float) -> None:
+        bench.plant.onboard.lua.emu.mode = 5  # LOITER: a pilot's mode switch
+        changed.append(t)
+
+    _a_second_into_the_run(bench, change_mode)
+    side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
+    assert side["outcome"] == "aborted", side["cause"]
+    assert side["cause"] == "the on-board controller stopped: ETC: stopped: mode change"
+    # within a control sample (20 ms at 50 Hz), the STATUSTEXT's way and the watchdog's poll
+    assert changed[0] < side["stop"]["tripped_board_time_s"] <= changed[0] + 0.02 + STOP_S + 0.02
+    assert side["stop"]["motors_min_confirmed"] is True
