@@ -254,8 +254,9 @@ class MavlinkBoard(BoardLink, BoardParams):
         return self._pwm_min
 
     def stop_motors(self) -> list[str]:
-        """Every motor used (and 1..motor_count) to MOT_PWM_MIN at once, RC overrides released, disarm if
-        armed (first and last). Never raises (it runs on the failure paths); returns the problems met."""
+        """Every motor used (and 1..motor_count) to MOT_PWM_MIN at once, RC overrides released, disarm
+        (first, amid the motor tests, and last). Never raises (it runs on the failure paths); returns the
+        problems met."""
         problems: list[str] = []
         if self._conn is None:
             return ["board not connected"]
@@ -282,6 +283,10 @@ class MavlinkBoard(BoardLink, BoardParams):
                     self.set_servo(ch, pwm)
                 except Exception as exc:
                     problems.append(f"servo {ch}: {exc}")
+        # a disarm while those tests run: a board that another station's motor test left half disarmed
+        # (arming state armed, motor layer off: its disarm does nothing) has its motor layer armed again by
+        # them, so this disarm takes; ArduCopter runs the test on at minimum until the pulse below
+        self._disarm_now(problems)
         # then end the test outright: a pulse outside 800-2200 us stops ArduCopter's motor test at once,
         # every output to minimum. Needed on ArduCopter: it tests one motor at a time and writes only the
         # motor of the latest command, so a burst of per-motor stops can leave the running one where it was

@@ -46,6 +46,17 @@ def test_motor_test_and_stop(board, fake):
     assert tests[0][:4] == [2, mav.MOTOR_TEST_THROTTLE_PWM, 1400, 1.5]
     stopped = {int(p[0]) for p in tests[1:] if p[2] == 1000}  # MOT_PWM_MIN never read: default 1000
     assert {1, 2, 3, 4} <= stopped
+    # the order (docstring of stop_motors): a disarm first, one amid the per-motor stops (before the pulse
+    # that ends the test), the end-of-test pulse, and a disarm last
+    order = []
+    for _, c, p in fake.commands:
+        if c == mav.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 0:
+            order.append("disarm")
+        elif c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 1000:
+            order.append("min")
+        elif c == mav.MAV_CMD_DO_MOTOR_TEST and p[2] == 0:
+            order.append("end")
+    assert order == ["disarm"] + ["min"] * 8 + ["disarm", "end", "disarm"], order
 
 
 def test_message_interval_fallback(fake):

@@ -92,3 +92,18 @@ def test_the_hosts_stop_disarms_an_armed_board_in_one_round():
     assert not bench.plant.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
     board.wait_board_time(board.board_time_s + 1.2)
     assert not board.armed and bench.plant.outputs[:4] == [PWM_MIN] * 4
+
+
+def test_the_hosts_stop_disarms_a_board_another_stations_motor_test_left_half_disarmed():
+    """Another station's motor test ended on the armed board: the arming state is armed, the motor layer off,
+    and a disarm does nothing. The host's stop disarms amid its own motor tests, which arm the motor layer
+    again, so the board ends disarmed (with the disarms only first and last it stayed armed)."""
+    bench = _driving_bench()
+    board = bench.board
+    assert _motor_test(board, 1000) == M.MAV_RESULT_ACCEPTED
+    assert _motor_test(board, 0) == M.MAV_RESULT_ACCEPTED  # its end: half disarmed
+    assert bench.plant.armed and bench.plant.motors_off_while_armed
+    assert board.stop_motors() == []
+    board.wait_board_time(board.board_time_s + 1.2)
+    assert not bench.plant.armed and not bench.plant.motors_off_while_armed
+    assert bench.plant.outputs[:4] == [PWM_MIN] * 4 and bench.plant.motor_test is None

@@ -3,6 +3,7 @@ host's tlog and of the board's own DataFlash log agree on the trigger count; the
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import subprocess
@@ -368,7 +369,8 @@ def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
             # the script's STATUSTEXT, broadcast on every link (and read before closing: unread data resets
             # the socket, and the firmware drops what it had not read)
             end = 30.0
-            while end > 0 and not any(t.startswith("ETC: stopped") for t in texts):
+            while end > 0 and not ("Disarming motors" in texts and any(t.startswith("ETC: stopped")
+                                                                       for t in texts)):
                 msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=1)
                 end -= 1
                 if msg is not None:
@@ -376,9 +378,19 @@ def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
         finally:
             conn.close()
         stopped = holds_within(lambda: stopped_after(plant, t0) < float("inf"), 30.0)
+        with contextlib.suppress(subprocess.TimeoutExpired):  # the run, and the campaign, end on the stop
+            proc.wait(60)
     finally:
         proc.kill()
         _, err = proc.communicate(timeout=30)
     after = [(round(t - t0, 3), pwm[:4]) for t, pwm in list(plant.backend.servo.changes) if t >= t0 - 0.3]
     assert "ETC: stopped: motors shut down" in texts, (texts, after[:40], err[-3000:])
     assert stopped and stopped_after(plant, t0) <= 1.0, (after[:40], err[-3000:])
+    # the run ended on it, and its stop disarmed the board for real ("Disarming motors" is AP_Arming's, for a
+    # disarm that took): the test's end had left the arming state armed, with a heartbeat that says disarmed
+    # and a disarm that does nothing. The stop's motor tests arm the motor layer again, and its disarm amid
+    # them takes. (Without that one, this passed too: the firmware ends a test at its next loop, after the
+    # last disarm; the plant's test_the_hosts_stop_disarms_a_board_another_stations_motor_test_left_half_
+    # disarmed is the one that fails on a stop with its disarms first and last only.)
+    assert "the on-board controller stopped: ETC: stopped: motors shut down" in err, err[-3000:]
+    assert "Disarming motors" in texts, (texts, err[-3000:])

@@ -29,8 +29,10 @@ tools do about it. The firmware is the truth; where the plant differs, it says s
   DISARM is ACCEPTED and does nothing (`AP_Arming_Copter::disarm` returns when the motors are not armed),
   and a script that reads `arming:is_armed()` drives on, until a new motor test arms the motor layer and a
   disarm takes. Seen on SITL when the host's stop ended a test before its disarm (5 s of board time). The
-  plant does the same (it refused such a test before); `stop_motors` sends its disarm first, calibrate
-  refuses an armed board, and the script stops on the motors' spool state (SHUT_DOWN). A motor number
+  plant does the same (it refused such a test before); `stop_motors` sends its disarm first (and one
+  amid its own motor tests, which take a board another station left so back to a disarm that works),
+  calibrate refuses an armed board, the script stops on the motors' spool state (SHUT_DOWN) and `step`
+  ends its run on the heartbeat's disarm. A motor number
   beyond the frame (5 on a quad) is ACCEPTED and drives nothing until its timeout (so does the plant;
   calibrate reads the frame and stops first).
 - The count/pause semantics (p5 > 1: half the timeout at minimum, then the next motor in test order) and
