@@ -39,7 +39,8 @@ def _parser():
     p.add_argument("--out", type=Path, default=Path("logs"),
                    help="logs folder; runs go to OUT/<UTC date>/<campaign>/<run>.tlog + .json "
                         "(default logs/)")
-    p.add_argument("--arm", action="store_true", help="arm the board before each run (and disarm after)")
+    p.add_argument("--arm", action="store_true",
+                   help="arm the board before each run (and disarm after); without it, arm it by hand first")
     p.add_argument("--yes", action="store_true", help="do not ask for confirmation before arming")
     p.add_argument("--dry-run", action="store_true", help="print the plan; touch no hardware")
     p.add_argument("--resume", action="store_true",

@@ -375,6 +375,9 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
         data["parameters_read_back"] = run.setup.apply(board)
         if run.arms and not board.armed:  # a user who armed by hand has the guard's limit watch
             stand_within_limit(board, camp.safety.angle_limit_deg)
+        elif not run.arms and not board.armed:  # its references would reach no controller
+            raise PreflightError("the board is disarmed and --arm was not given: arm it by hand first, or "
+                                 "pass --arm")
     except PreflightError as exc:
         data["outcome"], data["cause"] = "failed", f"preflight: {exc}"
         data["stop"] = {"board_time_s": board.board_time_s, "wall_utc": _wall_utc()}

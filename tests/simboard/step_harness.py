@@ -43,4 +43,4 @@ def run_sim_campaign(monkeypatch: pytest.MonkeyPatch, bench: SimBench, campaign:
     monkeypatch.setattr(step_board, "time", clock)
     monkeypatch.setattr(campaign_steps, "time", clock)
     monkeypatch.setattr(bench_session, "time", clock)
-    return step_campaign.run_campaign(board.url, campaign, out, arm=True, **kw)
+    return step_campaign.run_campaign(board.url, campaign, out, arm=kw.pop("arm", True), **kw)

@@ -330,3 +330,31 @@ def test_the_on_board_scripts_own_stop_ends_the_run(monkeypatch, tmp_path):
     # within a control sample (20 ms at 50 Hz), the STATUSTEXT's way and the watchdog's poll
     assert changed[0] < side["stop"]["tripped_board_time_s"] <= changed[0] + 0.02 + STOP_S + 0.02
     assert side["stop"]["motors_min_confirmed"] is True
+
+
+def test_without_arm_a_disarmed_board_is_refused(monkeypatch, tmp_path):
+    """Without --arm benchtool never arms: a board nobody armed would take the run's references into no
+    controller, and the run came out completed with no control at all."""
+    bench, records = recorded_bench(seed=1)
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path, arm=False)
+    side = sidecar(summary)
+    assert side["outcome"] == "failed"
+    assert side["cause"] == ("preflight: the board is disarmed and --arm was not given: arm it by hand "
+                             "first, or pass --arm")
+    assert not events(records, "arm")
+
+
+def test_without_arm_a_board_armed_by_hand_runs_and_is_not_disarmed_by_the_run(monkeypatch, tmp_path):
+    import types
+
+    from benchtool.plant.commands import arm_disarm
+
+    bench, records = recorded_bench(seed=1)
+    bench.advance_to(0.5)
+    arm_disarm(bench.plant, types.SimpleNamespace(param1=1, param2=0))  # the pilot's arming switch
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path, arm=False)
+    side = sidecar(summary)
+    assert side["outcome"] == "completed", side["cause"]
+    assert side["armed_by_runner"] is False
+    disarms = events(records, "disarm")  # none by the run: only the campaign's way out, if any
+    assert all(d["t_s"] >= side["stop"]["board_time_s"] for d in disarms)
