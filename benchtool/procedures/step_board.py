@@ -226,18 +226,35 @@ class LinkWatch:
         return now - self.when
 
 
+#: Board time an armed run may go without an event message (the controller's pulse: one per control-loop
+#: sample) before it is stopped as having no controller: a script that died before the campaign or never
+#: engaged. Generous against a firmware that runs its script late on a loaded host (SITL under two CPU
+#: burners missed about 1 sample in 5, never a second's worth).
+EVENT_SILENCE_S = 2.0
+
+
 class ControllerWatch:
     """A guard condition: the board's controller still drives the run. It names the controller's own stop (its
     STATUSTEXT, board_contract.CONTROLLER_STOP_PREFIXES: a mode change, a failsafe, the motors shut down, the
-    script's death) and a disarm the run did not make (the heartbeat says disarmed after it said armed: a
-    pilot's switch, another station's command, the end of a motor test). Without it the run went on sending
-    references that reached no controller, and could be recorded completed with a short trigger count."""
+    script's death), a disarm the run did not make (the heartbeat says disarmed after it said armed: a
+    pilot's switch, another station's command, the end of a motor test) and an armed board whose event
+    message stopped or never came (EVENT_SILENCE_S, or three control-loop periods if longer). Without it
+    the run went on sending references that reached no controller, and could be recorded completed with a
+    short trigger count, or none."""
 
-    def __init__(self, board: Telemetry, watch: BoardWatch | None) -> None:
+    def __init__(self, board: Telemetry, watch: BoardWatch | None, *, loop_hz: float = 50.0,
+                 attitude_rate_hz: float = 50.0) -> None:
         self.board = board
         self.watch = watch
+        self.silence_s = max(EVENT_SILENCE_S, 3.0 / loop_hz)
+        # ATTITUDE messages the silence must span: 80 % of the rate the preflight measured. Board time alone
+        # is not enough: it jumps over datagrams lost together, and the first message after them would make
+        # a controller that is running look silent
+        self.attitudes_needed = 0.8 * attitude_rate_hz * self.silence_s
         self._n0 = len(watch.controller_stops) if watch is not None else 0
         self._seen_armed = False
+        # (event messages, board time the count last moved, ATTITUDE messages then)
+        self._pulse: tuple[int, float, int] | None = None
         self.disarming = False  # the run's own Disarm step: its disarm is the end, not a stop
 
     def __call__(self) -> str | None:
@@ -249,6 +266,22 @@ class ControllerWatch:
             self._seen_armed = True
         elif self._seen_armed and not self.disarming:
             return "the board disarmed during the run (its heartbeat says so; the run did not disarm it)"
+        if self._seen_armed and not self.disarming:
+            return self._silence()
+        return None
+
+    def _silence(self) -> str | None:
+        # the event message, or its fallback on firmware whose scripts cannot send it (EVENT_NAMED_FLOAT)
+        n = self.board.message_count(EVENT_MESSAGE) + self.board.message_count("NAMED_VALUE_FLOAT")
+        now = self.board.board_time_s
+        attitudes = self.board.message_count("ATTITUDE")
+        if self._pulse is None or n != self._pulse[0]:
+            self._pulse = (n, now, attitudes)
+            return None
+        quiet = now - self._pulse[1]
+        if quiet > self.silence_s and attitudes - self._pulse[2] >= self.attitudes_needed:
+            return (f"no event message from the armed board for {quiet:.1f} s of board time: its controller "
+                    f"is not running ({EVENT_MESSAGE} {EVENT_NAME!r} comes with every control-loop sample)")
         return None
 
 

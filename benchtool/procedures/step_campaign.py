@@ -395,7 +395,8 @@ def _one_run(session: BoardSession, run: PlannedRun, plan: Plan, folder: Path, s
     lim = camp.safety.angle_limit_deg
     guard.add_limits([f"|roll_deg|<={lim:g}", f"|pitch_deg|<={lim:g}",
                       f"voltage_V>={camp.safety.min_battery_V:g}"])
-    controller = ControllerWatch(board, session.board.watch)
+    controller = ControllerWatch(board, session.board.watch, loop_hz=run.parameters["ETC_LOOP_HZ"],
+                                 attitude_rate_hz=board_checks.get("attitude_rate_hz", 50.0))
     guard.watch_condition(controller)
     bar.start(run, run.index, sum(s.hold_s for s in run.reference))
 

@@ -358,3 +358,36 @@ def test_without_arm_a_board_armed_by_hand_runs_and_is_not_disarmed_by_the_run(m
     assert side["armed_by_runner"] is False
     disarms = events(records, "disarm")  # none by the run: only the campaign's way out, if any
     assert all(d["t_s"] >= side["stop"]["board_time_s"] for d in disarms)
+
+
+class _NeverEngages:
+    """The board's controller, but it never engages: minimum outputs and no event message (as a script that
+    died before the campaign, its parameters still offered, or one that waits for a host it never sees)."""
+
+    reads_spool_state = False
+
+    def __init__(self, onboard: Any) -> None:
+        self._onboard = onboard
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._onboard, name)
+
+    def sample(self, est: Any, reference: Any, params: Any) -> Any:
+        from benchtool.plant.onboard import Sample
+
+        return Sample(False, [float(params["MOT_PWM_MIN"])] * 4, None)
+
+
+def test_an_armed_board_with_no_controller_running_ends_the_run(monkeypatch, tmp_path):
+    """No event message for 2 s of board time while armed: the run stops, naming it (it used to complete with
+    a warning that the trigger counts would be inferred, from a run with no control at all)."""
+    bench, records = recorded_bench(seed=1)
+    bench.plant.onboard = _NeverEngages(bench.plant.onboard)
+    side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
+    assert side["outcome"] == "aborted", side["cause"]
+    assert side["cause"].startswith("no event message from the armed board for 2.0 s of board time: its "
+                                    "controller is not running"), side["cause"]
+    armed = side["armed_board_time_s"]
+    # counted from the run's first look at the armed heartbeat (the arm's confirmation) to its poll
+    assert armed + 2.0 < side["stop"]["tripped_board_time_s"] <= armed + 2.0 + 0.05, (armed, side["stop"])
+    _disarmed_at_once(records, side, after_s=armed)
