@@ -78,21 +78,18 @@ def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[s
     return out
 
 
-def stand_within_limit(board: Telemetry, limit_deg: float) -> dict[str, float]:
+def stand_within_limit(board: Telemetry, limit_deg: float) -> None:
     """Before the runner arms: the frame's latest attitude within the campaign's angle limit, or
     PreflightError saying where it rests. A balanced stand stays where it stopped, often coasted onto its
-    stops past the limit: armed there, the run would trip the limit at the guard's first update, after the
-    motors had been armed for nothing. Returns the attitude checked (empty when no ATTITUDE came yet: the
-    guard's limit watch then stands alone)."""
+    stops past the limit: armed there, the run would start at a limit, with the motors armed for nothing.
+    No ATTITUDE yet (the preflight measured its rate, so hardly): the guard's limit watch stands alone."""
     att = board.attitude()
     if att is None:
-        return {}
-    roll_deg, pitch_deg = math.degrees(att.roll_rad), math.degrees(att.pitch_rad)
-    for axis, value in (("roll", roll_deg), ("pitch", pitch_deg)):
+        return
+    for axis, value in (("roll", math.degrees(att.roll_rad)), ("pitch", math.degrees(att.pitch_rad))):
         if not abs(value) <= limit_deg:
             raise PreflightError(f"the stand rests at {axis} {value:+.1f} deg, beyond the campaign's "
                                  f"{limit_deg:g} deg angle limit: level the frame before the run")
-    return {"roll_deg": round(roll_deg, 2), "pitch_deg": round(pitch_deg, 2), "board_time_s": att.t_s}
 
 
 def request_streams(board: Streams) -> dict[str, str]:
