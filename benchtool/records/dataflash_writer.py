@@ -99,7 +99,7 @@ STOCK_LAYOUTS: dict[str, dict[str, Layout]] = {
 #: FMTU units of the angle and rate columns (3.5 and later logs carry FMTU; older logs carry none)
 _UNITS = {"ATT": {"DesRoll": "d", "Roll": "d", "DesPitch": "d", "Pitch": "d", "DesYaw": "h", "Yaw": "h"},
           "RATE": {c: "k" for c in ("RDes", "R", "PDes", "P", "YDes", "Y")},
-          "PIDR": {"Tar": "k", "Act": "k"}}
+          "PIDR": {}}  # PIDx declare no unit (FMTU s-----------, as the firmware writes them): rad/s
 _UNIT_LABELS = {"d": "deg", "h": "degheading", "k": "deg/s", "-": ""}
 
 
@@ -292,8 +292,9 @@ def write_flight(path: str | Path | None, version: str, *, duration_s: float = 3
             w.add("RATE", rate_t, rate_cols)
         for msg, ax in (("PIDR", "R"), ("PIDP", "P"), ("PIDY", "Y")):
             if msg in layouts:
-                w.add(msg, rate_t, {"Tar": rate_cols[f"{ax}Des"], "Act": rate_cols[ax],
-                                    "Des": rate_cols[f"{ax}Des"]})
+                # the rate PIDs' own unit, rad/s (the older PIDx's Des too)
+                tar, act = np.radians(rate_cols[f"{ax}Des"]), np.radians(rate_cols[ax])
+                w.add(msg, rate_t, {"Tar": tar, "Act": act, "Des": tar})
     out_t = _sample_times(t, min(att_hz, 50.0))
     rcou = w.layouts["RCOU"]
     w.add("RCOU", out_t, {c: 1500 + 300 * np.sin(out_t * (k + 1)) for k, c in enumerate(rcou.columns[1:])})

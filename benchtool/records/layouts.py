@@ -9,7 +9,9 @@ columns of each layout to one shape, by column name, never by version number:
 - attitude loop: ATT `DesRoll`/`Roll`, `DesPitch`/`Pitch`, `DesYaw`/`Yaw` (centidegrees `c`/`C` before 4.5,
   float degrees after; the extra `ErrRP`, `ErrYaw`, `AEKF` columns are ignored);
 - rate loop: RATE `RDes`/`R`, `PDes`/`P`, `YDes`/`Y` (deg/s, 3.3 and later), else PIDR/PIDP/PIDY
-  `Tar`/`Act` (4.0 and later; the older PIDx carry only `Des`, no measured rate, and are not a loop pair);
+  `Tar`/`Act` (4.0 and later; the older PIDx carry only `Des`, no measured rate, and are not a loop pair).
+  PIDx declare no unit (FMTU `s-----------`, as ArduCopter SITL V4.5 writes it): the rate PIDs run on the
+  body rates in rad/s (AC_AttitudeControl), so rad/s is taken unless a log's FMTU says otherwise;
 - servo outputs: RCOU `Chan1..` (3.1, 3.2), `Ch1..` or `C1..` (later), returned as `C1..`;
 - battery: CURR and CUR2 (3.1 to 3.5; `Volt`/`Curr` in centivolts/centiamps when stored as int16 `h`),
   BAT (and BAT2 before 4.0) with or without an `Instance`/`Inst` column: one table per instance.
@@ -173,7 +175,7 @@ def _dataflash_rate(log: Any, out: FlightSignals) -> None:
         cols = set(_cols(pid))
         if {"Tar", "Act"} <= cols:
             t = _time(pid)
-            scale, unit = _unit_scale(log, msg, "Act", "")
+            scale, unit = _unit_scale(log, msg, "Act", "rad/s")  # (see the module's docstring)
             out.rate[axis] = LoopPair(t, _col(pid, "Tar") * scale, t, _col(pid, "Act") * scale,
                                       f"{msg} Tar/Act", unit)
         elif "Des" in cols and msg == "PIDR":

@@ -89,7 +89,10 @@ def test_pid_tar_act_is_the_rate_loop_without_rate(version_log):
     sig = flight_signals(log)
     assert [sig.rate[a].source for a in ("roll", "pitch", "yaw")] == ["PIDR Tar/Act", "PIDP Tar/Act",
                                                                         "PIDY Tar/Act"]
-    assert sig.rate["roll"].unit == "rad/s"  # FMTU says deg/s
+    # FMTU declares no unit for PIDx (as ArduCopter writes it): rad/s, the rate PIDs' own
+    assert sig.rate["roll"].unit == "rad/s"
+    rate = version_log[1].get("PIDP")
+    assert sig.rate["pitch"].actual == pytest.approx(rate["Act"].to_numpy(float))
 
 
 def test_servo_outputs_as_c1_whatever_the_layout(version_log):

@@ -101,17 +101,39 @@ def wide_limit_campaign(work: Path) -> Path:
     return path
 
 
-def assert_layouts_are_the_firmwares(path) -> None:
-    """The DataFlash layouts benchtool writes for its tests as "4.5" (records/dataflash_writer.py) are the
-    FMTs this V4.5.0-dev firmware writes, for every message a report reads."""
+def _fmtu_units(path) -> dict[str, dict[str, str]]:
+    """{message: {column: FMTU unit letter}} of a DataFlash log."""
     from pymavlink import DFReader
 
-    from benchtool.records.dataflash_writer import STOCK_LAYOUTS
+    log = DFReader.DFReader_binary(str(path))
+    by_type = {t: f for t, f in log.formats.items()}
+    out: dict[str, dict[str, str]] = {}
+    while (msg := log.recv_match(type="FMTU")) is not None:
+        fmt = by_type.get(msg.FmtType)
+        if fmt is not None:
+            out[fmt.name] = dict(zip(fmt.columns, msg.UnitIds))
+    return out
+
+
+def assert_layouts_are_the_firmwares(path, tmp: Path) -> None:
+    """The DataFlash layouts benchtool writes for its tests as "4.5" (records/dataflash_writer.py) are the
+    FMTs this V4.5.0-dev firmware writes, for every message a report reads, and so are the units of the
+    columns a report scales (ATT in deg, RATE in deg/s, PIDx with none: their values are rad/s)."""
+    from pymavlink import DFReader
+
+    from benchtool.records.dataflash_writer import STOCK_LAYOUTS, write_flight
 
     formats = {f.name: f for f in DFReader.DFReader_binary(str(path)).formats.values()}
     for name, layout in STOCK_LAYOUTS["4.5"].items():
         for real in ([formats[name]] if name != "PIDR" else [formats[n] for n in ("PIDR", "PIDP", "PIDY")]):
             assert (real.format, tuple(real.columns)) == (layout.format, layout.columns), name
+    ours = tmp / "written-4.5.bin"
+    write_flight(ours, "4.5", duration_s=2.0)
+    real_units, our_units = _fmtu_units(path), _fmtu_units(ours)
+    read = {"ATT": ("DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw"),
+            "RATE": ("RDes", "R", "PDes", "P", "YDes", "Y"), "PIDR": ("Tar", "Act"), "PIDP": ("Tar", "Act")}
+    for name, columns in read.items():
+        assert {c: real_units[name][c] for c in columns} == {c: our_units[name][c] for c in columns}, name
 
 
 # (3.17) held -45 deg on SITL for ever until a moved reference forced an update (docs/sitl.md)
@@ -138,7 +160,7 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
     tlog = next((work / "logs").rglob(f"{run_id}.tlog"))
     bins = sorted((fw_dir / "logs").glob("*.BIN"))
     assert bins, "the firmware wrote no DataFlash log"
-    assert_layouts_are_the_firmwares(bins[-1])
+    assert_layouts_are_the_firmwares(bins[-1], work)
     for name, log in (("tlog", tlog), ("bin", bins[-1])):
         res = benchtool("report", str(log), "--window-from", "log", "--out", str(work / name), "--json")
         assert res.returncode == 0, res.stderr
