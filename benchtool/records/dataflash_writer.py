@@ -40,9 +40,11 @@ _C14 = ("Q" + "H" * 14, "TimeUS," + ",".join(f"C{i}" for i in range(1, 15)))
 
 #: version -> message name -> layout, as the firmware's FMT messages declare them (the fields a report reads;
 #: PIDR stands for PIDR, PIDP and PIDY, CURR/BAT for every instance). Checked against: 4.5 = the FMTs of the
-#: ArduCopter SITL V4.5.0-dev build in ../shared/ardupilot-sitl (tests/sitl checks every run); 4.0 BAT and
-#: 4.1 PIDx = ArduPilot's LogStructure.h of those years. The others are from ArduPilot's history as
-#: remembered, unchecked: a real log of that version that disagrees is the truth.
+#: ArduCopter SITL V4.5.0-dev build in ../shared/ardupilot-sitl (tests/sitl checks every run, and the FMTU
+#: units of the columns a report scales); 4.0 BAT and 4.1 PIDx = ArduPilot's LogStructure.h of those years;
+#: 4.7 ATT (floats, no ErrRP/ErrYaw) and RATE = the master branch's AP_AHRS and AC_AttitudeControl
+#: LogStructure.h. The others are from ArduPilot's history as remembered, unchecked: a real log of that
+#: version that disagrees is the truth (the reader decodes by the log's own FMTs whatever this says).
 STOCK_LAYOUTS: dict[str, dict[str, Layout]] = {
     "3.1": _layouts(
         PARM=("Nf", "Name,Value"), MSG=("Z", "Message"),
