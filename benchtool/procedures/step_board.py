@@ -40,6 +40,10 @@ RC_ANGLE_MAX_DEG = 45.0
 
 # --- preflight --------------------------------------------------------------------------------------------
 
+#: The arm and the way back to level, added to a run's reference steps for how long it is armed.
+DISARM_DELAY_MARGIN_S = 3.0
+
+
 def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[str], None]) -> dict[str, Any]:
     """Board-level checks (once per campaign): what was measured, or PreflightError naming what is off."""
     out: dict[str, Any] = {"heartbeat_age_s": board.heartbeat_age_s}
@@ -56,6 +60,14 @@ def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[s
         raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
                              f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
     out["params_offered"] = len(offered)
+    # stock ArduCopter disarms by itself after DISARM_DELAY s "landed" at zero throttle, which a stand always
+    # is (its default is 10 s; the SITL bench file sets 0): it would disarm every run longer than that
+    delay = offered.get("DISARM_DELAY")
+    armed_s = campaign.reference.duration_s + DISARM_DELAY_MARGIN_S
+    if delay is not None and 0 < delay < armed_s:
+        raise PreflightError(f"DISARM_DELAY is {delay:g} s: ArduCopter disarms a landed board at zero "
+                             f"throttle after that, and a stand always is; each run is armed for about "
+                             f"{armed_s:g} s: set DISARM_DELAY 0 (no auto-disarm) for the stand")
     out["mot_pwm_min_us"] = board.pwm_min()  # read now: the stop path must not wait for a round trip
     out["stock_params_missing"] = [p.name for p in STOCK_PARAMS if p.name not in offered]
     # stock ArduPilot running benchtool's on-board script: its switch, which the session turns on and back

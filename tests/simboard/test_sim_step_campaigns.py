@@ -391,3 +391,28 @@ def test_an_armed_board_with_no_controller_running_ends_the_run(monkeypatch, tmp
     # counted from the run's first look at the armed heartbeat (the arm's confirmation) to its poll
     assert armed + 2.0 < side["stop"]["tripped_board_time_s"] <= armed + 2.0 + 0.05, (armed, side["stop"])
     _disarmed_at_once(records, side, after_s=armed)
+
+
+# the short campaign's steps last 5.5 s (Table 5.2's 15 s, which ArduCopter's default 10 s would cut)
+@pytest.mark.parametrize("delay_s,refused", [(5.0, True), (0.0, False), (10.0, False)])
+def test_an_auto_disarm_shorter_than_a_run_is_refused(monkeypatch, tmp_path, delay_s, refused):
+    """A stock ArduCopter offers DISARM_DELAY (default 10 s) and disarms a landed board at zero throttle after
+    it, mid-run on a stand: the preflight says so in one line before anything is armed."""
+    from benchtool.protocols.board_contract import Param
+
+    bench, records = recorded_bench(seed=1)
+    plant = bench.plant
+    spec = Param("DISARM_DELAY", 10, "s", "auto-disarm delay", 0, 127, integer=True)
+    plant.param_specs = (*plant.param_specs, spec)
+    plant.param_by_name = {**plant.param_by_name, spec.name: spec}
+    plant.params[spec.name] = delay_s
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    if refused:
+        assert not summary["ok"]
+        assert summary["cause"] == (
+            "run periodic: preflight: DISARM_DELAY is 5 s: ArduCopter disarms a landed board at zero "
+            "throttle after that, and a stand always is; each run is armed for about 8.5 s: set "
+            "DISARM_DELAY 0 (no auto-disarm) for the stand"), summary["cause"]
+        assert not events(records, "arm")
+    else:
+        assert summary["ok"], summary["cause"]
