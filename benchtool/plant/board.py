@@ -105,6 +105,9 @@ class Board:
         #: the Python model's stand-in for the script's latched "motors shut down" stop: set when it
         #: fires, cleared by a disarm (or ETC_ENABLE 0), as the script's latch is
         self._spool_stop_latched = False
+        #: ArduCopter's flight mode in the HEARTBEAT: STABILIZE (0), always; a test may set another to see
+        #: a tool refuse it (the plant has no modes of its own)
+        self.custom_mode = 0
         self.motor_test: MotorTest | None = None
         self.outputs = [1000] * 4 + [0] * 4  # servo1..8 PWM (us)
         self.held_pwm = [1000.0] * MOTORS  # what the controller last commanded
@@ -245,7 +248,8 @@ class Board:
         if (self.armed and not self.motors_off_while_armed) or self.motor_test is not None:
             base |= M.MAV_MODE_FLAG_SAFETY_ARMED
         status = M.MAV_STATE_ACTIVE if self.armed else M.MAV_STATE_STANDBY
-        self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, 0, status)
+        self.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.custom_mode,
+                                status)
 
     def send_param(self, name: str) -> None:
         p = self.param_by_name[name]

@@ -13,6 +13,9 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from benchtool.devices.board import BoardError, ParamError
 from benchtool.devices.ports import MotorBoard, Parameters, PreflightBoard, ReferenceBoard, Streams, Telemetry
 from benchtool.devices.streams import CONTRACT_RATES, apply_rates
@@ -40,6 +43,37 @@ RC_ANGLE_MAX_DEG = 45.0
 
 # --- preflight --------------------------------------------------------------------------------------------
 
+#: ArduCopter's flight modes (HEARTBEAT custom_mode) a stand run may start in. In the others ArduCopter acts
+#: on the references itself (GUIDED, GUIDED_NOGPS) or raises the throttle to hold an altitude or a position
+#: (ALT_HOLD, LOITER, POSHOLD, ...), beneath the script's overrides and after any stop (docs/onboard-lua.md).
+STAND_MODES = ("STABILIZE", "ACRO")
+
+
+def require_stand_mode(board: Telemetry, timeout_s: float = 3.0) -> str | None:
+    """The flight mode of an ArduCopter board, or PreflightError when it is not one of STAND_MODES; None
+    for another autopilot or vehicle type (its modes are its own), or no vehicle heartbeat within
+    `timeout_s` (another ground station's may be the latest)."""
+    hb = board.latest("HEARTBEAT")
+    deadline = time.monotonic() + timeout_s
+    while hb is None or hb.type == mavlink.MAV_TYPE_GCS:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        try:
+            hb = board.wait_message("HEARTBEAT", timeout_s=left)
+        except BoardError:
+            return None
+    modes = mavutil.mode_mapping_bynumber(hb.type)
+    if hb.autopilot != mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA or modes is not mavutil.mode_mapping_acm:
+        return None
+    name = modes.get(hb.custom_mode, f"mode {hb.custom_mode}")
+    if name not in STAND_MODES:
+        raise PreflightError(f"the board is in {name} (custom_mode {hb.custom_mode}): a stand run starts in "
+                             "STABILIZE or ACRO, where ArduCopter neither acts on the references nor raises "
+                             "the throttle; switch the mode")
+    return name
+
+
 #: The arm and the way back to level, added to a run's reference steps for how long it is armed.
 DISARM_DELAY_MARGIN_S = 3.0
 
@@ -60,6 +94,7 @@ def preflight_board(board: PreflightBoard, campaign: Campaign, echo: Callable[[s
         raise PreflightError(f"board lacks {len(missing)} of {len(ETC_PARAMS)} board-contract parameters: "
                              f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}")
     out["params_offered"] = len(offered)
+    require_stand_mode(board)
     # stock ArduCopter disarms by itself after DISARM_DELAY s "landed" at zero throttle, which a stand always
     # is (its default is 10 s; the SITL bench file sets 0): it would disarm every run longer than that
     delay = offered.get("DISARM_DELAY")

@@ -416,3 +416,22 @@ def test_an_auto_disarm_shorter_than_a_run_is_refused(monkeypatch, tmp_path, del
         assert not events(records, "arm")
     else:
         assert summary["ok"], summary["cause"]
+
+
+@pytest.mark.parametrize("mode,name,refused", [(0, "STABILIZE", False), (1, "ACRO", False),
+                                               (4, "GUIDED", True), (2, "ALT_HOLD", True)])
+def test_a_flight_mode_other_than_stabilize_or_acro_is_refused(monkeypatch, tmp_path, mode, name, refused):
+    """In GUIDED ArduCopter acts on SET_ATTITUDE_TARGET itself (thrust 0.5), in ALT_HOLD it raises the
+    throttle to hold an altitude: beneath the script's overrides and after any stop. The preflight names
+    the mode."""
+    bench, records = recorded_bench(seed=1)
+    bench.plant.custom_mode = mode
+    summary = run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path)
+    if refused:
+        assert summary["cause"] == (
+            f"run periodic: preflight: the board is in {name} (custom_mode {mode}): a stand run starts in "
+            "STABILIZE or ACRO, where ArduCopter neither acts on the references nor raises the throttle; "
+            "switch the mode")
+        assert not events(records, "arm")
+    else:
+        assert summary["ok"], summary["cause"]
