@@ -14,7 +14,8 @@
 --   that ArduPilot's own outputs return by themselves if the script stops.
 -- Nothing is overridden unless ETC_ENABLE = 1 and the vehicle is armed. Overrides end at once (the last
 -- override is released with a zero timeout) on disarm, a mode change, a failsafe (EKF, battery, or the RC
--- reference lost), ETC_ENABLE = 0, a lost host heartbeat (none from SYSID_MYGCS for HB_TIMEOUT_MS), the
+-- reference lost), ETC_ENABLE = 0, a lost host (nothing from SYSID_MYGCS for HB_TIMEOUT_MS, or for the
+-- board's GCS failsafe timeout plus HB_MARGIN_MS when that is longer and the failsafe is on), the
 -- motors shut down while armed (motors:get_spool_state(): a motor test ended on the armed board, which on
 -- ArduCopter disarms the motors only, or the motor interlock / emergency stop), an invalid parameter, or
 -- any error inside the script (reported by STATUSTEXT; the script then ends).
@@ -495,7 +496,7 @@ local function host_alive(now)
     local own = (now - state.host_hb_ms):toint()
     if age == nil or own < age then age = own end
   end
-  return age ~= nil and age >= 0 and age <= HB_TIMEOUT_MS
+  return age ~= nil and age >= 0 and age <= (state.host_timeout_ms or HB_TIMEOUT_MS)
 end
 
 -- board time in microseconds as two 32-bit halves (micros() wraps every 71.6 min)
@@ -527,6 +528,12 @@ local function read_stock_params()
   state.mygcs = param:get("SYSID_MYGCS") or 255
   state.pwm_min = param:get("MOT_PWM_MIN") or 1000
   state.angle_max = (param:get("ANGLE_MAX") or 4500) * pi / 18000.0
+  -- the host's watch backs up the board's own GCS failsafe: never before it (the user's FS_GCS_TIMEOUT, which
+  -- a simulated board faster than real time needs longer), and never later than HB_MARGIN_MS after it
+  state.host_timeout_ms = HB_TIMEOUT_MS
+  if (param:get("FS_GCS_ENABLE") or 0) ~= 0 then
+    state.host_timeout_ms = math.max(HB_TIMEOUT_MS, (param:get("FS_GCS_TIMEOUT") or 0) * 1000 + HB_MARGIN_MS)
+  end
 end
 
 local function engage(v, yaw)

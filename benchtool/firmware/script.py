@@ -35,8 +35,12 @@ SCR_HEAP_SIZE = 102400
 #: ArduPilot's default SCR_VM_I_COUNT (AP_Scripting.cpp): the instructions one run of the update function may
 #: take before ArduPilot stops the script ("exceeded time limit").
 SCR_VM_I_COUNT_DEFAULT = 10000
-#: No message from the host (SYSID_MYGCS) for this long: the script stops its overrides (issue 18).
+#: No message from the host (SYSID_MYGCS) for this long: the script stops its overrides (issue 18). With the
+#: board's GCS failsafe on (FS_GCS_ENABLE), the failsafe's FS_GCS_TIMEOUT plus HOST_MARGIN_MS when longer: the
+#: script's watch backs the failsafe up and must not fire first (`step --gcs-failsafe-timeout 4` for SITL at
+#: --speed 10, where 1.5 s of board time is 0.15 s of a loaded host's: seen, the script stopped mid-run).
 HOST_TIMEOUT_MS = 1500
+HOST_MARGIN_MS = 500
 #: NAMED_VALUE_FLOAT the script sends when the firmware cannot send DEBUG_FLOAT_ARRAY (value: updates).
 NAMED_FLOAT_NAME = bc.EVENT_NAMED_FLOAT
 
@@ -145,6 +149,7 @@ def _generated(variant: str) -> str:
     for code in bc.RuleCode:
         lines.append(f"local RULE_{code.name} = {int(code)}")
     lines.append(f"local HB_TIMEOUT_MS = {HOST_TIMEOUT_MS}")
+    lines.append(f"local HB_MARGIN_MS = {HOST_MARGIN_MS}")
     # |q_ref_k . q_ref| below this: the reference moved more than the model's REFERENCE_STEP_DEG since the
     # last update (benchtool.model.rules: the plant's Python controller uses the same number)
     lines.append(f"local REF_STEP_COS = {rules.REFERENCE_STEP_COS!r}")

@@ -119,3 +119,19 @@ def test_loop_rate_is_whole_milliseconds_and_says_so(bench):
     texts = [t["text"] for t in b.board.take("texts")]
     assert any("ETC_LOOP_HZ 300 runs at 333.3 Hz" in t for t in texts), texts
     assert int(b.emu.overrides[0].timeout_ms) == 6
+
+
+@pytest.mark.parametrize("enable,timeout_s,quiet_ms,stops", [
+    (1, 1.0, 1600, True),  # the session's 1 s failsafe: the script's own 1.5 s
+    (1, 4.0, 1600, False),  # `step --gcs-failsafe-timeout 4` (SITL at --speed 10): after its 4 s ...
+    (1, 4.0, 4600, True),  # ... plus 0.5 s
+    (0, 4.0, 1600, True),  # the failsafe off: its timeout means nothing, the script's 1.5 s holds
+])
+def test_the_host_watch_never_fires_before_the_boards_gcs_failsafe(bench, enable, timeout_s, quiet_ms, stops):
+    b = bench(FS_GCS_ENABLE=enable, FS_GCS_TIMEOUT=timeout_s)
+    b.arm()
+    for _ in range(3):
+        assert b.step(quat=TILT, gyro=(0.3, 0.0, 0.0)).alive
+    b.emu.gcs_last_seen_ms = b.emu.now_ms - quiet_ms
+    b.step(quat=TILT, host_alive=False)
+    assert (b.board.active_overrides() == {}) is stops

@@ -192,14 +192,14 @@ def lua_sitl(sitl_binary, sitl_dir):
         yield plant
 
 
-def _start_step(plant, out: Path, campaign: str | None = None) -> subprocess.Popen:
+def _start_step(plant, out: Path, campaign: str | None = None, *extra: str) -> subprocess.Popen:
     """A step run for a stop test: Table 5.2 with the angle limit at 89 deg (wide_limit_campaign) unless
     `campaign` says. The stop tests share one firmware, and a balanced stand stays where the last test's stop
     left it, often coasted onto its 80 deg stops: at 75 deg the next run would abort at once (seen)."""
     return subprocess.Popen(
         [sys.executable, "-m", "benchtool", "step", "--board", f"tcp:127.0.0.1:{plant.mavlink_port}",
          "--campaign", campaign or str(wide_limit_campaign(out)), "--runs", "3.18-0.1", "--out", str(out),
-         "--arm", "--yes"],
+         "--arm", "--yes", *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -244,6 +244,66 @@ def test_ctrl_c_during_a_step_run_stops_the_motors(lua_sitl, work):
     after = [(round(t - t_signal, 3), pwm[:4])
              for t, pwm in list(plant.backend.servo.changes) if t >= t_signal]
     assert stopped_after(plant, t_signal) <= STOP_WITHIN_BOARD_S, (proc.stderr.read()[-3000:], after[:40])
+
+
+# (before the hung-host test, which shares its firmware: SITL's TCP serial port takes one client at a time,
+# and after that test's SIGSTOPped, then SIGKILLed, client SERIAL0 took no new one for over 60 s once, under
+# two CPU burners)
+def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
+    """A second ground station runs a motor test on the armed board while the script drives it (a motor-test
+    page pressed mid-run). ArduCopter accepts it, and its end disarms the motor layer only: the heartbeat
+    says disarmed, a disarm would do nothing, and a script that reads only arming:is_armed() drives on
+    (seen: 5 s of board time). The script reads the spool state and stops itself, within a sample."""
+    plant = lua_sitl
+    # SITL's TCP serial port takes one client at a time: after an earlier test's client, the firmware may
+    # take a while to take the next one (seen once after the hung-host test's SIGKILLed client: the step's
+    # 5 s heartbeat wait ran out under two CPU burners; this test now runs before that one). Wait until
+    # SERIAL0 answers again before the run connects
+    url = f"tcp:127.0.0.1:{plant.mavlink_port}"
+    wait_for(lambda: _has_param(url, "ETC_ENABLE"), "the firmware's SERIAL0 to take a client", 60, 0.5)
+    proc = _start_step(plant, work, _long_hold_campaign(work))
+    texts: list[str] = []
+    try:
+        # the script's outputs, not the pair apart: the shared stand may already rest near -45 deg, where
+        # the held torque is near zero and the pair equal for the whole hold (seen once in 8 full runs)
+        wait_for(lambda: _script_drives(plant, proc), "the script to drive the motors")
+        side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
+        conn = mavutil.mavlink_connection(side, source_system=251)
+        try:
+            assert conn.wait_heartbeat(timeout=30) is not None
+            t0 = plant.physics.t_s
+            test = mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST
+            pwm_type = mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM
+            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, PWM_MIN, 0.5, 1, 0, 0)  # motor A, minimum
+            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, 0, 0, 1, 0, 0)  # the end-of-test pulse
+            # the script's STATUSTEXT, broadcast on every link (and read before closing: unread data resets
+            # the socket, and the firmware drops what it had not read)
+            end = 30.0
+            while end > 0 and not ("Disarming motors" in texts and any(t.startswith("ETC: stopped")
+                                                                       for t in texts)):
+                msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=1)
+                end -= 1
+                if msg is not None:
+                    texts.append(msg.text)
+        finally:
+            conn.close()
+        stopped = holds_within(lambda: stopped_after(plant, t0) < float("inf"), 30.0)
+        with contextlib.suppress(subprocess.TimeoutExpired):  # the run, and the campaign, end on the stop
+            proc.wait(60)
+    finally:
+        proc.kill()
+        _, err = proc.communicate(timeout=30)
+    after = [(round(t - t0, 3), pwm[:4]) for t, pwm in list(plant.backend.servo.changes) if t >= t0 - 0.3]
+    assert "ETC: stopped: motors shut down" in texts, (texts, after[:40], err[-3000:])
+    assert stopped and stopped_after(plant, t0) <= 1.0, (after[:40], err[-3000:])
+    # the run ended on it, and its stop disarmed the board for real ("Disarming motors" is AP_Arming's, for a
+    # disarm that took): the test's end had left the arming state armed, with a heartbeat that says disarmed
+    # and a disarm that does nothing. The stop's motor tests arm the motor layer again, and its disarm amid
+    # them takes. (Without that one, this passed too: the firmware ends a test at its next loop, after the
+    # last disarm; the plant's test_the_hosts_stop_disarms_a_board_another_stations_motor_test_left_half_
+    # disarmed is the one that fails on a stop with its disarms first and last only.)
+    assert "the on-board controller stopped: ETC: stopped: motors shut down" in err, err[-3000:]
+    assert "Disarming motors" in texts, (texts, err[-3000:])
 
 
 def test_a_hung_host_during_a_step_run_stops_the_motors(lua_sitl, work):
@@ -297,7 +357,9 @@ def _has_param(url: str, name: str) -> bool:
 def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
     """The script dies mid-run: its overrides time out (two samples) and ArduPilot's own outputs return."""
     plant = failing_lua_sitl
-    proc = _start_step(plant, work, _long_hold_campaign(work))
+    # at speed 5 the default 1 s failsafe (and the script's 1.5 s host watch) is 0.2 s (0.3 s) of a loaded
+    # host's time: a stall that long would stop the run before the error; 4 s of board time is 0.8 s
+    proc = _start_step(plant, work, _long_hold_campaign(work), "--gcs-failsafe-timeout", "4")
     try:
         wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
         # a second link (SERIAL2): SITL's TCP serial port takes one client at a time, and step holds SERIAL0
@@ -360,59 +422,3 @@ def _last_before(plant, t: float) -> bool:
     """The outputs in force at board time t were the controller's."""
     before = [p for tc, p in plant.backend.servo.changes if tc <= t]
     return bool(before) and _driven(before[-1])
-
-
-def test_a_motor_test_on_the_armed_board_stops_the_script(lua_sitl, work):
-    """A second ground station runs a motor test on the armed board while the script drives it (a motor-test
-    page pressed mid-run). ArduCopter accepts it, and its end disarms the motor layer only: the heartbeat
-    says disarmed, a disarm would do nothing, and a script that reads only arming:is_armed() drives on
-    (seen: 5 s of board time). The script reads the spool state and stops itself, within a sample."""
-    plant = lua_sitl
-    # SITL's TCP serial port takes one client at a time: after the hung-host test's SIGKILLed client, the
-    # firmware took a while to take the next one (seen once: the step's 5 s heartbeat wait ran out under
-    # two CPU burners). Wait until SERIAL0 answers again before the run connects
-    url = f"tcp:127.0.0.1:{plant.mavlink_port}"
-    wait_for(lambda: _has_param(url, "ETC_ENABLE"), "the firmware's SERIAL0 to take a client", 60, 0.5)
-    proc = _start_step(plant, work, _long_hold_campaign(work))
-    texts: list[str] = []
-    try:
-        # the script's outputs, not the pair apart: the shared stand may already rest near -45 deg, where
-        # the held torque is near zero and the pair equal for the whole hold (seen once in 8 full runs)
-        wait_for(lambda: _script_drives(plant, proc), "the script to drive the motors")
-        side = f"tcp:127.0.0.1:{instance_ports(plant.instance)['serial2_tcp']}"
-        conn = mavutil.mavlink_connection(side, source_system=251)
-        try:
-            assert conn.wait_heartbeat(timeout=30) is not None
-            t0 = plant.physics.t_s
-            test = mavutil.mavlink.MAV_CMD_DO_MOTOR_TEST
-            pwm_type = mavutil.mavlink.MOTOR_TEST_THROTTLE_PWM
-            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, PWM_MIN, 0.5, 1, 0, 0)  # motor A, minimum
-            conn.mav.command_long_send(1, 1, test, 0, 1, pwm_type, 0, 0, 1, 0, 0)  # the end-of-test pulse
-            # the script's STATUSTEXT, broadcast on every link (and read before closing: unread data resets
-            # the socket, and the firmware drops what it had not read)
-            end = 30.0
-            while end > 0 and not ("Disarming motors" in texts and any(t.startswith("ETC: stopped")
-                                                                       for t in texts)):
-                msg = conn.recv_match(type="STATUSTEXT", blocking=True, timeout=1)
-                end -= 1
-                if msg is not None:
-                    texts.append(msg.text)
-        finally:
-            conn.close()
-        stopped = holds_within(lambda: stopped_after(plant, t0) < float("inf"), 30.0)
-        with contextlib.suppress(subprocess.TimeoutExpired):  # the run, and the campaign, end on the stop
-            proc.wait(60)
-    finally:
-        proc.kill()
-        _, err = proc.communicate(timeout=30)
-    after = [(round(t - t0, 3), pwm[:4]) for t, pwm in list(plant.backend.servo.changes) if t >= t0 - 0.3]
-    assert "ETC: stopped: motors shut down" in texts, (texts, after[:40], err[-3000:])
-    assert stopped and stopped_after(plant, t0) <= 1.0, (after[:40], err[-3000:])
-    # the run ended on it, and its stop disarmed the board for real ("Disarming motors" is AP_Arming's, for a
-    # disarm that took): the test's end had left the arming state armed, with a heartbeat that says disarmed
-    # and a disarm that does nothing. The stop's motor tests arm the motor layer again, and its disarm amid
-    # them takes. (Without that one, this passed too: the firmware ends a test at its next loop, after the
-    # last disarm; the plant's test_the_hosts_stop_disarms_a_board_another_stations_motor_test_left_half_
-    # disarmed is the one that fails on a stop with its disarms first and last only.)
-    assert "the on-board controller stopped: ETC: stopped: motors shut down" in err, err[-3000:]
-    assert "Disarming motors" in texts, (texts, err[-3000:])
