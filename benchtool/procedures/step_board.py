@@ -272,9 +272,12 @@ class LinkWatch:
 
 #: Board time an armed run may go without an event message (the controller's pulse: one per control-loop
 #: sample) before it is stopped as having no controller: a script that died before the campaign or never
-#: engaged. Generous against a firmware that runs its script late on a loaded host (SITL under two CPU
-#: burners missed about 1 sample in 5, never a second's worth).
-EVENT_SILENCE_S = 2.0
+#: engaged. Counted from the run's first sight of the armed heartbeat, which can come at the very arming,
+#: and ArduCopter holds its motors shut down for 2 s after arming (ARMING_DELAY_MS: the spool state the
+#: script waits out, seen on SITL: engaged 2.005 s after "Arming motors"), so it must be well above 2 s.
+#: Generous too against a firmware that runs its script late on a loaded host (SITL under two CPU burners
+#: missed about 1 sample in 5, never a second's worth).
+EVENT_SILENCE_S = 4.0
 
 
 class ControllerWatch:

@@ -379,17 +379,17 @@ class _NeverEngages:
 
 
 def test_an_armed_board_with_no_controller_running_ends_the_run(monkeypatch, tmp_path):
-    """No event message for 2 s of board time while armed: the run stops, naming it (it used to complete with
+    """No event message for 4 s of board time while armed: the run stops, naming it (it used to complete with
     a warning that the trigger counts would be inferred, from a run with no control at all)."""
     bench, records = recorded_bench(seed=1)
     bench.plant.onboard = _NeverEngages(bench.plant.onboard)
     side = sidecar(run_sim_campaign(monkeypatch, bench, short_campaign(), tmp_path))
     assert side["outcome"] == "aborted", side["cause"]
-    assert side["cause"].startswith("no event message from the armed board for 2.0 s of board time: its "
+    assert side["cause"].startswith("no event message from the armed board for 4.0 s of board time: its "
                                     "controller is not running"), side["cause"]
     armed = side["armed_board_time_s"]
     # counted from the run's first look at the armed heartbeat (the arm's confirmation) to its poll
-    assert armed + 2.0 < side["stop"]["tripped_board_time_s"] <= armed + 2.0 + 0.05, (armed, side["stop"])
+    assert armed + 4.0 < side["stop"]["tripped_board_time_s"] <= armed + 4.0 + 0.05, (armed, side["stop"])
     _disarmed_at_once(records, side, after_s=armed)
 
 

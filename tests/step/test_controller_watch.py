@@ -69,18 +69,18 @@ def test_no_event_message_while_armed_trips_but_a_lost_burst_does_not():
     for _ in range(10):
         board.stream(0.5, events=True)
         assert watch() is None
-    # the link lost 3 s of board time at once (datagrams dropped together): two ATTITUDE arrive after it
-    board.board_time_s += 3.0
+    # the link lost 5 s of board time at once (datagrams dropped together): two ATTITUDE arrive after it
+    board.board_time_s += 5.0
     board.counts["ATTITUDE"] += 2
     assert watch() is None
     # then the stream flows, without events: the controller is not running
-    board.stream(1.0, events=False)
-    assert watch() is None  # 4 s quiet on the board's clock, but only 52 ATTITUDE of the 80 needed
-    board.stream(0.5, events=False)  # 77
+    board.stream(2.0, events=False)
+    assert watch() is None  # 7 s quiet on the board's clock, but only 102 ATTITUDE of the 160 needed
+    board.stream(1.1, events=False)  # 157
     assert watch() is None
-    board.stream(0.1, events=False)  # 82: 1.6 s of the stream over 4.6 s of board time
+    board.stream(0.1, events=False)  # 162: 3.2 s of the stream over 8.2 s of board time
     reason = watch()
-    assert reason is not None and reason.startswith("no event message from the armed board for 4.6 s")
+    assert reason is not None and reason.startswith("no event message from the armed board for 8.2 s")
     # the fallback counts as the pulse too (firmware whose scripts cannot send DEBUG_FLOAT_ARRAY)
     fallback = ControllerWatch(board, None)
     for _ in range(10):
@@ -89,7 +89,20 @@ def test_no_event_message_while_armed_trips_but_a_lost_burst_does_not():
         assert fallback() is None
 
 
+def test_arducopters_two_second_arming_delay_is_no_silence():
+    """ArduCopter holds the motors shut down for 2 s after arming, and the script engages only then: seen
+    armed at the very arming, the run must not stop before the first event."""
+    board = FakeTelemetry()
+    watch = ControllerWatch(board, None)
+    board.armed = True
+    for _ in range(25):  # 2.5 s armed, no event yet
+        board.stream(0.1, events=False)
+        assert watch() is None
+    board.stream(0.1, events=True)
+    assert watch() is None
+
+
 def test_a_slow_control_loop_gets_three_periods_and_a_slow_stream_more_time():
-    assert ControllerWatch(FakeTelemetry(), None, loop_hz=1.0).silence_s == 3.0
+    assert ControllerWatch(FakeTelemetry(), None, loop_hz=0.5).silence_s == 6.0
     slow = ControllerWatch(FakeTelemetry(), None, loop_hz=50.0, attitude_rate_hz=20.0)
-    assert slow.silence_s == 2.0 and slow.attitudes_needed == 32.0
+    assert slow.silence_s == 4.0 and slow.attitudes_needed == 64.0
