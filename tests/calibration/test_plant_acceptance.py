@@ -59,6 +59,13 @@ def motor1_outputs(plant) -> list[tuple[float, float]]:
     return [(r["t_s"], r["pwm_us"][0]) for r in plant.records() if r["kind"] == "outputs"]
 
 
+def sweep_span(plant) -> tuple[float | None, float | None]:
+    """Board times motor 1 first left and last returned to minimum (for a failed "running at the fault")."""
+    outs = motor1_outputs(plant)
+    high = [t for t, p in outs if p > PWM_MIN]
+    return (high[0] if high else None), (high[-1] if high else None)
+
+
 def motor_at(plant, t_s: float) -> float:
     """Motor 1's output at board time t_s, from the plant's record."""
     return [p for t, p in motor1_outputs(plant) if t <= t_s][-1]

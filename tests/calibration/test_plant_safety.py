@@ -21,6 +21,7 @@ from test_plant_acceptance import (
     motor1_outputs,
     motor_at,
     run_calibrate,
+    sweep_span,
     wait_rows,
 )
 
@@ -50,7 +51,9 @@ def test_link_lost_for_good_the_board_stops_the_motor_itself(tmp_path):
         assert proc.returncode == 1, proc.stderr
         assert proc.stderr.strip().count("\n") == 0
         plant.stop()
-        assert motor_at(plant, t_fault) > PWM_MIN, "the sweep was not running at the fault"
+        # seen once under two CPU burners (session 6): say when the sweep ran, on the board's clock
+        assert motor_at(plant, t_fault) > PWM_MIN, ("the sweep was not running at the fault",
+                                                    sweep_span(plant))
         t_min = assert_stopped_within(plant, t_fault, limit_s=1.0 + 0.01)
         (stop,) = [r for r in plant.records() if r["kind"] == "outputs" and r["t_s"] == t_min]
         assert stop["reason"] == "motor-test-timeout", stop

@@ -144,11 +144,13 @@ def test_step_on_the_lua_controller_and_both_logs_count_the_same_triggers(sitl_b
         install(plant.mavlink_url, enable=False)  # the step's preflight turns the script on, and back off
         # at speed 10 the default 1 s failsafe is 0.1 s of this host's time: a busy CI machine (the firmware,
         # its physics, this host and pytest on two cores) can stall the host's heartbeat that long, and the
-        # firmware then disarms as it should (seen once); 4 s of board time is 0.4 s of host time
+        # firmware then disarms as it should (seen once). 4 s (0.4 s of host time) was not enough either:
+        # the script's host watch (the failsafe's timeout + 0.5 s) stopped a run under two CPU burners
+        # (session 6). The longest the CLI takes, 10 s, is 1 s of host time
         step = benchtool("step", "--board", plant.mavlink_url, "--campaign", str(wide_limit_campaign(work)),
                          "--runs", run_id,
                          "--out", str(work / "logs"), "--arm", "--yes", "--json",
-                         "--gcs-failsafe-timeout", "4")
+                         "--gcs-failsafe-timeout", "10")
         assert step.returncode == 0, step.stderr
         assert read_param(plant.mavlink_url, "ETC_ENABLE") == 0.0  # put back as found: a board flown later
         changes = [json.loads(line) for line in plant.record_path.read_text().splitlines()]
@@ -358,8 +360,8 @@ def test_a_lua_error_stops_the_motors(failing_lua_sitl, work):
     """The script dies mid-run: its overrides time out (two samples) and ArduPilot's own outputs return."""
     plant = failing_lua_sitl
     # at speed 5 the default 1 s failsafe (and the script's 1.5 s host watch) is 0.2 s (0.3 s) of a loaded
-    # host's time: a stall that long would stop the run before the error; 4 s of board time is 0.8 s
-    proc = _start_step(plant, work, _long_hold_campaign(work), "--gcs-failsafe-timeout", "4")
+    # host's time: a stall that long would stop the run before the error; 10 s of board time is 2 s
+    proc = _start_step(plant, work, _long_hold_campaign(work), "--gcs-failsafe-timeout", "10")
     try:
         wait_for(lambda: _driving(plant, proc), "the controller to drive the motors")
         # a second link (SERIAL2): SITL's TCP serial port takes one client at a time, and step holds SERIAL0
