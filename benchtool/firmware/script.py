@@ -37,8 +37,9 @@ SCR_HEAP_SIZE = 102400
 SCR_VM_I_COUNT_DEFAULT = 10000
 #: No message from the host (SYSID_MYGCS) for this long: the script stops its overrides (issue 18). With the
 #: board's GCS failsafe on (FS_GCS_ENABLE), the failsafe's FS_GCS_TIMEOUT plus HOST_MARGIN_MS when longer: the
-#: script's watch backs the failsafe up and must not fire first (`step --gcs-failsafe-timeout 4` for SITL at
-#: --speed 10, where 1.5 s of board time is 0.15 s of a loaded host's: seen, the script stopped mid-run).
+#: script's watch backs the failsafe up and must not fire first (the SITL step tests pass
+#: `--gcs-failsafe-timeout 10` at --speed 10, where 1.5 s of board time is 0.15 s of a loaded host's and the
+#: script stopped mid-run; 4 s, 0.45 s of host time, was seen to be too short under two CPU burners).
 HOST_TIMEOUT_MS = 1500
 HOST_MARGIN_MS = 500
 #: NAMED_VALUE_FLOAT the script sends when the firmware cannot send DEBUG_FLOAT_ARRAY (value: updates).
